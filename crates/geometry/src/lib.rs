@@ -1,0 +1,21 @@
+//! Geometry shared by every stage: rigid and similarity transforms, trajectories and alignment.
+//!
+//! Transforms are nalgebra types in `f64`, named for what they map: a `world_from_camera` pose takes
+//! a `point_in_camera` to a `point_in_world`. Positions are in metres, times in seconds.
+//!
+//! Camera models, triangulation and PnP arrive with the SLAM issue; today the crate holds what the
+//! trajectory tools need.
+
+mod align;
+mod rotation;
+mod trajectory;
+
+pub use align::{AlignError, Alignment, umeyama};
+pub use rotation::{rotation_angle_rad, rotation_from_matrix};
+pub use trajectory::{Trajectory, TrajectoryError};
+
+/// Re-exported so that callers name the same nalgebra types as this crate.
+pub use nalgebra;
+
+/// A rigid transform (rotation and translation in metres).
+pub type Se3 = nalgebra::Isometry3<f64>;
