@@ -29,5 +29,5 @@ pub use images::{DepthImage, GrayImage, gray_from_rgb, image_size, load_depth, l
 pub use kitti::KittiCalibration;
 pub use sequence::{Calibration, DatasetFormat, Frame, FrameRecord, Prefetch, Sequence};
 pub use settings::{CameraSettings, OrbSettings, RectificationSide, Settings};
-pub use trajectory_io::{TrajectoryFormat, read_trajectory, write_trajectory};
+pub use trajectory_io::{TrajectoryFormat, detect_trajectory_format, read_trajectory, write_trajectory};
 pub use tum::{MAX_RGB_DEPTH_DIFFERENCE_S, associate_one_to_one};

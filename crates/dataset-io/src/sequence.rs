@@ -37,6 +37,7 @@ impl std::str::FromStr for DatasetFormat {
 
 /// Calibration found in the dataset folder itself (settings files may add to it).
 #[derive(Clone, Debug, PartialEq)]
+#[expect(clippy::large_enum_variant, reason = "one value per opened sequence, never copied in a loop")]
 pub enum Calibration {
     /// KITTI `calib.txt`.
     Kitti(KittiCalibration),

@@ -40,6 +40,25 @@ impl FromStr for TrajectoryFormat {
     }
 }
 
+/// Guesses the format of a trajectory file from its first data line: commas mean EuRoC, 12 numbers
+/// KITTI, 8 numbers TUM.
+pub fn detect_trajectory_format(path: &Path) -> Result<TrajectoryFormat> {
+    let content = read_to_string(path)?;
+    let line = data_lines(&content).next().ok_or_else(|| Error::invalid(path, "no poses in the file"))?;
+    if line.text.contains(',') {
+        return Ok(TrajectoryFormat::Euroc);
+    }
+    match line.text.split_whitespace().count() {
+        12 => Ok(TrajectoryFormat::Kitti),
+        8 => Ok(TrajectoryFormat::Tum),
+        n => Err(Error::parse(
+            path,
+            line.number,
+            format!("{n} values: neither KITTI (12) nor TUM (8); name the format"),
+        )),
+    }
+}
+
 /// Reads a trajectory file; an empty file (no data line) is an error.
 pub fn read_trajectory(path: &Path, format: TrajectoryFormat) -> Result<Trajectory> {
     let content = read_to_string(path)?;
@@ -220,6 +239,18 @@ mod tests {
         }
         let missing = read_trajectory(&dir.path().join("nope.txt"), TrajectoryFormat::Tum).unwrap_err();
         assert!(missing.to_string().contains("nope.txt"));
+    }
+
+    #[test]
+    fn detects_formats() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.txt");
+        for format in [TrajectoryFormat::Kitti, TrajectoryFormat::Tum, TrajectoryFormat::Euroc] {
+            write_trajectory(&path, &sample(), format).unwrap();
+            assert_eq!(detect_trajectory_format(&path).unwrap(), format);
+        }
+        std::fs::write(&path, "1 2 3\n").unwrap();
+        assert!(detect_trajectory_format(&path).unwrap_err().to_string().contains(":1: 3 values"));
     }
 
     #[test]

@@ -13,7 +13,7 @@ pub enum PoseRelation {
 /// How far apart the two poses of an RPE pair are.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Delta {
-    /// Pairs `(i, i + n)` for consecutive `i` (evo's `--delta n --delta_unit f`).
+    /// Consecutive pairs of the frames `0, n, 2n, …` (evo's `--delta n --delta_unit f`).
     Frames(usize),
     /// Consecutive pairs `n` metres apart along the reference path (evo's `--delta_unit m`).
     Metres(f64),
@@ -42,18 +42,20 @@ pub fn ape(reference: &Trajectory, estimate: &Trajectory, relation: PoseRelation
         .collect()
 }
 
-/// The index pairs an RPE compares, chosen on the reference as evo 1.38 does: frame pairs
-/// `(i, i + n)`, or for metres the frames where the travelled path (accumulated from the previous
+/// The index pairs an RPE compares, chosen on `trajectory` as evo 1.38 does: consecutive pairs of
+/// the frames `0, n, 2n, …`, or for metres the frames where the travelled path (accumulated from the previous
 /// chosen frame, starting at frame 0) first reaches `n`, paired consecutively.
-pub fn rpe_pairs(reference: &Trajectory, delta: Delta) -> Vec<(usize, usize)> {
-    let n = reference.len();
+///
+/// evo chooses them on the (aligned) estimate unless told `--pairs_from_reference`.
+pub fn rpe_pairs(trajectory: &Trajectory, delta: Delta) -> Vec<(usize, usize)> {
+    let n = trajectory.len();
     match delta {
         Delta::Frames(step) => {
-            let step = step.max(1);
-            (0..n.saturating_sub(step)).map(|i| (i, i + step)).collect()
+            let ids: Vec<usize> = (0..n).step_by(step.max(1)).collect();
+            ids.windows(2).map(|w| (w[0], w[1])).collect()
         }
         Delta::Metres(metres) => {
-            let poses = reference.poses();
+            let poses = trajectory.poses();
             let mut ids = vec![0];
             let mut path = 0.0;
             for i in 1..n {
@@ -146,7 +148,7 @@ mod tests {
     fn metre_pairs_start_at_zero_and_reset_the_path() {
         let t = straight(11, 1.0);
         assert_eq!(rpe_pairs(&t, Delta::Metres(3.0)), vec![(0, 3), (3, 6), (6, 9)]);
-        assert_eq!(rpe_pairs(&t, Delta::Frames(4)).len(), 7);
+        assert_eq!(rpe_pairs(&t, Delta::Frames(4)), vec![(0, 4), (4, 8)]);
         assert!(rpe_pairs(&Trajectory::default(), Delta::Metres(3.0)).is_empty());
     }
 

@@ -82,6 +82,8 @@ pub struct EvalOptions {
     pub align: AlignMode,
     /// Pair spacing of the RPE.
     pub delta: Delta,
+    /// Choose RPE pairs on the ground truth instead of the aligned estimate (evo's default).
+    pub pairs_from_reference: bool,
     /// Largest timestamp difference when pairing poses, seconds.
     pub max_difference_s: f64,
     /// The frames of the sequence (seconds) for coverage; the ground-truth stamps when `None`.
@@ -93,6 +95,7 @@ impl Default for EvalOptions {
         Self {
             align: AlignMode::Se3,
             delta: Delta::Frames(1),
+            pairs_from_reference: false,
             max_difference_s: DEFAULT_MAX_DIFFERENCE_S,
             frame_times_s: None,
         }
@@ -141,7 +144,8 @@ pub fn evaluate(
     };
     let aligned = estimate_paired.transformed(&alignment);
     let stats = |v: Vec<f64>| Stats::of(&v);
-    let pairs = rpe_pairs(&reference_paired, options.delta);
+    let pairs =
+        rpe_pairs(if options.pairs_from_reference { &reference_paired } else { &aligned }, options.delta);
     let coverage = match (&options.frame_times_s, reference.timestamps_s(), estimate.timestamps_s()) {
         (Some(frames), _, Some(est)) => coverage(frames, est, options.max_difference_s),
         (None, Some(frames), Some(est)) => coverage(frames, est, options.max_difference_s),

@@ -1,1 +1,34 @@
-fn main() {}
+//! The `slam` command-line tool.
+#![allow(clippy::print_stdout, clippy::print_stderr)]
+
+mod eval;
+
+use clap::{Parser, Subcommand};
+
+/// Data Flow ORB-SLAM: visual SLAM with a dataflow feature-extraction graph on CPU and GPU.
+#[derive(Parser)]
+#[command(name = "slam", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Score an estimated trajectory against ground truth (APE, RPE, KITTI t_rel/r_rel, coverage).
+    Eval(eval::EvalArgs),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Eval(args) => eval::run(&args),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(error) => {
+            eprintln!("error: {error:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

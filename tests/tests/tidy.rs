@@ -1,0 +1,102 @@
+//! Architecture invariants of ARCHITECTURE.md, checked on the manifests rather than only written.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("workspace root").to_path_buf()
+}
+
+/// Every crate's manifest text, by crate folder name.
+fn manifests() -> BTreeMap<String, String> {
+    let crates = workspace_root().join("crates");
+    let mut out = BTreeMap::new();
+    for entry in std::fs::read_dir(&crates).expect("crates/") {
+        let dir = entry.expect("entry").path();
+        let manifest = dir.join("Cargo.toml");
+        if manifest.is_file() {
+            let name = dir.file_name().unwrap().to_string_lossy().into_owned();
+            out.insert(name, std::fs::read_to_string(manifest).expect("readable manifest"));
+        }
+    }
+    out
+}
+
+/// Names of the dependencies under `[dependencies]` (not dev or build).
+fn dependencies(manifest: &str) -> Vec<String> {
+    let mut in_section = false;
+    let mut names = Vec::new();
+    for line in manifest.lines() {
+        let line = line.trim();
+        if line.starts_with('[') {
+            in_section = line == "[dependencies]";
+        } else if in_section && !line.is_empty() && !line.starts_with('#') {
+            let name = line.split(['=', '.']).next().unwrap_or("").trim();
+            names.push(name.to_string());
+        }
+    }
+    names
+}
+
+/// Which of our crates each crate may depend on (DESIGN.md's crate table).
+const ALLOWED: &[(&str, &[&str])] = &[
+    ("vx-graph", &[]),
+    ("orb-features", &["vx-graph"]),
+    ("gpu-kernels", &["vx-graph", "orb-features"]),
+    ("geometry", &[]),
+    ("map", &["geometry"]),
+    ("bundle-adjust", &["geometry"]),
+    ("tracking", &["geometry", "map", "bundle-adjust", "orb-features"]),
+    ("mapping", &["geometry", "map", "bundle-adjust"]),
+    ("loop-closing", &["geometry", "map", "bundle-adjust"]),
+    ("dataset-io", &["geometry"]),
+    ("synth", &["geometry", "dataset-io"]),
+    ("metrics", &["geometry"]),
+    ("slam", &["*"]),
+    ("slam-cli", &["slam"]),
+    ("test-data", &[]),
+];
+
+#[test]
+fn crates_depend_only_on_what_the_design_allows() {
+    let manifests = manifests();
+    let ours: Vec<&String> = manifests.keys().collect();
+    for (name, manifest) in &manifests {
+        let allowed = ALLOWED
+            .iter()
+            .find(|(n, _)| n == name)
+            .unwrap_or_else(|| {
+                panic!("crate {name} is not in the tidy table: add it with its allowed dependencies")
+            })
+            .1;
+        for dep in dependencies(manifest) {
+            if ours.contains(&&dep) && !allowed.contains(&"*") {
+                assert!(allowed.contains(&dep.as_str()), "{name} must not depend on {dep}");
+            }
+        }
+    }
+}
+
+#[test]
+fn gpu_and_application_dependencies_stay_in_their_crate() {
+    for (name, manifest) in manifests() {
+        for dep in dependencies(&manifest) {
+            match dep.as_str() {
+                "wgpu" | "naga" => assert_eq!(name, "gpu-kernels", "only gpu-kernels touches wgpu"),
+                "clap" | "anyhow" | "indicatif" => {
+                    assert_eq!(name, "slam-cli", "{dep} belongs to the binary only")
+                }
+                _ => {}
+            }
+        }
+    }
+}
+
+#[test]
+fn every_crate_uses_the_workspace_lints() {
+    let mut all = manifests();
+    all.insert("tests".into(), std::fs::read_to_string(workspace_root().join("tests/Cargo.toml")).unwrap());
+    for (name, manifest) in all {
+        assert!(manifest.contains("[lints]\nworkspace = true"), "{name} must set [lints] workspace = true");
+    }
+}
