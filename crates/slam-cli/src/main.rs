@@ -2,6 +2,8 @@
 #![allow(clippy::print_stdout, clippy::print_stderr)]
 
 mod eval;
+mod progress;
+mod synth_cmd;
 
 use clap::{Parser, Subcommand};
 
@@ -17,12 +19,15 @@ struct Cli {
 enum Command {
     /// Score an estimated trajectory against ground truth (APE, RPE, KITTI t_rel/r_rel, coverage).
     Eval(eval::EvalArgs),
+    /// Render a synthetic stereo, monocular or RGB-D sequence with exact ground truth.
+    Synth(synth_cmd::SynthArgs),
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Eval(args) => eval::run(&args),
+        Command::Synth(args) => synth_cmd::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,0 +1,216 @@
+//! The procedural textures of the street world, generated once per seed.
+//!
+//! Every texture is multi-scale on purpose: structure from metres (windows, doors, pavers, patches)
+//! down to centimetres (bricks, grain), so that FAST finds corners at every pyramid level.
+
+use crate::rng::{Rng, fbm, hash_unit};
+use crate::texture::Texture;
+
+/// A facade style: one tile per floor bay for upper floors and one for the ground floor.
+pub(crate) struct FacadeStyle {
+    pub(crate) upper: Texture,
+    pub(crate) ground: Texture,
+    /// Width of one bay (window spacing), metres.
+    pub(crate) bay_m: f32,
+    /// Height of one floor, metres.
+    pub(crate) floor_m: f32,
+}
+
+/// All textures of a world.
+pub(crate) struct Palette {
+    pub(crate) facades: Vec<FacadeStyle>,
+    pub(crate) asphalt: Texture,
+    pub(crate) sidewalk: Texture,
+    pub(crate) grass: Texture,
+    /// Large-scale dirt and weathering, a brightness factor around 1.
+    pub(crate) grime: Texture,
+    pub(crate) canopy: Texture,
+}
+
+pub(crate) const FACADE_STYLES: usize = 8;
+
+fn rect(x: f32, y: f32, x0: f32, y0: f32, x1: f32, y1: f32) -> bool {
+    x >= x0 && x < x1 && y >= y0 && y < y1
+}
+
+fn facade_tile(seed: u64, style: &StyleParams, ground_floor: bool) -> Texture {
+    let (bay, floor) = (style.bay_m, style.floor_m);
+    Texture::new(256, 256, (bay, floor), |tx, ty| {
+        // (x, y) in metres inside the bay; y grows downward from the top of the floor.
+        let x = (tx as f32 + 0.5) / 256.0 * bay;
+        let y = (ty as f32 + 0.5) / 256.0 * floor;
+        let up = floor - y;
+        let (u, v) = (tx as f32 / 256.0, ty as f32 / 256.0);
+        let grain = 10.0 * (hash_unit(&[seed, 11, tx as u64, ty as u64]) - 0.5);
+        let plaster = 26.0 * (fbm(seed ^ 0x51, u, v, 8, 5) - 0.5);
+        let mut wall = style.wall + plaster + grain;
+        if style.brick {
+            let course = 0.075;
+            let row = (up / course).floor();
+            let offset = if row as i64 % 2 == 0 { 0.0 } else { 0.125 };
+            let in_row = up - row * course;
+            let in_brick = (x + offset).rem_euclid(0.25);
+            if in_row < 0.012 || in_brick < 0.012 {
+                wall -= 28.0;
+            } else {
+                wall += 14.0 * (hash_unit(&[seed, 12, row as u64, ((x + offset) / 0.25) as u64]) - 0.5);
+            }
+        }
+        // A horizontal band (floor slab) at the bottom of each floor.
+        if up < 0.18 {
+            wall = style.wall + 35.0 + grain;
+        }
+        let cx = 0.5 * bay;
+        if ground_floor {
+            if style.shop {
+                let (x0, x1, y0, y1) = (0.06 * bay, 0.94 * bay, 0.35, 2.7);
+                if rect(x, up, x0 - 0.06, y0 - 0.06, x1 + 0.06, y1 + 0.06) && !rect(x, up, x0, y0, x1, y1) {
+                    return style.frame;
+                }
+                if rect(x, up, x0, y0, x1, y1) {
+                    let reflection = 40.0 * fbm(seed ^ 0x77, u, v, 2, 3);
+                    let mullion = ((x - x0) / ((x1 - x0) / 3.0)).fract() < 0.03;
+                    return if mullion { style.frame } else { style.glass + reflection + grain * 0.5 };
+                }
+            } else {
+                let (x0, x1) = (cx - 0.55, cx + 0.55);
+                if rect(x, up, x0 - 0.08, 0.0, x1 + 0.08, 2.35) && !rect(x, up, x0, 0.0, x1, 2.27) {
+                    return style.frame;
+                }
+                if rect(x, up, x0, 0.0, x1, 2.27) {
+                    let panel = ((up / 0.55).fract() < 0.05) || ((x - x0) / 0.55).fract() < 0.05;
+                    return style.door + if panel { -25.0 } else { 0.0 } + grain;
+                }
+            }
+            return wall.clamp(0.0, 255.0);
+        }
+        let half = 0.5 * style.window_width;
+        let (x0, x1) = (cx - half, cx + half);
+        let (y0, y1) = (style.window_bottom, style.window_top);
+        if rect(x, up, x0 - 0.1, y0 - 0.12, x1 + 0.1, y0) {
+            return style.frame + 10.0; // sill
+        }
+        if rect(x, up, x0 - 0.06, y0, x1 + 0.06, y1 + 0.06) && !rect(x, up, x0, y0, x1, y1) {
+            return style.frame;
+        }
+        if rect(x, up, x0, y0, x1, y1) {
+            let mullion =
+                style.mullion && ((x - cx).abs() < 0.03 || (up - (y0 + 0.62 * (y1 - y0))).abs() < 0.03);
+            if mullion {
+                return style.frame;
+            }
+            let reflection = 55.0 * fbm(seed ^ 0x99, u, v, 2, 3);
+            let curtain = if style.curtains && (x - x0) < 0.25 * (x1 - x0) { 60.0 } else { 0.0 };
+            return (style.glass + reflection + curtain + grain * 0.4).clamp(0.0, 255.0);
+        }
+        if style.shutters
+            && (rect(x, up, x0 - 0.45, y0, x0 - 0.08, y1) || rect(x, up, x1 + 0.08, y0, x1 + 0.45, y1))
+        {
+            let slat = ((up - y0) / 0.06).fract() < 0.3;
+            return style.frame - 40.0 + if slat { -20.0 } else { 0.0 };
+        }
+        wall.clamp(0.0, 255.0)
+    })
+}
+
+struct StyleParams {
+    bay_m: f32,
+    floor_m: f32,
+    wall: f32,
+    brick: bool,
+    frame: f32,
+    glass: f32,
+    door: f32,
+    window_width: f32,
+    window_bottom: f32,
+    window_top: f32,
+    mullion: bool,
+    curtains: bool,
+    shutters: bool,
+    shop: bool,
+}
+
+impl StyleParams {
+    fn random(rng: &mut Rng) -> Self {
+        let bay_m = rng.range(2.6, 4.0) as f32;
+        let floor_m = rng.range(2.9, 3.6) as f32;
+        let wall = rng.range(75.0, 185.0) as f32;
+        let frame = if wall > 130.0 { rng.range(40.0, 90.0) } else { rng.range(170.0, 235.0) } as f32;
+        Self {
+            bay_m,
+            floor_m,
+            wall,
+            brick: rng.chance(0.4),
+            frame,
+            glass: rng.range(20.0, 60.0) as f32,
+            door: rng.range(35.0, 120.0) as f32,
+            window_width: (bay_m * rng.range(0.38, 0.6) as f32).min(bay_m - 1.0),
+            window_bottom: rng.range(0.8, 1.05) as f32,
+            window_top: (floor_m - rng.range(0.35, 0.6) as f32).max(2.0),
+            mullion: rng.chance(0.6),
+            curtains: rng.chance(0.4),
+            shutters: rng.chance(0.3),
+            shop: rng.chance(0.5),
+        }
+    }
+}
+
+impl Palette {
+    pub(crate) fn new(seed: u64) -> Self {
+        let mut rng = Rng::new(seed ^ 0x7E47_0125);
+        let facades = (0..FACADE_STYLES)
+            .map(|i| {
+                let params = StyleParams::random(&mut rng);
+                let s = seed.wrapping_add(1000 + i as u64);
+                FacadeStyle {
+                    upper: facade_tile(s, &params, false),
+                    ground: facade_tile(s ^ 0x5A5A, &params, true),
+                    bay_m: params.bay_m,
+                    floor_m: params.floor_m,
+                }
+            })
+            .collect();
+        let asphalt = Texture::new(512, 512, (6.0, 6.0), |x, y| {
+            let (u, v) = (x as f32 / 512.0, y as f32 / 512.0);
+            let grain = 22.0 * (hash_unit(&[seed, 21, x as u64, y as u64]) - 0.5);
+            let mottle = 30.0 * (fbm(seed ^ 0x21, u, v, 6, 5) - 0.5);
+            let patch = fbm(seed ^ 0x22, u, v, 2, 3);
+            let crack = (fbm(seed ^ 0x23, u, v, 3, 4) - 0.5).abs() < 0.0025;
+            let tone = if patch > 0.64 {
+                10.0
+            } else if patch < 0.3 {
+                -7.0
+            } else {
+                0.0
+            };
+            if crack { 62.0 + grain } else { 92.0 + grain + mottle + tone }
+        });
+        let sidewalk = Texture::new(256, 256, (3.0, 3.0), |x, y| {
+            let (mx, my) = ((x as f32 + 0.5) / 256.0 * 3.0, (y as f32 + 0.5) / 256.0 * 3.0);
+            let (px, py) = ((mx / 0.5).floor(), (my / 0.5).floor());
+            let joint = mx - px * 0.5 < 0.015 || my - py * 0.5 < 0.015;
+            let paver = 30.0 * (hash_unit(&[seed, 31, px as u64, py as u64]) - 0.5);
+            let grain = 14.0 * (hash_unit(&[seed, 32, x as u64, y as u64]) - 0.5);
+            if joint { 70.0 + grain } else { 150.0 + paver + grain }
+        });
+        let grass = Texture::new(256, 256, (4.0, 4.0), |x, y| {
+            let (u, v) = (x as f32 / 256.0, y as f32 / 256.0);
+            let blades = 40.0 * (hash_unit(&[seed, 41, x as u64, y as u64]) - 0.5);
+            let clumps = 60.0 * (fbm(seed ^ 0x41, u, v, 8, 4) - 0.5);
+            85.0 + blades + clumps
+        });
+        let grime = Texture::new(256, 256, (24.0, 24.0), |x, y| {
+            let (u, v) = (x as f32 / 256.0, y as f32 / 256.0);
+            0.72 + 0.5 * fbm(seed ^ 0x51, u, v, 3, 5)
+        });
+        let canopy = Texture::new(256, 256, (2.0, 2.0), |x, y| {
+            let (u, v) = (x as f32 / 256.0, y as f32 / 256.0);
+            let leaves = fbm(seed ^ 0x61, u, v, 24, 3);
+            let shade = 50.0 * (fbm(seed ^ 0x62, u, v, 3, 3) - 0.5);
+            (if leaves > 0.52 { 115.0 } else { 45.0 })
+                + shade
+                + 15.0 * (hash_unit(&[seed, 63, x as u64, y as u64]) - 0.5)
+        });
+        Self { facades, asphalt, sidewalk, grass, grime, canopy }
+    }
+}
