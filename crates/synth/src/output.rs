@@ -76,8 +76,9 @@ fn write_depth(path: &Path, width: u32, height: u32, depth_m: &[f32]) -> Result<
         let v = z * DEPTH_PER_METRE;
         // Beyond 13.1 m a 16-bit TUM depth cannot say it: 0 means "no depth", as on a Kinect.
         let value: u16 = if z > 0.0 && v < 65535.0 { v.round() as u16 } else { 0 };
-        bytes.extend_from_slice(&value.to_be_bytes());
+        bytes.extend_from_slice(&value.to_ne_bytes());
     }
+    // The encoder takes 16-bit samples in native byte order and writes them big-endian.
     let png = png_bytes(path, width, height, &bytes, image::ExtendedColorType::L16)?;
     Ok(write_atomically(path, &png)?)
 }

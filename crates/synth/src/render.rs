@@ -466,11 +466,10 @@ fn footprint(n: V3, d: V3, z: f32, inv_fx: f32) -> f32 {
 }
 
 /// The nearest face among `candidates` hit by the camera-frame ray `ray` (z = 1): `(id, depth)`.
-fn nearest_hit(world: &World, camera: &Camera, candidates: &[u32], ray: V3) -> Option<(u32, f32)> {
+fn nearest_hit(camera: &Camera, candidates: &[(u32, Face)], ray: V3) -> Option<(usize, f32)> {
     let d = camera.direction_to_world(ray);
-    let mut best: Option<(u32, f32)> = None;
-    for &id in candidates {
-        let face = face_of(world, id);
+    let mut best: Option<(usize, f32)> = None;
+    for (index, (_, face)) in candidates.iter().enumerate() {
         let denom = dot(face.normal, d);
         if denom >= 0.0 {
             continue;
@@ -486,7 +485,7 @@ fn nearest_hit(world: &World, camera: &Camera, candidates: &[u32], ray: V3) -> O
             dot(cross(sub(b, a), sub(p, a)), face.normal) >= -1e-5
         });
         if inside {
-            best = Some((id, t));
+            best = Some((index, t));
         }
     }
     best
@@ -619,17 +618,17 @@ pub fn render(world: &World, world_from_camera: &Se3, k: &Intrinsics) -> View {
             for yy in y.saturating_sub(1)..(y + 2).min(height) {
                 for xx in x.saturating_sub(1)..(x + 2).min(width) {
                     let id = buffers.id[yy * width + xx];
-                    if id != SKY && !candidates.contains(&id) {
-                        candidates.push(id);
+                    if id != SKY && !candidates.iter().any(|(c, _)| *c == id) {
+                        candidates.push((id, face_of(world, id)));
                     }
                 }
             }
             let mut sum = 0.0;
             for (ox, oy) in [(-0.25, -0.25), (0.25, -0.25), (-0.25, 0.25), (0.25, 0.25)] {
                 let ray = camera.ray(x as f32 + ox, y as f32 + oy);
-                sum += match nearest_hit(world, &camera, &candidates, ray) {
+                sum += match nearest_hit(&camera, &candidates, ray) {
                     // `t` is along the world direction of a z = 1 ray: it is the depth.
-                    Some((id, t)) => shade_ray(&Surface::new(world, id, &face_of(world, id)), ray, t),
+                    Some((k, t)) => shade_ray(&Surface::new(world, candidates[k].0, &candidates[k].1), ray, t),
                     None => sky(camera.direction_to_world(ray)),
                 };
             }
