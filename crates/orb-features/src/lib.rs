@@ -1,7 +1,31 @@
 //! ORB feature extraction faithful to ORB-SLAM2, on the CPU.
 //!
-//! This crate will own the image pyramid, FAST-9 on cells with the threshold fallback, the quadtree
-//! distribution, intensity-centroid orientation and rotated BRIEF descriptors, each stage a public
-//! function on borrowed buffers, plus Hamming matching helpers and the extraction graph.
+//! [`OrbExtractor`] reproduces ORB-SLAM2's `ORBextractor` — pyramid by chained bilinear resize with
+//! reflected borders, FAST-9 on 30-pixel cells with a threshold fallback, quadtree distribution,
+//! intensity-centroid orientation, 7×7 Gaussian, rotated BRIEF — with OpenCV's fixed-point
+//! arithmetic, so that keypoints and descriptors match ORB-SLAM2's bit for bit nearly everywhere.
+//! Each stage is also a public function on borrowed buffers ([`Pyramid::build`], [`detect_level`],
+//! [`compute_orientations`], [`blur_level`], [`compute_descriptors`]) so that a dataflow graph or
+//! a GPU implementation can run or replace any of them.
 //!
-//! Not implemented yet: see the project issue for `orb-features`.
+//! Coordinates are pixels with `(0, 0)` the centre of the top-left pixel, x right, y down.
+
+pub mod blur;
+pub mod descriptor;
+mod extractor;
+pub mod fast;
+mod image;
+pub mod orientation;
+mod params;
+mod pattern;
+pub mod pyramid;
+pub mod quadtree;
+
+pub use descriptor::{Descriptor, distance};
+pub use extractor::{
+    CELL_SIZE, DetectScratch, ExtractError, Features, Keypoint, LevelKeypoint, MIN_IMAGE_SIDE, OrbExtractor,
+    PATCH_SIZE, blur_level, compute_descriptors, compute_orientations, detect_level,
+};
+pub use image::{ImageError, ImageView, PaddedImage, reflect101};
+pub use params::{OrbParams, ParamsError};
+pub use pyramid::{EDGE_THRESHOLD, Pyramid};

@@ -628,7 +628,9 @@ pub fn render(world: &World, world_from_camera: &Se3, k: &Intrinsics) -> View {
                 let ray = camera.ray(x as f32 + ox, y as f32 + oy);
                 sum += match nearest_hit(&camera, &candidates, ray) {
                     // `t` is along the world direction of a z = 1 ray: it is the depth.
-                    Some((k, t)) => shade_ray(&Surface::new(world, candidates[k].0, &candidates[k].1), ray, t),
+                    Some((k, t)) => {
+                        shade_ray(&Surface::new(world, candidates[k].0, &candidates[k].1), ray, t)
+                    }
                     None => sky(camera.direction_to_world(ray)),
                 };
             }

@@ -32,7 +32,8 @@ fn textured_pixels(view: &View, step: usize) -> Vec<(usize, usize)> {
             if z <= 0.0 || z > 60.0 {
                 continue;
             }
-            let smooth = [i - 3, i + 3, i - 3 * w, i + 3 * w].iter().all(|&j| (view.depth_m[j] - z).abs() < 0.01 * z);
+            let smooth =
+                [i - 3, i + 3, i - 3 * w, i + 3 * w].iter().all(|&j| (view.depth_m[j] - z).abs() < 0.01 * z);
             let gradient = (view.radiance[i + 1] - view.radiance[i - 1]).abs();
             if smooth && gradient > 6.0 {
                 out.push((x, y));
@@ -69,7 +70,8 @@ fn stereo_disparity_equals_bf_over_depth() {
                 }
                 sum
             };
-            let best = (-30..=30).map(|i| i as f32 * 0.05).min_by(|a, b| sad(*a).total_cmp(&sad(*b))).unwrap();
+            let best =
+                (-30..=30).map(|i| i as f32 * 0.05).min_by(|a, b| sad(*a).total_cmp(&sad(*b))).unwrap();
             if sad(best).is_finite() {
                 errors.push(best.abs());
             }
@@ -100,7 +102,11 @@ fn depth_reprojects_between_frames_with_the_ground_truth_poses() {
                 if z <= 0.0 {
                     continue;
                 }
-                let p_a = Point3::new((x as f64 - k.cx) / k.fx * z as f64, (y as f64 - k.cy) / k.fy * z as f64, z as f64);
+                let p_a = Point3::new(
+                    (x as f64 - k.cx) / k.fx * z as f64,
+                    (y as f64 - k.cy) / k.fy * z as f64,
+                    z as f64,
+                );
                 let p_b = b_from_a * p_a;
                 if p_b.z < 0.5 {
                     continue;

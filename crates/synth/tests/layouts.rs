@@ -60,7 +60,8 @@ fn cache_renders_once() {
     let (first, rendered) = cached_sequence(dir.path(), &config, Layout::KittiMono, 1, &|_| {}).unwrap();
     assert!(rendered);
     assert!(!first.join("image_1").exists());
-    let (second, rendered_again) = cached_sequence(dir.path(), &config, Layout::KittiMono, 1, &|_| {}).unwrap();
+    let (second, rendered_again) =
+        cached_sequence(dir.path(), &config, Layout::KittiMono, 1, &|_| {}).unwrap();
     assert_eq!(first, second);
     assert!(!rendered_again, "the second call reuses the cache");
     let mut other = config.clone();

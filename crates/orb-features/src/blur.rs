@@ -1,0 +1,96 @@
+//! The 7×7 Gaussian (σ = 2) applied before descriptors, bit-exact with OpenCV 4's fixed-point
+//! `GaussianBlur` on 8-bit images: Q8 taps (error-diffused so they sum to 256), an exact
+//! horizontal pass, a vertical pass in Q16 rounded to nearest, `BORDER_REFLECT_101`.
+
+use crate::image::reflect101;
+
+/// The Q8 taps of a 7-tap Gaussian of standard deviation `sigma` (`[18, 34, 48, 56, 48, 34, 18]`
+/// for σ = 2), quantized with OpenCV's error diffusion.
+pub fn gaussian_taps_q8(sigma: f64) -> [u32; 7] {
+    let mut values = [0.0f64; 7];
+    let scale = -0.5 / (sigma * sigma);
+    let mut sum = 0.0;
+    for (i, v) in values.iter_mut().enumerate() {
+        let x = i as f64 - 3.0;
+        *v = (x * x * scale).exp();
+        sum += *v;
+    }
+    let mut taps = [0u32; 7];
+    let mut err = 0.0;
+    let mut total = 0u32;
+    for i in 0..3 {
+        let adjusted = values[i] / sum * 256.0 + err;
+        let q = adjusted.round_ties_even();
+        err = adjusted - q;
+        taps[i] = q as u32;
+        taps[6 - i] = q as u32;
+        total += 2 * q as u32;
+    }
+    taps[3] = 256 - total;
+    taps
+}
+
+/// Scratch of [`gaussian_blur`], reused across calls.
+#[derive(Clone, Debug, Default)]
+pub struct BlurScratch {
+    horizontal: Vec<u16>,
+}
+
+/// Blurs a tightly packed `width × height` image into `dst` (same size).
+pub fn gaussian_blur(src: &[u8], width: usize, height: usize, dst: &mut [u8], scratch: &mut BlurScratch) {
+    let taps = gaussian_taps_q8(2.0);
+    let h = &mut scratch.horizontal;
+    h.clear();
+    h.resize(width * height, 0);
+    for y in 0..height {
+        let row = &src[y * width..(y + 1) * width];
+        let out = &mut h[y * width..(y + 1) * width];
+        let interior = 3..width.saturating_sub(3);
+        for x in 0..width {
+            let sum: u32 = if interior.contains(&x) {
+                (0..7).map(|k| taps[k] * u32::from(row[x + k - 3])).sum()
+            } else {
+                (0..7).map(|k| taps[k] * u32::from(row[reflect101(x as isize + k as isize - 3, width)])).sum()
+            };
+            out[x] = sum as u16;
+        }
+    }
+    for y in 0..height {
+        let rows: [usize; 7] =
+            std::array::from_fn(|k| reflect101(y as isize + k as isize - 3, height) * width);
+        let out = &mut dst[y * width..(y + 1) * width];
+        for (x, o) in out.iter_mut().enumerate() {
+            let mut sum = 0u32;
+            for k in 0..7 {
+                sum += taps[k] * u32::from(h[rows[k] + x]);
+            }
+            *o = ((sum + (1 << 15)) >> 16).min(255) as u8;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn taps_sum_to_one() {
+        assert_eq!(gaussian_taps_q8(2.0), [18, 34, 48, 56, 48, 34, 18]);
+    }
+
+    #[test]
+    fn flat_stays_flat_and_an_impulse_spreads() {
+        let (w, h) = (16, 12);
+        let mut scratch = BlurScratch::default();
+        let flat = vec![77u8; w * h];
+        let mut out = vec![0u8; w * h];
+        gaussian_blur(&flat, w, h, &mut out, &mut scratch);
+        assert!(out.iter().all(|&v| v == 77));
+        let mut impulse = vec![0u8; w * h];
+        impulse[6 * w + 8] = 255;
+        gaussian_blur(&impulse, w, h, &mut out, &mut scratch);
+        // 255 · 56 · 56 / 65536 = 12.2
+        assert_eq!(out[6 * w + 8], 12);
+        assert_eq!(out[6 * w + 5], ((255 * 18 * 56 + (1 << 15)) >> 16) as u8);
+    }
+}

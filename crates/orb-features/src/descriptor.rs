@@ -1,0 +1,73 @@
+//! Rotated BRIEF descriptors: 256 intensity comparisons of the blurred level, rotated by the
+//! keypoint's angle, as ORB-SLAM2's `computeOrbDescriptor`.
+
+use crate::pattern::PAIRS;
+
+/// A 256-bit binary descriptor.
+pub type Descriptor = [u8; 32];
+
+/// The descriptor of the keypoint at pixel `(x, y)` (rounded level coordinates) with angle
+/// `angle_deg`, from the blurred level `blurred` (`width` pixels a row, tightly packed).
+///
+/// Like ORB-SLAM2, the sampling addresses the level's buffer directly, so a rotated test point
+/// that falls a pixel or two past the left or right edge reads the neighbouring row; points
+/// beyond the buffer read 0.
+pub fn compute(blurred: &[u8], width: usize, x: usize, y: usize, angle_deg: f32) -> Descriptor {
+    let angle = angle_deg * (std::f64::consts::PI / 180.0) as f32;
+    let (a, b) = (angle.cos(), angle.sin());
+    let centre = (y * width + x) as isize;
+    let w = width as isize;
+    let at = |px: i8, py: i8| -> u8 {
+        let (px, py) = (f32::from(px), f32::from(py));
+        let dy = (px * b + py * a).round_ties_even() as isize;
+        let dx = (px * a - py * b).round_ties_even() as isize;
+        let i = centre + dy * w + dx;
+        if i >= 0 && (i as usize) < blurred.len() { blurred[i as usize] } else { 0 }
+    };
+    let mut descriptor = [0u8; 32];
+    for (byte, pairs) in descriptor.iter_mut().zip(PAIRS.chunks_exact(8)) {
+        let mut value = 0u8;
+        for (bit, p) in pairs.iter().enumerate() {
+            if at(p[0], p[1]) < at(p[2], p[3]) {
+                value |= 1 << bit;
+            }
+        }
+        *byte = value;
+    }
+    descriptor
+}
+
+/// Hamming distance between two descriptors (popcount over four `u64`).
+pub fn distance(a: &Descriptor, b: &Descriptor) -> u32 {
+    let mut d = 0;
+    for k in 0..4 {
+        let x = u64::from_le_bytes(a[8 * k..8 * k + 8].try_into().unwrap_or([0; 8]));
+        let y = u64::from_le_bytes(b[8 * k..8 * k + 8].try_into().unwrap_or([0; 8]));
+        d += (x ^ y).count_ones();
+    }
+    d
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn distance_counts_bits() {
+        let a = [0u8; 32];
+        let mut b = [0u8; 32];
+        assert_eq!(distance(&a, &b), 0);
+        b[0] = 0b1011;
+        b[31] = 0xFF;
+        assert_eq!(distance(&a, &b), 11);
+        assert_eq!(distance(&[0xFF; 32], &a), 256);
+    }
+
+    #[test]
+    fn rotation_by_360_degrees_changes_nothing() {
+        let (w, h) = (64, 64);
+        let image: Vec<u8> = (0..w * h).map(|i| ((i * 7919) % 251) as u8).collect();
+        assert_eq!(compute(&image, w, 32, 32, 0.0), compute(&image, w, 32, 32, 360.0));
+        assert_ne!(compute(&image, w, 32, 32, 0.0), compute(&image, w, 32, 32, 90.0));
+    }
+}

@@ -1,0 +1,281 @@
+//! The whole extraction, stage by stage, as ORB-SLAM2's `ORBextractor::operator()`.
+
+use crate::blur::{BlurScratch, gaussian_blur};
+use crate::descriptor::{Descriptor, compute};
+use crate::fast::{Corner, FastScratch, detect};
+use crate::image::{ImageError, ImageView, PaddedImage};
+use crate::orientation::{HALF_PATCH_SIZE, circle_half_widths, ic_angle_deg};
+use crate::params::{OrbParams, ParamsError};
+use crate::pyramid::{EDGE_THRESHOLD, Pyramid};
+use crate::quadtree::{Candidate, distribute};
+
+/// Side of the square cells FAST runs in, pixels.
+pub const CELL_SIZE: f32 = 30.0;
+/// Size of the descriptor patch at level 0, pixels (ORB-SLAM2's `PATCH_SIZE`).
+pub const PATCH_SIZE: f32 = 31.0;
+
+/// A keypoint as ORB-SLAM2 reports it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Keypoint {
+    /// Column in level-0 pixels.
+    pub x: f32,
+    /// Row in level-0 pixels.
+    pub y: f32,
+    /// Pyramid level it was found in.
+    pub octave: u8,
+    /// Orientation, degrees in `[0, 360)`, image axes (x right, y down).
+    pub angle_deg: f32,
+    /// FAST score.
+    pub response: f32,
+    /// Diameter of the descriptor patch in level-0 pixels (31 · scale, truncated).
+    pub size: f32,
+}
+
+/// A keypoint in the coordinates of its own level (before scaling to level 0).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LevelKeypoint {
+    /// Column in level pixels (integer for FAST corners).
+    pub x: f32,
+    /// Row in level pixels.
+    pub y: f32,
+    /// FAST score.
+    pub response: f32,
+    /// Orientation, degrees.
+    pub angle_deg: f32,
+}
+
+/// Keypoints and their descriptors, in ORB-SLAM2's output order (level by level).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Features {
+    /// The keypoints.
+    pub keypoints: Vec<Keypoint>,
+    /// One descriptor per keypoint.
+    pub descriptors: Vec<Descriptor>,
+}
+
+/// Why extraction cannot run.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ExtractError {
+    /// The parameters are out of range.
+    #[error(transparent)]
+    Params(#[from] ParamsError),
+    /// The image buffer is unusable.
+    #[error(transparent)]
+    Image(#[from] ImageError),
+    /// The image is smaller than the extractor's borders need.
+    #[error("the image is {width}×{height}; ORB extraction needs at least {min}×{min} pixels")]
+    TooSmall {
+        /// Width in pixels.
+        width: usize,
+        /// Height in pixels.
+        height: usize,
+        /// Minimum side, pixels.
+        min: usize,
+    },
+}
+
+/// Smallest image side the extractor accepts: the two cell borders plus one cell.
+pub const MIN_IMAGE_SIDE: usize = 2 * (EDGE_THRESHOLD - 3) + CELL_SIZE as usize;
+
+/// Scratch of the per-level detection stage.
+#[derive(Clone, Debug, Default)]
+pub struct DetectScratch {
+    fast: FastScratch,
+    cell: Vec<Corner>,
+    candidates: Vec<Candidate>,
+}
+
+/// FAST on 30-pixel cells (6 pixels of overlap) at `ini_th`, again at `min_th` in cells where it
+/// found nothing, then the quadtree keeps `wanted` well-spread corners. Appends them to `out` in
+/// level coordinates, without orientation.
+pub fn detect_level(
+    level: &PaddedImage,
+    ini_th: u8,
+    min_th: u8,
+    wanted: usize,
+    scratch: &mut DetectScratch,
+    out: &mut Vec<LevelKeypoint>,
+) {
+    let image = level.interior();
+    let (cols, rows) = (image.width() as i32, image.height() as i32);
+    let min_border = (EDGE_THRESHOLD - 3) as i32;
+    let (max_x, max_y) = (cols - EDGE_THRESHOLD as i32 + 3, rows - EDGE_THRESHOLD as i32 + 3);
+    let (width, height) = ((max_x - min_border) as f32, (max_y - min_border) as f32);
+    let n_cols = (width / CELL_SIZE) as i32;
+    let n_rows = (height / CELL_SIZE) as i32;
+    if n_cols <= 0 || n_rows <= 0 {
+        return;
+    }
+    let w_cell = (width / n_cols as f32).ceil() as i32;
+    let h_cell = (height / n_rows as f32).ceil() as i32;
+    scratch.candidates.clear();
+    for i in 0..n_rows {
+        let ini_y = min_border + i * h_cell;
+        if ini_y >= max_y - 3 {
+            continue;
+        }
+        let end_y = (ini_y + h_cell + 6).min(max_y);
+        for j in 0..n_cols {
+            let ini_x = min_border + j * w_cell;
+            if ini_x >= max_x - 6 {
+                continue;
+            }
+            let end_x = (ini_x + w_cell + 6).min(max_x);
+            let offset = ini_y as usize * image.stride() + ini_x as usize;
+            let (cw, ch) = ((end_x - ini_x) as usize, (end_y - ini_y) as usize);
+            let Ok(cell) = ImageView::new(&image.data()[offset..], cw, ch, image.stride()) else { continue };
+            scratch.cell.clear();
+            detect(cell, ini_th, &mut scratch.cell, &mut scratch.fast);
+            if scratch.cell.is_empty() {
+                detect(cell, min_th, &mut scratch.cell, &mut scratch.fast);
+            }
+            for c in &scratch.cell {
+                scratch.candidates.push(Candidate {
+                    x: f32::from(c.x) + (j * w_cell) as f32,
+                    y: f32::from(c.y) + (i * h_cell) as f32,
+                    response: f32::from(c.score),
+                });
+            }
+        }
+    }
+    let kept = distribute(&scratch.candidates, max_x - min_border, max_y - min_border, wanted);
+    out.extend(kept.into_iter().map(|k| {
+        let c = scratch.candidates[k];
+        LevelKeypoint {
+            x: c.x + min_border as f32,
+            y: c.y + min_border as f32,
+            response: c.response,
+            angle_deg: 0.0,
+        }
+    }));
+}
+
+/// Sets the intensity-centroid angle of each keypoint, measured on the unblurred padded level.
+pub fn compute_orientations(level: &PaddedImage, keypoints: &mut [LevelKeypoint]) {
+    let umax = circle_half_widths();
+    let stride = level.stride();
+    debug_assert!(level.border() + 1 >= HALF_PATCH_SIZE.saturating_sub(3));
+    for kp in keypoints {
+        let (x, y) = (kp.x.round_ties_even() as usize, kp.y.round_ties_even() as usize);
+        let centre = level.origin() + y * stride + x;
+        kp.angle_deg = ic_angle_deg(level.raw(), stride, centre, &umax);
+    }
+}
+
+/// Copies a level's interior into `out` (tightly packed) and blurs it there, as ORB-SLAM2 blurs a
+/// clone of the level before descriptors.
+pub fn blur_level(level: &PaddedImage, out: &mut Vec<u8>, copy: &mut Vec<u8>, scratch: &mut BlurScratch) {
+    let (w, h) = (level.width(), level.height());
+    copy.clear();
+    let interior = level.interior();
+    for y in 0..h {
+        copy.extend_from_slice(interior.row(y));
+    }
+    out.resize(w * h, 0);
+    gaussian_blur(copy, w, h, out, scratch);
+}
+
+/// Descriptors of level keypoints from their blurred level (`width` pixels a row).
+pub fn compute_descriptors(
+    blurred: &[u8],
+    width: usize,
+    keypoints: &[LevelKeypoint],
+    out: &mut Vec<Descriptor>,
+) {
+    out.extend(keypoints.iter().map(|kp| {
+        compute(
+            blurred,
+            width,
+            kp.x.round_ties_even() as usize,
+            kp.y.round_ties_even() as usize,
+            kp.angle_deg,
+        )
+    }));
+}
+
+/// The ORB extractor with all its buffers, reused from one image to the next.
+#[derive(Clone, Debug)]
+pub struct OrbExtractor {
+    params: OrbParams,
+    scales: Vec<f32>,
+    per_level: Vec<usize>,
+    pyramid: Pyramid,
+    detect: DetectScratch,
+    level_keys: Vec<LevelKeypoint>,
+    blurred: Vec<u8>,
+    copy: Vec<u8>,
+    blur: BlurScratch,
+    level_descriptors: Vec<Descriptor>,
+}
+
+impl OrbExtractor {
+    /// An extractor for `params`.
+    pub fn new(params: OrbParams) -> Result<Self, ExtractError> {
+        params.validate()?;
+        Ok(Self {
+            scales: params.scales(),
+            per_level: params.features_per_level(),
+            params,
+            pyramid: Pyramid::default(),
+            detect: DetectScratch::default(),
+            level_keys: Vec::new(),
+            blurred: Vec::new(),
+            copy: Vec::new(),
+            blur: BlurScratch::default(),
+            level_descriptors: Vec::new(),
+        })
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &OrbParams {
+        &self.params
+    }
+
+    /// Scale of each level relative to level 0.
+    pub fn scales(&self) -> &[f32] {
+        &self.scales
+    }
+
+    /// The pyramid of the last image.
+    pub fn pyramid(&self) -> &Pyramid {
+        &self.pyramid
+    }
+
+    /// Extracts keypoints and descriptors from `image` into `out` (cleared first).
+    pub fn extract(&mut self, image: ImageView<'_>, out: &mut Features) -> Result<(), ExtractError> {
+        let (w, h) = (image.width(), image.height());
+        if w < MIN_IMAGE_SIDE || h < MIN_IMAGE_SIDE {
+            return Err(ExtractError::TooSmall { width: w, height: h, min: MIN_IMAGE_SIDE });
+        }
+        out.keypoints.clear();
+        out.descriptors.clear();
+        self.pyramid.build(image, &self.scales);
+        for (level_index, level) in self.pyramid.levels().iter().enumerate() {
+            self.level_keys.clear();
+            detect_level(
+                level,
+                self.params.ini_th_fast,
+                self.params.min_th_fast,
+                self.per_level[level_index],
+                &mut self.detect,
+                &mut self.level_keys,
+            );
+            compute_orientations(level, &mut self.level_keys);
+            blur_level(level, &mut self.blurred, &mut self.copy, &mut self.blur);
+            self.level_descriptors.clear();
+            compute_descriptors(&self.blurred, level.width(), &self.level_keys, &mut self.level_descriptors);
+            let scale = self.scales[level_index];
+            let size = (PATCH_SIZE * scale) as i32 as f32;
+            out.keypoints.extend(self.level_keys.iter().map(|k| Keypoint {
+                x: if level_index == 0 { k.x } else { k.x * scale },
+                y: if level_index == 0 { k.y } else { k.y * scale },
+                octave: level_index as u8,
+                angle_deg: k.angle_deg,
+                response: k.response,
+                size,
+            }));
+            out.descriptors.extend_from_slice(&self.level_descriptors);
+        }
+        Ok(())
+    }
+}

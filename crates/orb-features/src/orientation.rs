@@ -1,0 +1,107 @@
+//! Keypoint orientation by the intensity centroid of a circular patch of radius 15.
+
+/// Radius of the orientation patch, pixels (ORB-SLAM2's `HALF_PATCH_SIZE`).
+pub const HALF_PATCH_SIZE: usize = 15;
+
+/// Half-widths of the circular patch per row offset `v = 0..=15`, made symmetric as ORB-SLAM2 does.
+pub fn circle_half_widths() -> [usize; HALF_PATCH_SIZE + 1] {
+    let mut umax = [0usize; HALF_PATCH_SIZE + 1];
+    let r = HALF_PATCH_SIZE as f32;
+    let vmax = (r * std::f32::consts::SQRT_2 / 2.0 + 1.0).floor() as usize;
+    let vmin = (r * std::f32::consts::SQRT_2 / 2.0).ceil() as usize;
+    let hp2 = (HALF_PATCH_SIZE * HALF_PATCH_SIZE) as f64;
+    for (v, u) in umax.iter_mut().enumerate().take(vmax + 1) {
+        *u = (hp2 - (v * v) as f64).sqrt().round_ties_even() as usize;
+    }
+    let mut v0 = 0;
+    for v in (vmin..=HALF_PATCH_SIZE).rev() {
+        while umax[v0] == umax[v0 + 1] {
+            v0 += 1;
+        }
+        umax[v] = v0;
+        v0 += 1;
+    }
+    umax
+}
+
+/// OpenCV's `fastAtan2`: `atan2(y, x)` in degrees, `[0, 360)`, by a 7th-order polynomial accurate
+/// to about 0.01°. The descriptor depends on these exact bits.
+pub fn fast_atan2_deg(y: f32, x: f32) -> f32 {
+    const SCALE: f32 = (180.0 / std::f64::consts::PI) as f32;
+    let p1 = (0.999_787_841_279_480_7_f64 as f32) * SCALE;
+    let p3 = (-0.325_808_397_464_097_5_f64 as f32) * SCALE;
+    let p5 = (0.155_578_651_846_328_1_f64 as f32) * SCALE;
+    let p7 = (-0.044_326_555_547_921_28_f64 as f32) * SCALE;
+    let (ax, ay) = (x.abs(), y.abs());
+    let mut a = if ax >= ay {
+        let c = ay / (ax + f64::EPSILON as f32);
+        let c2 = c * c;
+        (((p7 * c2 + p5) * c2 + p3) * c2 + p1) * c
+    } else {
+        let c = ax / (ay + f64::EPSILON as f32);
+        let c2 = c * c;
+        90.0 - (((p7 * c2 + p5) * c2 + p3) * c2 + p1) * c
+    };
+    if x < 0.0 {
+        a = 180.0 - a;
+    }
+    if y < 0.0 {
+        a = 360.0 - a;
+    }
+    a
+}
+
+/// The intensity-centroid angle, degrees, of the patch centred at `centre` (an index into `data`
+/// whose rows are `stride` apart; the 15-pixel neighbourhood must be inside `data`).
+pub fn ic_angle_deg(data: &[u8], stride: usize, centre: usize, umax: &[usize; HALF_PATCH_SIZE + 1]) -> f32 {
+    let r = HALF_PATCH_SIZE as isize;
+    let at = |offset: isize| i32::from(data[(centre as isize + offset) as usize]);
+    let mut m_10 = 0i32;
+    let mut m_01 = 0i32;
+    for u in -r..=r {
+        m_10 += u as i32 * at(u);
+    }
+    let step = stride as isize;
+    for v in 1..=r {
+        let d = umax[v as usize] as isize;
+        let mut v_sum = 0;
+        for u in -d..=d {
+            let plus = at(u + v * step);
+            let minus = at(u - v * step);
+            v_sum += plus - minus;
+            m_10 += u as i32 * (plus + minus);
+        }
+        m_01 += v as i32 * v_sum;
+    }
+    fast_atan2_deg(m_01 as f32, m_10 as f32)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn circle_matches_orbslam2() {
+        assert_eq!(circle_half_widths(), [15, 15, 15, 15, 14, 14, 14, 13, 13, 12, 11, 10, 9, 8, 6, 3]);
+    }
+
+    #[test]
+    fn fast_atan2_is_close_to_atan2() {
+        for i in 0..720 {
+            let angle = (i as f32 * 0.5).to_radians();
+            let (y, x) = (angle.sin() * 100.0, angle.cos() * 100.0);
+            let want = y.atan2(x).to_degrees().rem_euclid(360.0);
+            let got = fast_atan2_deg(y, x);
+            let diff = (got - want).abs().min(360.0 - (got - want).abs());
+            assert!(diff < 0.02, "{i}: {got} vs {want}");
+        }
+    }
+
+    #[test]
+    fn a_bright_right_half_points_right() {
+        let (w, h) = (41, 41);
+        let data: Vec<u8> = (0..w * h).map(|i| if i % w > 20 { 200 } else { 20 }).collect();
+        let angle = ic_angle_deg(&data, w, 20 * w + 20, &circle_half_widths());
+        assert!(angle < 0.5 || angle > 359.5, "{angle}");
+    }
+}

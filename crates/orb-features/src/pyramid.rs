@@ -1,0 +1,175 @@
+//! The image pyramid: each level resized from the previous one with OpenCV's fixed-point bilinear
+//! interpolation, then padded by reflection, exactly as ORB-SLAM2 builds it.
+
+use crate::image::{ImageView, PaddedImage};
+
+/// Border added around every level, pixels (ORB-SLAM2's `EDGE_THRESHOLD`).
+pub const EDGE_THRESHOLD: usize = 19;
+
+const COEF_BITS: i32 = 11;
+const COEF_SCALE: f32 = (1 << COEF_BITS) as f32;
+
+/// Per destination coordinate: source index and the two fixed-point weights (sum ≈ 2048).
+#[derive(Clone, Copy, Debug, Default)]
+struct Tap {
+    index: usize,
+    w0: i32,
+    w1: i32,
+}
+
+/// OpenCV's `saturate_cast<short>(float)`: round half to even.
+fn round_i32(v: f32) -> i32 {
+    v.round_ties_even() as i32
+}
+
+/// The taps of one axis: `fx = (float)((d + 0.5) · scale − 0.5)` with `scale = 1 / (dst / src)` in
+/// double. `cv::resize` zeroes the fraction past the ends along x (`clamp_fraction`) but along y
+/// only clips the row indices, keeping both weights.
+fn taps(src: usize, dst: usize, clamp_fraction: bool, out: &mut Vec<Tap>) {
+    out.clear();
+    let scale = 1.0 / (dst as f64 / src as f64);
+    for d in 0..dst {
+        let f = ((d as f64 + 0.5) * scale - 0.5) as f32;
+        let mut s = f.floor() as i64;
+        let mut frac = f - s as f32;
+        if s < 0 {
+            s = 0;
+            if clamp_fraction {
+                frac = 0.0;
+            }
+        }
+        if s >= src as i64 - 1 {
+            s = src as i64 - 1;
+            if clamp_fraction {
+                frac = 0.0;
+            }
+        }
+        out.push(Tap {
+            index: s as usize,
+            w0: round_i32((1.0 - frac) * COEF_SCALE),
+            w1: round_i32(frac * COEF_SCALE),
+        });
+    }
+}
+
+/// Scratch buffers of [`resize_linear`], reused across calls.
+#[derive(Clone, Debug, Default)]
+pub struct ResizeScratch {
+    x_taps: Vec<Tap>,
+    y_taps: Vec<Tap>,
+    rows: [Vec<i32>; 2],
+    row_index: [usize; 2],
+}
+
+/// Bilinear resize of `src` into the interior of `dst` (already shaped), bit-exact with OpenCV's
+/// `cv::resize(..., INTER_LINEAR)` on 8-bit images: 11-bit weights, horizontal sums in `i32`,
+/// vertical combination `((b0·(S0>>4))>>16 + (b1·(S1>>4))>>16 + 2) >> 2`.
+pub fn resize_linear(src: ImageView<'_>, dst: &mut PaddedImage, scratch: &mut ResizeScratch) {
+    let (sw, sh) = (src.width(), src.height());
+    let (dw, dh) = (dst.width(), dst.height());
+    taps(sw, dw, true, &mut scratch.x_taps);
+    taps(sh, dh, false, &mut scratch.y_taps);
+    for r in &mut scratch.rows {
+        r.resize(dw, 0);
+    }
+    scratch.row_index = [usize::MAX, usize::MAX];
+    let horizontal = |row: &[u8], out: &mut [i32], x_taps: &[Tap]| {
+        for (o, t) in out.iter_mut().zip(x_taps) {
+            let a = i32::from(row[t.index]);
+            let b = i32::from(row[(t.index + 1).min(row.len() - 1)]);
+            *o = if t.w1 == 0 { a * t.w0 } else { a * t.w0 + b * t.w1 };
+        }
+    };
+    for y in 0..dh {
+        let t = scratch.y_taps[y];
+        let sy = [t.index, (t.index + 1).min(sh - 1)];
+        // Consecutive output rows share source rows: keep the two last resized ones.
+        if scratch.row_index[1] == sy[0] && scratch.row_index[0] != sy[0] {
+            scratch.rows.swap(0, 1);
+            scratch.row_index.swap(0, 1);
+        }
+        for (k, &row) in sy.iter().enumerate() {
+            if scratch.row_index[k] != row {
+                horizontal(src.row(row), &mut scratch.rows[k], &scratch.x_taps);
+                scratch.row_index[k] = row;
+            }
+        }
+        let (b0, b1) = (t.w0, t.w1);
+        let (r0, r1) = (&scratch.rows[0], &scratch.rows[1]);
+        let out = dst.interior_row_mut(y);
+        for x in 0..dw {
+            let v = ((b0 * (r0[x] >> 4)) >> 16) + ((b1 * (r1[x] >> 4)) >> 16) + 2;
+            out[x] = (v >> 2).clamp(0, 255) as u8;
+        }
+    }
+}
+
+/// The pyramid of one image: `levels[l]` holds level `l` with a [`EDGE_THRESHOLD`] border.
+#[derive(Clone, Debug, Default)]
+pub struct Pyramid {
+    levels: Vec<PaddedImage>,
+    scratch: ResizeScratch,
+}
+
+impl Pyramid {
+    /// Rebuilds the pyramid of `image` for `scales` (level `l` is `image / scales[l]`, rounded as
+    /// ORB-SLAM2 rounds it), reusing every buffer.
+    pub fn build(&mut self, image: ImageView<'_>, scales: &[f32]) {
+        self.levels.resize_with(scales.len(), PaddedImage::default);
+        for (level, &scale) in scales.iter().enumerate() {
+            let inv = 1.0 / scale;
+            let w = (image.width() as f32 * inv).round_ties_even() as usize;
+            let h = (image.height() as f32 * inv).round_ties_even() as usize;
+            let (done, rest) = self.levels.split_at_mut(level);
+            let current = &mut rest[0];
+            current.reshape(w.max(1), h.max(1), EDGE_THRESHOLD);
+            if level == 0 {
+                for y in 0..image.height() {
+                    current.interior_row_mut(y).copy_from_slice(image.row(y));
+                }
+            } else {
+                resize_linear(done[level - 1].interior(), current, &mut self.scratch);
+            }
+            current.fill_border_reflect101();
+        }
+    }
+
+    /// The levels, finest first.
+    pub fn levels(&self) -> &[PaddedImage] {
+        &self.levels
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kitti_level_sizes() {
+        let data = vec![7u8; 1241 * 376];
+        let image = ImageView::packed(&data, 1241, 376).unwrap();
+        let mut pyramid = Pyramid::default();
+        let scales: Vec<f32> = (0..8).map(|l| 1.2f32.powi(l)).collect();
+        pyramid.build(image, &scales);
+        let sizes: Vec<(usize, usize)> = pyramid.levels().iter().map(|l| (l.width(), l.height())).collect();
+        assert_eq!(sizes[1], (1034, 313));
+        assert_eq!(sizes[7], (346, 105));
+        assert!(pyramid.levels()[3].raw().iter().all(|&v| v == 7), "a flat image stays flat");
+    }
+
+    #[test]
+    fn resize_of_a_ramp_interpolates() {
+        let data: Vec<u8> = (0..12).map(|x| (x * 20) as u8).collect();
+        let image = ImageView::packed(&data, 12, 1).unwrap();
+        let mut dst = PaddedImage::default();
+        dst.reshape(10, 1, 0);
+        resize_linear(image, &mut dst, &mut ResizeScratch::default());
+        // fx = (x + 0.5) · 1.2 − 0.5 → value 20 · fx, clamped at the ends.
+        let got = dst.interior().row(0).to_vec();
+        let want: Vec<u8> =
+            (0..10).map(|x| (20.0 * ((x as f32 + 0.5) * 1.2 - 0.5).clamp(0.0, 11.0)).round() as u8).collect();
+        for (g, w) in got.iter().zip(&want) {
+            assert!((*g as i32 - *w as i32).abs() <= 1, "{got:?} vs {want:?}");
+        }
+    }
+}

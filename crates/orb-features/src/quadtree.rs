@@ -1,0 +1,284 @@
+//! ORB-SLAM2's quadtree distribution: split the level into nodes until there are as many nodes as
+//! features wanted, then keep the strongest corner of each node.
+//!
+//! The node list is ORB-SLAM2's `std::list` with its exact order of pushes and erases, so the
+//! output order matches. One detail cannot be reproduced: ORB-SLAM2 sorts equal-sized nodes by
+//! their heap addresses; here they are ordered by creation, which is what addresses usually give.
+
+/// A point to distribute: position in the distribution area (pixels) and response.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Candidate {
+    /// x, pixels from the area's left edge.
+    pub x: f32,
+    /// y, pixels from the area's top edge.
+    pub y: f32,
+    /// FAST score.
+    pub response: f32,
+}
+
+#[derive(Clone, Debug, Default)]
+struct Node {
+    ul: (i32, i32),
+    ur: (i32, i32),
+    bl: (i32, i32),
+    br: (i32, i32),
+    keys: Vec<u32>,
+    no_more: bool,
+    prev: usize,
+    next: usize,
+    alive: bool,
+    created: u64,
+}
+
+const NIL: usize = usize::MAX;
+
+/// A doubly linked list in an arena, with `std::list` semantics for push_front and erase.
+#[derive(Default)]
+struct NodeList {
+    nodes: Vec<Node>,
+    head: usize,
+    tail: usize,
+    len: usize,
+    counter: u64,
+}
+
+impl NodeList {
+    fn new() -> Self {
+        Self { head: NIL, tail: NIL, ..Default::default() }
+    }
+
+    fn push(&mut self, mut node: Node, front: bool) -> usize {
+        node.alive = true;
+        node.created = self.counter;
+        self.counter += 1;
+        let id = self.nodes.len();
+        if front {
+            node.prev = NIL;
+            node.next = self.head;
+            if self.head != NIL {
+                self.nodes[self.head].prev = id;
+            } else {
+                self.tail = id;
+            }
+            self.nodes.push(node);
+            self.head = id;
+        } else {
+            node.next = NIL;
+            node.prev = self.tail;
+            if self.tail != NIL {
+                self.nodes[self.tail].next = id;
+            } else {
+                self.head = id;
+            }
+            self.nodes.push(node);
+            self.tail = id;
+        }
+        self.len += 1;
+        id
+    }
+
+    /// Removes `id`, returning the node after it.
+    fn erase(&mut self, id: usize) -> usize {
+        let (prev, next) = (self.nodes[id].prev, self.nodes[id].next);
+        if prev != NIL {
+            self.nodes[prev].next = next;
+        } else {
+            self.head = next;
+        }
+        if next != NIL {
+            self.nodes[next].prev = prev;
+        } else {
+            self.tail = prev;
+        }
+        self.nodes[id].alive = false;
+        self.nodes[id].keys = Vec::new();
+        self.len -= 1;
+        next
+    }
+}
+
+fn divide(node: &Node, points: &[Candidate]) -> [Node; 4] {
+    let half_x = ((node.ur.0 - node.ul.0) as f32 / 2.0).ceil() as i32;
+    let half_y = ((node.br.1 - node.ul.1) as f32 / 2.0).ceil() as i32;
+    let mut n = [Node::default(), Node::default(), Node::default(), Node::default()];
+    n[0].ul = node.ul;
+    n[0].ur = (node.ul.0 + half_x, node.ul.1);
+    n[0].bl = (node.ul.0, node.ul.1 + half_y);
+    n[0].br = (node.ul.0 + half_x, node.ul.1 + half_y);
+    n[1].ul = n[0].ur;
+    n[1].ur = node.ur;
+    n[1].bl = n[0].br;
+    n[1].br = (node.ur.0, node.ul.1 + half_y);
+    n[2].ul = n[0].bl;
+    n[2].ur = n[0].br;
+    n[2].bl = node.bl;
+    n[2].br = (n[0].br.0, node.bl.1);
+    n[3].ul = n[2].ur;
+    n[3].ur = n[1].br;
+    n[3].bl = n[2].br;
+    n[3].br = node.br;
+    for child in &mut n {
+        child.keys.reserve(node.keys.len());
+    }
+    let (split_x, split_y) = (n[0].ur.0 as f32, n[0].br.1 as f32);
+    for &k in &node.keys {
+        let p = &points[k as usize];
+        let which = match (p.x < split_x, p.y < split_y) {
+            (true, true) => 0,
+            (true, false) => 2,
+            (false, true) => 1,
+            (false, false) => 3,
+        };
+        n[which].keys.push(k);
+    }
+    for child in &mut n {
+        child.no_more = child.keys.len() == 1;
+    }
+    n
+}
+
+/// Distributes `points` inside `[0, width) × [0, height)` into at least `wanted` nodes (when there
+/// are enough points) and returns the index of the strongest point of each node, in ORB-SLAM2's
+/// order.
+pub fn distribute(points: &[Candidate], width: i32, height: i32, wanted: usize) -> Vec<usize> {
+    if points.is_empty() || width <= 0 || height <= 0 {
+        return Vec::new();
+    }
+    let n_initial = ((width as f32 / height as f32).round() as i32).max(1);
+    let h_x = width as f32 / n_initial as f32;
+    let mut list = NodeList::new();
+    let mut initial = Vec::with_capacity(n_initial as usize);
+    for i in 0..n_initial {
+        let x0 = (h_x * i as f32) as i32;
+        let x1 = (h_x * (i + 1) as f32) as i32;
+        let node =
+            Node { ul: (x0, 0), ur: (x1, 0), bl: (x0, height), br: (x1, height), ..Default::default() };
+        initial.push(list.push(node, false));
+    }
+    for (k, p) in points.iter().enumerate() {
+        let i = ((p.x / h_x) as usize).min(initial.len() - 1);
+        list.nodes[initial[i]].keys.push(k as u32);
+    }
+    let mut it = list.head;
+    while it != NIL {
+        let size = list.nodes[it].keys.len();
+        if size == 1 {
+            list.nodes[it].no_more = true;
+            it = list.nodes[it].next;
+        } else if size == 0 {
+            it = list.erase(it);
+        } else {
+            it = list.nodes[it].next;
+        }
+    }
+
+    let mut finish = false;
+    let mut expandable: Vec<(usize, usize)> = Vec::new();
+    while !finish {
+        let previous_len = list.len;
+        let mut it = list.head;
+        let mut to_expand = 0;
+        expandable.clear();
+        while it != NIL {
+            if list.nodes[it].no_more {
+                it = list.nodes[it].next;
+                continue;
+            }
+            let children = divide(&list.nodes[it], points);
+            for child in children {
+                let size = child.keys.len();
+                if size > 0 {
+                    let id = list.push(child, true);
+                    if size > 1 {
+                        to_expand += 1;
+                        expandable.push((size, id));
+                    }
+                }
+            }
+            it = list.erase(it);
+        }
+        if list.len >= wanted || list.len == previous_len {
+            finish = true;
+        } else if list.len + to_expand * 3 > wanted {
+            while !finish {
+                let previous_len = list.len;
+                let mut previous = std::mem::take(&mut expandable);
+                // ORB-SLAM2 sorts (size, address) pairs ascending and walks them from the back.
+                previous.sort_by_key(|&(size, id)| (size, list.nodes[id].created));
+                for &(_, id) in previous.iter().rev() {
+                    let children = divide(&list.nodes[id], points);
+                    for child in children {
+                        let size = child.keys.len();
+                        if size > 0 {
+                            let child_id = list.push(child, true);
+                            if size > 1 {
+                                expandable.push((size, child_id));
+                            }
+                        }
+                    }
+                    list.erase(id);
+                    if list.len >= wanted {
+                        break;
+                    }
+                }
+                if list.len >= wanted || list.len == previous_len {
+                    finish = true;
+                }
+            }
+        }
+    }
+
+    let mut result = Vec::with_capacity(list.len);
+    let mut it = list.head;
+    while it != NIL {
+        let node = &list.nodes[it];
+        let mut best = node.keys[0] as usize;
+        for &k in &node.keys[1..] {
+            if points[k as usize].response > points[best].response {
+                best = k as usize;
+            }
+        }
+        result.push(best);
+        it = node.next;
+    }
+    result
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keeps_the_strongest_point_per_region() {
+        // Two clusters far apart, each with a clear winner.
+        let points = vec![
+            Candidate { x: 10.0, y: 10.0, response: 5.0 },
+            Candidate { x: 11.0, y: 10.0, response: 9.0 },
+            Candidate { x: 190.0, y: 90.0, response: 7.0 },
+            Candidate { x: 191.0, y: 91.0, response: 3.0 },
+        ];
+        let mut kept = distribute(&points, 200, 100, 2);
+        kept.sort_unstable();
+        assert_eq!(kept, vec![1, 2]);
+        // Asking for more than there are splits until every point is alone or splitting stops
+        // helping: the two pairs here are a pixel apart and stay together, as in ORB-SLAM2.
+        assert!(distribute(&points, 200, 100, 10).len() >= 2);
+        assert!(distribute(&[], 200, 100, 10).is_empty());
+    }
+
+    #[test]
+    fn spreads_points_over_the_area() {
+        // A dense grid: the result covers all four quadrants evenly.
+        let points: Vec<Candidate> = (0..2000)
+            .map(|i| Candidate {
+                x: (i % 50) as f32 * 8.0 + 2.0,
+                y: (i / 50) as f32 * 2.5 + 1.0,
+                response: ((i * 37) % 101) as f32,
+            })
+            .collect();
+        let kept = distribute(&points, 400, 100, 100);
+        assert!(kept.len() >= 100 && kept.len() < 140, "{}", kept.len());
+        let left = kept.iter().filter(|&&k| points[k].x < 200.0).count();
+        assert!((left as f64 / kept.len() as f64 - 0.5).abs() < 0.1);
+    }
+}
