@@ -18,9 +18,9 @@ fn frame() -> (Vec<u8>, usize, usize) {
     }
     let (w, h) = (1241, 376);
     let data = (0..w * h)
-        .map(|i| {
+        .map(|i: usize| {
             let (x, y) = (i % w, i / w);
-            (((x / 7) * 31 + (y / 5) * 17).wrapping_mul(2_654_435_761) >> 9) as u8 ^ ((i * 7) as u8 & 15)
+            (((x / 7) * 31 + (y / 5) * 17).wrapping_mul(2_654_435_761usize) >> 9) as u8 ^ ((i * 7) as u8 & 15)
         })
         .collect();
     (data, w, h)

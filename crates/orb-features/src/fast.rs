@@ -231,7 +231,7 @@ mod tests {
             .map(|i| {
                 let (x, y) = (i % w, i / w);
                 let block = ((x / 5) * 31 + (y / 4) * 17) * 2654435761usize;
-                ((block >> 7) % 200) as u8 + ((i * 2246822519usize >> 13) % 40) as u8
+                ((block >> 7) % 200) as u8 + (((i * 2246822519usize) >> 13) % 40) as u8
             })
             .collect();
         let image = ImageView::packed(&data, w, h).unwrap();
@@ -253,9 +253,7 @@ mod tests {
     fn score_is_the_largest_passing_threshold_minus_one() {
         // Centre 100, nine contiguous pixels at 160, the rest at 100: a bright arc of contrast 60.
         let mut d = [0i16; 25];
-        for k in 0..9 {
-            d[k] = -60;
-        }
+        d[..9].fill(-60);
         for k in 16..25 {
             d[k] = d[k - 16];
         }

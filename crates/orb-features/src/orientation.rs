@@ -102,6 +102,6 @@ mod tests {
         let (w, h) = (41, 41);
         let data: Vec<u8> = (0..w * h).map(|i| if i % w > 20 { 200 } else { 20 }).collect();
         let angle = ic_angle_deg(&data, w, 20 * w + 20, &circle_half_widths());
-        assert!(angle < 0.5 || angle > 359.5, "{angle}");
+        assert!(!(0.5..=359.5).contains(&angle), "{angle}");
     }
 }
