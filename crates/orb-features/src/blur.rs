@@ -34,37 +34,50 @@ pub fn gaussian_taps_q8(sigma: f64) -> [u32; 7] {
 #[derive(Clone, Debug, Default)]
 pub struct BlurScratch {
     horizontal: Vec<u16>,
+    padded_row: Vec<u16>,
 }
 
 /// Blurs a tightly packed `width × height` image into `dst` (same size).
 pub fn gaussian_blur(src: &[u8], width: usize, height: usize, dst: &mut [u8], scratch: &mut BlurScratch) {
-    let taps = gaussian_taps_q8(2.0);
+    let taps = gaussian_taps_q8(2.0).map(|t| t as u16);
     let h = &mut scratch.horizontal;
     h.clear();
     h.resize(width * height, 0);
+    let row_buf = &mut scratch.padded_row;
     for y in 0..height {
         let row = &src[y * width..(y + 1) * width];
+        // The row with 3 reflected pixels on each side, so the inner loop has no branches.
+        row_buf.clear();
+        row_buf.extend((0..width + 6).map(|i| u16::from(row[reflect101(i as isize - 3, width)])));
         let out = &mut h[y * width..(y + 1) * width];
-        let interior = 3..width.saturating_sub(3);
+        let p = &row_buf[..width + 6];
         for x in 0..width {
-            let sum: u32 = if interior.contains(&x) {
-                (0..7).map(|k| taps[k] * u32::from(row[x + k - 3])).sum()
-            } else {
-                (0..7).map(|k| taps[k] * u32::from(row[reflect101(x as isize + k as isize - 3, width)])).sum()
-            };
-            out[x] = sum as u16;
+            // At most 255 · 256: fits u16.
+            out[x] = taps[0] * p[x]
+                + taps[1] * p[x + 1]
+                + taps[2] * p[x + 2]
+                + taps[3] * p[x + 3]
+                + taps[4] * p[x + 4]
+                + taps[5] * p[x + 5]
+                + taps[6] * p[x + 6];
         }
     }
+    let taps = taps.map(u32::from);
     for y in 0..height {
-        let rows: [usize; 7] =
-            std::array::from_fn(|k| reflect101(y as isize + k as isize - 3, height) * width);
+        let r: [&[u16]; 7] = std::array::from_fn(|k| {
+            let row = reflect101(y as isize + k as isize - 3, height) * width;
+            &h[row..row + width]
+        });
         let out = &mut dst[y * width..(y + 1) * width];
-        for (x, o) in out.iter_mut().enumerate() {
-            let mut sum = 0u32;
-            for k in 0..7 {
-                sum += taps[k] * u32::from(h[rows[k] + x]);
-            }
-            *o = ((sum + (1 << 15)) >> 16).min(255) as u8;
+        for x in 0..width {
+            let sum = taps[0] * u32::from(r[0][x])
+                + taps[1] * u32::from(r[1][x])
+                + taps[2] * u32::from(r[2][x])
+                + taps[3] * u32::from(r[3][x])
+                + taps[4] * u32::from(r[4][x])
+                + taps[5] * u32::from(r[5][x])
+                + taps[6] * u32::from(r[6][x]);
+            out[x] = ((sum + (1 << 15)) >> 16).min(255) as u8;
         }
     }
 }

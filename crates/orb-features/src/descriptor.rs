@@ -17,10 +17,10 @@ pub fn compute(blurred: &[u8], width: usize, x: usize, y: usize, angle_deg: f32)
     let (a, b) = (angle.cos(), angle.sin());
     let centre = (y * width + x) as isize;
     let w = width as isize;
-    let at = |px: i8, py: i8| -> u8 {
+    let sample = |px: i8, py: i8| -> u8 {
         let (px, py) = (f32::from(px), f32::from(py));
-        let dy = (px * b + py * a).round_ties_even() as isize;
-        let dx = (px * a - py * b).round_ties_even() as isize;
+        let dy = round_even(px * b + py * a) as isize;
+        let dx = round_even(px * a - py * b) as isize;
         let i = centre + dy * w + dx;
         if i >= 0 && (i as usize) < blurred.len() { blurred[i as usize] } else { 0 }
     };
@@ -28,13 +28,18 @@ pub fn compute(blurred: &[u8], width: usize, x: usize, y: usize, angle_deg: f32)
     for (byte, pairs) in descriptor.iter_mut().zip(PAIRS.chunks_exact(8)) {
         let mut value = 0u8;
         for (bit, p) in pairs.iter().enumerate() {
-            if at(p[0], p[1]) < at(p[2], p[3]) {
-                value |= 1 << bit;
-            }
+            value |= u8::from(sample(p[0], p[1]) < sample(p[2], p[3])) << bit;
         }
         *byte = value;
     }
     descriptor
+}
+
+/// `cvRound` for `|x| < 2²²`: round half to even by the float adder itself (adding and removing
+/// 1.5·2²³ leaves no fraction bits), without a libm call on baseline x86-64.
+pub(crate) fn round_even(x: f32) -> i32 {
+    const MAGIC: f32 = 12_582_912.0;
+    ((x + MAGIC) - MAGIC) as i32
 }
 
 /// Hamming distance between two descriptors (popcount over four `u64`).
@@ -61,6 +66,16 @@ mod tests {
         b[31] = 0xFF;
         assert_eq!(distance(&a, &b), 11);
         assert_eq!(distance(&[0xFF; 32], &a), 256);
+    }
+
+    #[test]
+    fn round_even_is_cv_round() {
+        for (x, want) in
+            [(0.5f32, 0), (1.5, 2), (2.5, 2), (-0.5, 0), (-1.5, -2), (3.49, 3), (-3.51, -4), (12.5, 12)]
+        {
+            assert_eq!(round_even(x), want, "{x}");
+            assert_eq!(round_even(x), x.round_ties_even() as i32);
+        }
     }
 
     #[test]

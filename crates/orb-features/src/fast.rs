@@ -40,6 +40,44 @@ const CIRCLE: [(isize, isize); 16] = [
 pub struct FastScratch {
     scores: [Vec<u8>; 3],
     positions: [Vec<u16>; 3],
+    /// Per pixel of a row: OpenCV's quick-test bits (1 darker, 2 brighter; 0 rejects).
+    quick: Vec<u8>,
+    /// Per pixel of a row: `v − t` and `v + t`, saturated.
+    lo: Vec<u8>,
+    hi: Vec<u8>,
+}
+
+/// OpenCV's quick test for a whole row at once: for each centre, the AND over the four opposite
+/// pairs `(k, k+8)` of "either is darker / brighter", in bits 1 and 2. Written as plain loops over
+/// byte slices so that the compiler vectorizes it. Saturating `v ∓ t` is exact: a pixel can never
+/// be below 0 or above 255.
+fn quick_test(
+    data: &[u8],
+    start: usize,
+    n: usize,
+    offsets: &[isize; 16],
+    threshold: u8,
+    scratch: &mut FastScratch,
+) {
+    let centre = &data[start..start + n];
+    let ring = |k: usize| {
+        let s = (start as isize + offsets[k]) as usize;
+        &data[s..s + n]
+    };
+    scratch.lo.clear();
+    scratch.lo.extend(centre.iter().map(|&v| v.saturating_sub(threshold)));
+    scratch.hi.clear();
+    scratch.hi.extend(centre.iter().map(|&v| v.saturating_add(threshold)));
+    let (lo, hi, out) = (&scratch.lo[..n], &scratch.hi[..n], &mut scratch.quick[..n]);
+    out.fill(3);
+    for pair in [[0, 8], [2, 10], [4, 12], [6, 14], [1, 9], [3, 11], [5, 13], [7, 15]] {
+        let (a, b) = (ring(pair[0]), ring(pair[1]));
+        for j in 0..n {
+            let darker = u8::from(a[j] < lo[j]) | u8::from(b[j] < lo[j]);
+            let brighter = u8::from(a[j] > hi[j]) | u8::from(b[j] > hi[j]);
+            out[j] &= darker | (brighter << 1);
+        }
+    }
 }
 
 /// OpenCV's `cornerScore<16>`: the largest `t` such that 9 contiguous circle pixels are all
@@ -76,6 +114,17 @@ fn corner_score(d: &[i16; 25], threshold: i32) -> u8 {
     (-b0 - 1) as u8
 }
 
+/// Whether the 16-bit circular mask has 9 consecutive set bits (OpenCV's run count over the
+/// 25-long unrolled circle).
+fn has_arc_of_nine(mask: u32) -> bool {
+    let m = mask | (mask << 16);
+    let mut run = m;
+    for k in 1..9 {
+        run &= m >> k;
+    }
+    run != 0
+}
+
 /// Detects FAST-9 corners of `image` at `threshold`, appending them to `out` (non-max suppressed
 /// over 3×3, as OpenCV). Corners are searched in `[3, w−3) × [3, h−3)`.
 pub fn detect(image: ImageView<'_>, threshold: u8, out: &mut Vec<Corner>, scratch: &mut FastScratch) {
@@ -99,50 +148,29 @@ pub fn detect(image: ImageView<'_>, threshold: u8, out: &mut Vec<Corner>, scratc
         scratch.positions[slot].clear();
         if i < h - 3 {
             let row_start = i * image.stride();
-            for j in 3..w - 3 {
+            let n = w - 6;
+            scratch.quick.resize(n, 0);
+            quick_test(data, row_start + 3, n, &offsets, threshold, scratch);
+            for jj in 0..n {
+                let d = scratch.quick[jj];
+                if d == 0 {
+                    continue;
+                }
+                let j = jj + 3;
                 let centre = row_start + j;
                 let v = i32::from(data[centre]);
-                let pixel = |k: usize| i32::from(data[(centre as isize + offsets[k]) as usize]);
-                let class = |p: i32| (if p < v - t { 1 } else { 0 }) | (if p > v + t { 2 } else { 0 });
-                let mut d = class(pixel(0)) | class(pixel(8));
-                if d == 0 {
-                    continue;
+                let ring: [i32; 16] =
+                    std::array::from_fn(|k| i32::from(data[(centre as isize + offsets[k]) as usize]));
+                // Bit k set where circle pixel k is darker (brighter) than the centre by more than t.
+                let (mut darker, mut brighter) = (0u32, 0u32);
+                for (k, &p) in ring.iter().enumerate() {
+                    darker |= u32::from(p < v - t) << k;
+                    brighter |= u32::from(p > v + t) << k;
                 }
-                d &= class(pixel(2)) | class(pixel(10));
-                d &= class(pixel(4)) | class(pixel(12));
-                d &= class(pixel(6)) | class(pixel(14));
-                if d == 0 {
-                    continue;
-                }
-                d &= class(pixel(1)) | class(pixel(9));
-                d &= class(pixel(3)) | class(pixel(11));
-                d &= class(pixel(5)) | class(pixel(13));
-                d &= class(pixel(7)) | class(pixel(15));
-                let mut found = false;
-                for (flag, darker) in [(1, true), (2, false)] {
-                    if d & flag == 0 {
-                        continue;
-                    }
-                    let mut count = 0;
-                    for k in 0..25 {
-                        let p = pixel(k % 16);
-                        let hit = if darker { p < v - t } else { p > v + t };
-                        if hit {
-                            count += 1;
-                            if count > 8 {
-                                found = true;
-                                break;
-                            }
-                        } else {
-                            count = 0;
-                        }
-                    }
-                }
+                let found =
+                    (d & 1 != 0 && has_arc_of_nine(darker)) || (d & 2 != 0 && has_arc_of_nine(brighter));
                 if found {
-                    let mut diffs = [0i16; 25];
-                    for (k, slot_d) in diffs.iter_mut().enumerate() {
-                        *slot_d = (v - pixel(k % 16)) as i16;
-                    }
+                    let diffs: [i16; 25] = std::array::from_fn(|k| (v - ring[k % 16]) as i16);
                     scratch.scores[slot][j] = corner_score(&diffs, t);
                     scratch.positions[slot].push(j as u16);
                 }

@@ -2,6 +2,7 @@
 #![allow(clippy::print_stdout, clippy::print_stderr)]
 
 mod eval;
+mod extract;
 mod progress;
 mod synth_cmd;
 
@@ -19,6 +20,8 @@ struct Cli {
 enum Command {
     /// Score an estimated trajectory against ground truth (APE, RPE, KITTI t_rel/r_rel, coverage).
     Eval(eval::EvalArgs),
+    /// Extract ORB features (ORB-SLAM2's extractor) from images into text files.
+    Extract(extract::ExtractArgs),
     /// Render a synthetic stereo, monocular or RGB-D sequence with exact ground truth.
     Synth(synth_cmd::SynthArgs),
 }
@@ -28,6 +31,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Eval(args) => eval::run(&args),
         Command::Synth(args) => synth_cmd::run(&args),
+        Command::Extract(args) => extract::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -7,4 +7,5 @@
 pub use dataset_io;
 pub use geometry;
 pub use metrics;
+pub use orb_features;
 pub use synth;

@@ -134,7 +134,7 @@ pub fn write_sequence(
         return Err(SynthError::Invalid("rate and image size must be positive".into()));
     }
     let mkdir = |p: &Path| {
-        std::fs::create_dir_all(p).map_err(|e| dataset_io::Error::Io { path: p.to_path_buf(), source: e })
+        std::fs::create_dir_all(p).map_err(|e| dataset_io::Error::Io { path: p.to_path_buf(), error: e })
     };
     let _ = std::fs::remove_file(dir.join(COMPLETE_MARKER));
     let times = timestamps(config);

@@ -400,22 +400,46 @@ impl<'a> Surface<'a> {
                     texture.sample(wrap(h, s.bay_m), s.floor_m - in_floor, footprint) * grime
                 }
             }
-            Material::Car => {
-                let paint = 150.0;
-                if which == 4 {
-                    paint * 0.9
-                } else {
-                    let tyre = band(up, 0.15, 0.17, footprint);
-                    let glass = band(up, 1.07, 0.22, footprint);
-                    paint + (28.0 - paint) * tyre + (45.0 - paint) * glass
-                }
-            }
+            Material::Car => car_albedo(block, which, h - block.offset, up, footprint),
             Material::Pole => 115.0 + 25.0 * band(up, 2.5, 0.05, footprint),
             Material::Trunk => 0.6 * palette.grass.sample(h, up, footprint),
             Material::Canopy => palette.canopy.sample(h, up, footprint),
         };
         value * self.light
     }
+}
+
+/// Unlit gray level of a parked car at face coordinates `(h, up)` metres: tyres, a window band
+/// with pillars, a trim line, lights and a plate, so that cars have corners at every scale.
+fn car_albedo(block: &Block, which: u32, h: f32, up: f32, footprint: f32) -> f32 {
+    let paint = 150.0;
+    if which == 4 {
+        return paint * 0.9;
+    }
+    let side = which >= 2;
+    let length = 2.0 * if side { block.half_u } else { block.half_w };
+    let mut value = paint - 35.0 * band(up, 0.55, 0.02, footprint);
+    if side {
+        let glass =
+            band(up, 1.07, 0.21, footprint) * band(h, 0.5 * length + 0.05, 0.5 * length - 0.6, footprint);
+        let pane = (length - 1.1) / 3.0;
+        let pillar = (0..4).map(|k| band(h, 0.6 + k as f32 * pane, 0.06, footprint)).fold(0.0f32, f32::max);
+        value += (45.0 - value) * glass * (1.0 - pillar);
+        for centre in [0.8, length - 0.8] {
+            let r = (h - centre).hypot(up - 0.33);
+            value += (25.0 - value) * band(r, 0.0, 0.32, footprint);
+        }
+        value += (28.0 - value) * band(up, 0.08, 0.08, footprint);
+    } else {
+        let glass = band(up, 1.08, 0.2, footprint) * band(h, 0.5 * length, 0.5 * length - 0.15, footprint);
+        value += (50.0 - value) * glass;
+        for centre in [0.25, length - 0.25] {
+            value += (230.0 - value) * band(h, centre, 0.15, footprint) * band(up, 0.75, 0.07, footprint);
+        }
+        value += (210.0 - value) * band(h, 0.5 * length, 0.26, footprint) * band(up, 0.5, 0.06, footprint);
+        value += (28.0 - value) * band(up, 0.12, 0.12, footprint);
+    }
+    value
 }
 
 /// Unlit gray level of the ground at `p`: road with markings, curb, sidewalk, verge.

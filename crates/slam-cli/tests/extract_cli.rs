@@ -1,0 +1,74 @@
+//! `slam extract` as a user runs it.
+
+use std::process::Command;
+
+fn slam(args: &[&str]) -> (bool, String, String) {
+    let output = Command::new(env!("CARGO_BIN_EXE_slam")).args(args).output().expect("run slam");
+    (
+        output.status.success(),
+        String::from_utf8_lossy(&output.stdout).into_owned(),
+        String::from_utf8_lossy(&output.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn writes_orbslam2_format_files() {
+    let (Some(image), Some(reference)) = (
+        test_data::shared_data("kitti/00/image_0/000000.png"),
+        test_data::shared_data("reference/orbslam2-extractor/kitti00_image_0_000000.txt"),
+    ) else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let (ok, stdout, stderr) =
+        slam(&["extract", image.to_str().unwrap(), "--out", dir.path().to_str().unwrap()]);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("median") && stdout.contains("ms per image"), "{stdout}");
+    let ours = std::fs::read_to_string(dir.path().join("000000.txt")).unwrap();
+    let theirs = std::fs::read_to_string(reference).unwrap();
+    // The first keypoint, in ORB-SLAM2's own order, is the same point with the same descriptor.
+    let field = |line: &str, i: usize| line.split_whitespace().nth(i).unwrap_or("").to_string();
+    let (a, b) = (ours.lines().next().unwrap(), theirs.lines().next().unwrap());
+    for i in [0, 1, 2, 4, 5] {
+        assert_eq!(field(a, i), field(b, i), "field {i}: {a} vs {b}");
+    }
+    assert!((ours.lines().count() as i64 - theirs.lines().count() as i64).abs() < 20);
+
+    // Fewer features and another FAST threshold are honoured.
+    let (ok, _, stderr) = slam(&[
+        "extract",
+        image.to_str().unwrap(),
+        "--features",
+        "500",
+        "--fast",
+        "30,10",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert!(ok, "{stderr}");
+    let fewer = std::fs::read_to_string(dir.path().join("000000.txt")).unwrap().lines().count();
+    assert!((490..=520).contains(&fewer), "{fewer}");
+}
+
+#[test]
+fn bad_input_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let not_png = dir.path().join("text.png");
+    std::fs::write(&not_png, "hello").unwrap();
+    let tiny = dir.path().join("tiny.png");
+    image::GrayImage::new(40, 40).save(&tiny).unwrap();
+    let deep = dir.path().join("deep.png");
+    image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::new(100, 100).save(&deep).unwrap();
+    let cases = [
+        (not_png.to_str().unwrap().to_string(), "text.png: cannot decode"),
+        (tiny.to_str().unwrap().to_string(), "at least 62×62"),
+        (deep.to_str().unwrap().to_string(), "expected an 8-bit"),
+        (dir.path().join("missing.png").to_str().unwrap().to_string(), "missing.png"),
+    ];
+    for (path, needle) in cases {
+        let (ok, _, stderr) = slam(&["extract", &path, "--out", dir.path().to_str().unwrap()]);
+        assert!(!ok && stderr.contains(needle) && !stderr.contains("panicked"), "{path}: {stderr}");
+    }
+    let (ok, _, stderr) = slam(&["extract", "x.png", "--levels", "0"]);
+    assert!(!ok && stderr.contains("n_levels"), "{stderr}");
+}
