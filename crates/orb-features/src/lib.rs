@@ -8,6 +8,9 @@
 //! [`compute_orientations`], [`blur_level`], [`compute_descriptors`]) so that a dataflow graph or
 //! a GPU implementation can run or replace any of them.
 //!
+//! [`matching`] has ORB-SLAM2's matcher helpers: Hamming distance, ratio test, window search
+//! on a feature grid, and the rotation-consistency histogram.
+//!
 //! Coordinates are pixels with `(0, 0)` the centre of the top-left pixel, x right, y down.
 
 pub mod blur;
@@ -15,6 +18,7 @@ pub mod descriptor;
 mod extractor;
 pub mod fast;
 mod image;
+pub mod matching;
 pub mod orientation;
 mod params;
 mod pattern;
