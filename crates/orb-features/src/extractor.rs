@@ -2,7 +2,7 @@
 
 use crate::blur::{BlurScratch, gaussian_blur};
 use crate::descriptor::{Descriptor, compute};
-use crate::fast::{Corner, FastScratch, detect};
+use crate::fast::{Corner, FastScratch, detect, score_map, window_corners};
 use crate::image::{ImageError, ImageView, PaddedImage};
 use crate::orientation::{HALF_PATCH_SIZE, circle_half_widths, ic_angle_deg};
 use crate::params::{OrbParams, ParamsError};
@@ -81,6 +81,7 @@ pub const MIN_IMAGE_SIDE: usize = 2 * (EDGE_THRESHOLD - 3) + CELL_SIZE as usize;
 #[derive(Clone, Debug, Default)]
 pub struct DetectScratch {
     fast: FastScratch,
+    map: Vec<u8>,
     cell: Vec<Corner>,
     candidates: Vec<Candidate>,
 }
@@ -109,6 +110,8 @@ pub fn detect_level(
     let w_cell = (width / n_cols as f32).ceil() as i32;
     let h_cell = (height / n_rows as f32).ceil() as i32;
     scratch.candidates.clear();
+    // Score the level once at the first threshold; each cell reads its window out of the map.
+    score_map(image, ini_th, &mut scratch.map, &mut scratch.fast);
     for i in 0..n_rows {
         let ini_y = min_border + i * h_cell;
         if ini_y >= max_y - 3 {
@@ -121,12 +124,15 @@ pub fn detect_level(
                 continue;
             }
             let end_x = (ini_x + w_cell + 6).min(max_x);
-            let offset = ini_y as usize * image.stride() + ini_x as usize;
-            let (cw, ch) = ((end_x - ini_x) as usize, (end_y - ini_y) as usize);
-            let Ok(cell) = ImageView::new(&image.data()[offset..], cw, ch, image.stride()) else { continue };
+            let (x0, y0, x1, y1) = (ini_x as usize, ini_y as usize, end_x as usize, end_y as usize);
             scratch.cell.clear();
-            detect(cell, ini_th, &mut scratch.cell, &mut scratch.fast);
+            window_corners(&scratch.map, image.width(), (x0, y0, x1, y1), ini_th, &mut scratch.cell);
             if scratch.cell.is_empty() {
+                let offset = y0 * image.stride() + x0;
+                let Ok(cell) = ImageView::new(&image.data()[offset..], x1 - x0, y1 - y0, image.stride())
+                else {
+                    continue;
+                };
                 detect(cell, min_th, &mut scratch.cell, &mut scratch.fast);
             }
             for c in &scratch.cell {

@@ -80,38 +80,33 @@ fn quick_test(
     }
 }
 
-/// OpenCV's `cornerScore<16>`: the largest `t` such that 9 contiguous circle pixels are all
-/// brighter than `v + t` or all darker than `v − t`, minus one.
-fn corner_score(d: &[i16; 25], threshold: i32) -> u8 {
-    let mut a0 = threshold;
-    for k in (0..16).step_by(2) {
-        let mut a = i32::from(d[k + 1].min(d[k + 2]));
-        a = a.min(i32::from(d[k + 3]));
-        if a <= a0 {
-            continue;
+/// OpenCV's `cornerScore<16>`: `max(t, strongest darker arc, strongest brighter arc) − 1`, where
+/// an arc's strength is the smallest contrast over its 9 contiguous circle pixels. Computed by
+/// doubling sliding minima over the circle unrolled twice, which the compiler vectorizes.
+fn corner_score(ring_d: &[i16; 16], threshold: i32) -> u8 {
+    fn strongest_arc(d: &[i16; 32]) -> i16 {
+        let mut m2 = [0i16; 31];
+        for k in 0..31 {
+            m2[k] = d[k].min(d[k + 1]);
         }
-        for j in 4..=8 {
-            a = a.min(i32::from(d[k + j]));
+        let mut m4 = [0i16; 29];
+        for k in 0..29 {
+            m4[k] = m2[k].min(m2[k + 2]);
         }
-        a0 = a0.max(a.min(i32::from(d[k])));
-        a0 = a0.max(a.min(i32::from(d[k + 9])));
+        let mut best = i16::MIN;
+        for k in 0..16 {
+            best = best.max(m4[k].min(m4[k + 4]).min(d[k + 8]));
+        }
+        best
     }
-    let mut b0 = -a0;
-    for k in (0..16).step_by(2) {
-        let mut b = i32::from(d[k + 1].max(d[k + 2]));
-        for j in 3..=5 {
-            b = b.max(i32::from(d[k + j]));
-        }
-        if b >= b0 {
-            continue;
-        }
-        for j in 6..=8 {
-            b = b.max(i32::from(d[k + j]));
-        }
-        b0 = b0.min(b.max(i32::from(d[k])));
-        b0 = b0.min(b.max(i32::from(d[k + 9])));
+    let mut darker = [0i16; 32];
+    let mut brighter = [0i16; 32];
+    for k in 0..32 {
+        darker[k] = ring_d[k % 16];
+        brighter[k] = -ring_d[k % 16];
     }
-    (-b0 - 1) as u8
+    let best = i32::from(strongest_arc(&darker)).max(i32::from(strongest_arc(&brighter))).max(threshold);
+    (best - 1) as u8
 }
 
 /// Whether the 16-bit circular mask has 9 consecutive set bits (OpenCV's run count over the
@@ -125,6 +120,46 @@ fn has_arc_of_nine(mask: u32) -> bool {
     run != 0
 }
 
+/// Scores pixels `[3, 3 + n)` of the row starting at `row_start` (an index into `data`): writes
+/// each corner's score to `scores[j]` and pushes `j`; leaves the other entries alone.
+#[allow(clippy::too_many_arguments)]
+fn score_row(
+    data: &[u8],
+    row_start: usize,
+    n: usize,
+    offsets: &[isize; 16],
+    threshold: u8,
+    scratch: &mut FastScratch,
+    scores: &mut [u8],
+    positions: &mut Vec<u16>,
+) {
+    let t = i32::from(threshold);
+    scratch.quick.resize(n, 0);
+    quick_test(data, row_start + 3, n, offsets, threshold, scratch);
+    for jj in 0..n {
+        let d = scratch.quick[jj];
+        if d == 0 {
+            continue;
+        }
+        let j = jj + 3;
+        let centre = row_start + j;
+        let v = i32::from(data[centre]);
+        let ring: [i32; 16] =
+            std::array::from_fn(|k| i32::from(data[(centre as isize + offsets[k]) as usize]));
+        // Bit k set where circle pixel k is darker (brighter) than the centre by more than t.
+        let (mut darker, mut brighter) = (0u32, 0u32);
+        for (k, &p) in ring.iter().enumerate() {
+            darker |= u32::from(p < v - t) << k;
+            brighter |= u32::from(p > v + t) << k;
+        }
+        if (d & 1 != 0 && has_arc_of_nine(darker)) || (d & 2 != 0 && has_arc_of_nine(brighter)) {
+            let diffs: [i16; 16] = std::array::from_fn(|k| (v - ring[k]) as i16);
+            scores[j] = corner_score(&diffs, t);
+            positions.push(j as u16);
+        }
+    }
+}
+
 /// Detects FAST-9 corners of `image` at `threshold`, appending them to `out` (non-max suppressed
 /// over 3×3, as OpenCV). Corners are searched in `[3, w−3) × [3, h−3)`.
 pub fn detect(image: ImageView<'_>, threshold: u8, out: &mut Vec<Corner>, scratch: &mut FastScratch) {
@@ -135,57 +170,38 @@ pub fn detect(image: ImageView<'_>, threshold: u8, out: &mut Vec<Corner>, scratc
     let stride = image.stride() as isize;
     let data = image.data();
     let offsets: [isize; 16] = CIRCLE.map(|(dx, dy)| dx + dy * stride);
-    let t = i32::from(threshold);
+    let mut scores = std::mem::take(&mut scratch.scores);
+    let mut positions = std::mem::take(&mut scratch.positions);
     for k in 0..3 {
-        scratch.scores[k].clear();
-        scratch.scores[k].resize(w, 0);
-        scratch.positions[k].clear();
+        scores[k].clear();
+        scores[k].resize(w, 0);
+        positions[k].clear();
     }
     // Row i's scores live in slot i % 3; a row's maxima are decided when row i + 1 is scored.
     for i in 3..h - 2 {
         let slot = i % 3;
-        scratch.scores[slot].iter_mut().for_each(|s| *s = 0);
-        scratch.positions[slot].clear();
+        scores[slot].fill(0);
+        positions[slot].clear();
         if i < h - 3 {
-            let row_start = i * image.stride();
-            let n = w - 6;
-            scratch.quick.resize(n, 0);
-            quick_test(data, row_start + 3, n, &offsets, threshold, scratch);
-            for jj in 0..n {
-                let d = scratch.quick[jj];
-                if d == 0 {
-                    continue;
-                }
-                let j = jj + 3;
-                let centre = row_start + j;
-                let v = i32::from(data[centre]);
-                let ring: [i32; 16] =
-                    std::array::from_fn(|k| i32::from(data[(centre as isize + offsets[k]) as usize]));
-                // Bit k set where circle pixel k is darker (brighter) than the centre by more than t.
-                let (mut darker, mut brighter) = (0u32, 0u32);
-                for (k, &p) in ring.iter().enumerate() {
-                    darker |= u32::from(p < v - t) << k;
-                    brighter |= u32::from(p > v + t) << k;
-                }
-                let found =
-                    (d & 1 != 0 && has_arc_of_nine(darker)) || (d & 2 != 0 && has_arc_of_nine(brighter));
-                if found {
-                    let diffs: [i16; 25] = std::array::from_fn(|k| (v - ring[k % 16]) as i16);
-                    scratch.scores[slot][j] = corner_score(&diffs, t);
-                    scratch.positions[slot].push(j as u16);
-                }
-            }
+            score_row(
+                data,
+                i * image.stride(),
+                w - 6,
+                &offsets,
+                threshold,
+                scratch,
+                &mut scores[slot],
+                &mut positions[slot],
+            );
         }
         if i == 3 {
             continue;
         }
         let (prev, pprev, curr) = ((i - 1) % 3, (i + 1) % 3, slot);
-        for &j in &scratch.positions[prev] {
+        for &j in &positions[prev] {
             let j = j as usize;
-            let s = scratch.scores[prev][j];
-            let p = &scratch.scores[prev];
-            let pp = &scratch.scores[pprev];
-            let c = &scratch.scores[curr];
+            let (p, pp, c) = (&scores[prev], &scores[pprev], &scores[curr]);
+            let s = p[j];
             if s > p[j + 1]
                 && s > p[j - 1]
                 && s > pp[j - 1]
@@ -196,6 +212,83 @@ pub fn detect(image: ImageView<'_>, threshold: u8, out: &mut Vec<Corner>, scratc
                 && s > c[j + 1]
             {
                 out.push(Corner { x: j as u16, y: (i - 1) as u16, score: s });
+            }
+        }
+    }
+    scratch.scores = scores;
+    scratch.positions = positions;
+}
+
+/// The FAST score of every pixel of `image` at `threshold` (0 where it is no corner), row-major
+/// with the image's width, before non-maximum suppression. Scoring a whole level once and then
+/// reading cells out of it with [`window_corners`] gives what FAST on each cell gives, without
+/// scoring the cells' overlaps twice.
+pub fn score_map(image: ImageView<'_>, threshold: u8, map: &mut Vec<u8>, scratch: &mut FastScratch) {
+    let (w, h) = (image.width(), image.height());
+    map.clear();
+    map.resize(w * h, 0);
+    if w < 7 || h < 7 {
+        return;
+    }
+    let offsets: [isize; 16] = CIRCLE.map(|(dx, dy)| dx + dy * image.stride() as isize);
+    let mut positions = std::mem::take(&mut scratch.positions[0]);
+    for i in 3..h - 3 {
+        positions.clear();
+        let row = &mut map[i * w..(i + 1) * w];
+        score_row(image.data(), i * image.stride(), w - 6, &offsets, threshold, scratch, row, &mut positions);
+    }
+    scratch.positions[0] = positions;
+}
+
+/// The corners `cv::FAST` finds at `threshold` on the sub-image `x0..x1 × y0..y1` of an image whose
+/// [`score_map`] (made at a threshold ≤ `threshold`, width `width`) is `map`: scores inside the
+/// sub-image's own detection area `[3, w−3) × [3, h−3)`, non-max suppressed against neighbours in
+/// that area only. Positions are relative to `(x0, y0)`; order is row-major.
+pub fn window_corners(
+    map: &[u8],
+    width: usize,
+    (x0, y0, x1, y1): (usize, usize, usize, usize),
+    threshold: u8,
+    out: &mut Vec<Corner>,
+) {
+    if x1 < x0 + 7 || y1 < y0 + 7 {
+        return;
+    }
+    let (left, right, top, bottom) = (x0 + 3, x1 - 3, y0 + 3, y1 - 3);
+    let score = |x: usize, y: usize| -> u8 {
+        if x < left || x >= right || y < top || y >= bottom {
+            return 0;
+        }
+        let s = map[y * width + x];
+        if s >= threshold { s } else { 0 }
+    };
+    for y in top..bottom {
+        let row = &map[y * width..];
+        let mut x = left;
+        while x < right {
+            // Most of a score map is zero: skip it eight bytes at a time.
+            if x + 8 <= right && u64::from_le_bytes(row[x..x + 8].try_into().unwrap_or([1; 8])) == 0 {
+                x += 8;
+                continue;
+            }
+            let s = row[x];
+            x += 1;
+            if s < threshold || s == 0 {
+                continue;
+            }
+            let x = x - 1;
+            let neighbours = [
+                score(x - 1, y - 1),
+                score(x, y - 1),
+                score(x + 1, y - 1),
+                score(x - 1, y),
+                score(x + 1, y),
+                score(x - 1, y + 1),
+                score(x, y + 1),
+                score(x + 1, y + 1),
+            ];
+            if neighbours.iter().all(|&n| s > n) {
+                out.push(Corner { x: (x - x0) as u16, y: (y - y0) as u16, score: s });
             }
         }
     }
@@ -278,13 +371,45 @@ mod tests {
     }
 
     #[test]
+    fn windows_of_a_score_map_equal_fast_on_the_window() {
+        let (w, h) = (96, 64);
+        let data: Vec<u8> = (0..w * h)
+            .map(|i: usize| {
+                let (x, y) = (i % w, i / w);
+                (((x / 3) * 131 + (y / 4) * 71).wrapping_mul(2654435761usize) >> 11) as u8
+                    ^ (((i * 40503) >> 7) as u8 & 31)
+            })
+            .collect();
+        let image = ImageView::packed(&data, w, h).unwrap();
+        let mut scratch = FastScratch::default();
+        let mut map = Vec::new();
+        score_map(image, 7, &mut map, &mut scratch);
+        for (x0, y0, x1, y1) in [(0, 0, 36, 36), (30, 20, 66, 56), (50, 10, 96, 40), (10, 40, 40, 64)] {
+            for t in [7u8, 20] {
+                let cell = ImageView::new(&data[y0 * w + x0..], x1 - x0, y1 - y0, w).unwrap();
+                let mut want = Vec::new();
+                detect(cell, t, &mut want, &mut scratch);
+                let mut got = Vec::new();
+                window_corners(&map, w, (x0, y0, x1, y1), t, &mut got);
+                assert_eq!(got, want, "window {:?} threshold {t}", (x0, y0, x1, y1));
+            }
+        }
+    }
+
+    #[test]
     fn score_is_the_largest_passing_threshold_minus_one() {
         // Centre 100, nine contiguous pixels at 160, the rest at 100: a bright arc of contrast 60.
-        let mut d = [0i16; 25];
+        let mut d = [0i16; 16];
         d[..9].fill(-60);
-        for k in 16..25 {
-            d[k] = d[k - 16];
-        }
         assert_eq!(corner_score(&d, 20), 59);
+        // Eight are not an arc: the score falls back to the threshold.
+        d[8] = 0;
+        assert_eq!(corner_score(&d, 20), 19);
+        // A darker arc wraps around the end of the circle.
+        let mut w = [0i16; 16];
+        for k in [12, 13, 14, 15, 0, 1, 2, 3, 4] {
+            w[k] = 45 + k as i16;
+        }
+        assert_eq!(corner_score(&w, 7), 44);
     }
 }
