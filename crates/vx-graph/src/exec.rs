@@ -1,0 +1,441 @@
+//! Verified graphs, their instances (the data objects of one frame) and the executor that runs
+//! ready nodes on a worker pool and batches consecutive GPU nodes on the GPU queue.
+
+use std::any::Any;
+use std::collections::VecDeque;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use crossbeam_channel::{Receiver, Sender};
+use parking_lot::{MappedRwLockReadGuard, MappedRwLockWriteGuard, RwLock, RwLockReadGuard, RwLockWriteGuard};
+
+use crate::GraphError;
+use crate::builder::{DataDecl, DataId, GraphBuilder, Port, Target};
+use crate::profile::Profiler;
+
+pub(crate) type KernelFn = Arc<dyn Fn(&Ctx<'_>) -> Result<(), String> + Send + Sync>;
+
+pub(crate) struct Node {
+    pub(crate) name: String,
+    pub(crate) target: Target,
+    kernel: KernelFn,
+    inputs: Vec<usize>,
+    outputs: Vec<usize>,
+    successors: Vec<usize>,
+    dependencies: usize,
+}
+
+/// A verified, immutable graph. Run it through an [`Executor`] on an [`Instance`].
+pub struct Graph {
+    data: Vec<DataDecl>,
+    pub(crate) nodes: Vec<Node>,
+}
+
+impl std::fmt::Debug for Graph {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Graph").field("data", &self.data.len()).field("nodes", &self.nodes.len()).finish()
+    }
+}
+
+fn resolve(port: &Port, node: &str, data: &[DataDecl]) -> Result<usize, GraphError> {
+    let index =
+        port.data.clone().map_err(|name| GraphError::UnknownData { node: node.to_string(), data: name })?;
+    let decl = &data[index];
+    if decl.type_id != port.type_id {
+        return Err(GraphError::TypeMismatch {
+            node: node.to_string(),
+            data: decl.name.clone(),
+            expected: port.type_name.to_string(),
+            found: decl.type_name.to_string(),
+        });
+    }
+    if let (Some(want), Some(have)) = (&port.shape, &decl.shape)
+        && want != have
+    {
+        return Err(GraphError::ShapeMismatch {
+            node: node.to_string(),
+            data: decl.name.clone(),
+            expected: want.clone(),
+            found: have.clone(),
+        });
+    }
+    Ok(index)
+}
+
+impl Graph {
+    pub(crate) fn verify(builder: GraphBuilder, preferred: Target) -> Result<Graph, GraphError> {
+        let GraphBuilder { data, nodes: decls } = builder;
+        let mut producer: Vec<Option<usize>> = vec![None; data.len()];
+        let mut nodes = Vec::with_capacity(decls.len());
+        for (n, decl) in decls.into_iter().enumerate() {
+            if nodes.iter().any(|m: &Node| m.name == decl.name) {
+                return Err(GraphError::DuplicateNode(decl.name));
+            }
+            let inputs =
+                decl.inputs.iter().map(|p| resolve(p, &decl.name, &data)).collect::<Result<Vec<_>, _>>()?;
+            let outputs =
+                decl.outputs.iter().map(|p| resolve(p, &decl.name, &data)).collect::<Result<Vec<_>, _>>()?;
+            for &o in &outputs {
+                if data[o].external {
+                    return Err(GraphError::WritesInput {
+                        node: decl.name.clone(),
+                        data: data[o].name.clone(),
+                    });
+                }
+                if let Some(other) = producer[o] {
+                    let first: &Node = &nodes[other];
+                    return Err(GraphError::MultipleProducers {
+                        data: data[o].name.clone(),
+                        nodes: [first.name.clone(), decl.name.clone()],
+                    });
+                }
+                producer[o] = Some(n);
+            }
+            let chosen = decl
+                .implementations
+                .iter()
+                .find(|(t, _)| *t == preferred)
+                .or_else(|| decl.implementations.iter().find(|(t, _)| *t == Target::Cpu))
+                .or_else(|| decl.implementations.first())
+                .cloned();
+            let Some((target, kernel)) = chosen else {
+                return Err(GraphError::NoImplementation(decl.name));
+            };
+            nodes.push(Node {
+                name: decl.name,
+                target,
+                kernel,
+                inputs,
+                outputs,
+                successors: Vec::new(),
+                dependencies: 0,
+            });
+        }
+        // Every input is a graph input or produced by exactly one node.
+        for n in 0..nodes.len() {
+            let mut deps = Vec::new();
+            for &i in &nodes[n].inputs {
+                match producer[i] {
+                    Some(p) => {
+                        if !deps.contains(&p) {
+                            deps.push(p);
+                        }
+                    }
+                    None if data[i].external => {}
+                    None => {
+                        return Err(GraphError::MissingProducer {
+                            node: nodes[n].name.clone(),
+                            data: data[i].name.clone(),
+                        });
+                    }
+                }
+            }
+            nodes[n].dependencies = deps.len();
+            for p in deps {
+                nodes[p].successors.push(n);
+            }
+        }
+        // Kahn's algorithm: whatever is left is on a cycle.
+        let mut indegree: Vec<usize> = nodes.iter().map(|n| n.dependencies).collect();
+        let mut queue: VecDeque<usize> = (0..nodes.len()).filter(|&n| indegree[n] == 0).collect();
+        let mut seen = 0;
+        while let Some(n) = queue.pop_front() {
+            seen += 1;
+            for &s in &nodes[n].successors {
+                indegree[s] -= 1;
+                if indegree[s] == 0 {
+                    queue.push_back(s);
+                }
+            }
+        }
+        if seen != nodes.len() {
+            let cycle =
+                (0..nodes.len()).filter(|&n| indegree[n] > 0).map(|n| nodes[n].name.clone()).collect();
+            return Err(GraphError::Cycle(cycle));
+        }
+        Ok(Graph { data, nodes })
+    }
+
+    /// Number of nodes.
+    pub fn node_count(&self) -> usize {
+        self.nodes.len()
+    }
+
+    /// Node names with the target each runs on, in declaration order.
+    pub fn nodes(&self) -> impl Iterator<Item = (&str, Target)> {
+        self.nodes.iter().map(|n| (n.name.as_str(), n.target))
+    }
+
+    /// Allocates the data objects of one frame.
+    pub fn instance(&self) -> Instance {
+        Instance { slots: self.data.iter().map(|d| RwLock::new((d.init)())).collect() }
+    }
+}
+
+/// The data objects of one frame in flight, allocated once and reused.
+pub struct Instance {
+    slots: Vec<RwLock<Box<dyn Any + Send + Sync>>>,
+}
+
+impl Instance {
+    fn slot<T: Any>(&self, index: usize) -> Option<&RwLock<Box<dyn Any + Send + Sync>>> {
+        self.slots.get(index).filter(|s| s.read().is::<T>())
+    }
+
+    /// Reads a data object (e.g. a graph output after a run).
+    pub fn read<T: Any>(&self, id: DataId<T>) -> Option<MappedRwLockReadGuard<'_, T>> {
+        let slot = self.slot::<T>(id.index)?;
+        RwLockReadGuard::try_map(slot.read(), |b| b.downcast_ref::<T>()).ok()
+    }
+
+    /// Writes a data object (e.g. a graph input before a run).
+    pub fn write<T: Any>(&self, id: DataId<T>) -> Option<MappedRwLockWriteGuard<'_, T>> {
+        let slot = self.slot::<T>(id.index)?;
+        RwLockWriteGuard::try_map(slot.write(), |b| b.downcast_mut::<T>()).ok()
+    }
+}
+
+/// What a kernel sees: its node's inputs and outputs in one instance.
+pub struct Ctx<'a> {
+    instance: &'a Instance,
+    node: &'a Node,
+    graph: &'a Graph,
+}
+
+impl Ctx<'_> {
+    fn check(&self, index: usize, ports: &[usize], what: &str) -> Result<(), String> {
+        if ports.contains(&index) {
+            Ok(())
+        } else {
+            Err(format!(
+                "node `{}` did not declare `{}` as an {what}",
+                self.node.name, self.graph.data[index].name
+            ))
+        }
+    }
+
+    /// A declared input.
+    pub fn read<T: Any>(&self, id: DataId<T>) -> Result<MappedRwLockReadGuard<'_, T>, String> {
+        self.check(id.index, &self.node.inputs, "input")?;
+        self.instance.read(id).ok_or_else(|| "type confusion".to_string())
+    }
+
+    /// A declared output.
+    pub fn write<T: Any>(&self, id: DataId<T>) -> Result<MappedRwLockWriteGuard<'_, T>, String> {
+        self.check(id.index, &self.node.outputs, "output")?;
+        self.instance.write(id).ok_or_else(|| "type confusion".to_string())
+    }
+}
+
+struct Run {
+    active: Arc<AtomicUsize>,
+    graph: Arc<Graph>,
+    instance: Arc<Instance>,
+    frame: u64,
+    pending_dependencies: Vec<AtomicUsize>,
+    remaining: AtomicUsize,
+    failed: AtomicBool,
+    done: Sender<Result<(), GraphError>>,
+}
+
+struct Task {
+    run: Arc<Run>,
+    node: usize,
+}
+
+/// Runs graph instances: a pool of CPU worker threads and, when asked for, one GPU queue thread.
+pub struct Executor {
+    cpu: Sender<Task>,
+    gpu: Option<Sender<Task>>,
+    stop: Vec<Sender<()>>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+    profiler: Arc<Profiler>,
+    /// Runs submitted and not finished: dropping the executor waits for them.
+    active: Arc<AtomicUsize>,
+}
+
+fn dispatch(task: Task, cpu: &Sender<Task>, gpu: &Option<Sender<Task>>, local_gpu: Option<&mut Vec<Task>>) {
+    let target = task.run.graph.nodes[task.node].target;
+    match (target, gpu, local_gpu) {
+        (Target::Gpu, _, Some(batch)) => batch.push(task),
+        (Target::Gpu, Some(gpu), None) => {
+            let _ = gpu.send(task);
+        }
+        _ => {
+            let _ = cpu.send(task);
+        }
+    }
+}
+
+/// Runs one node and hands its successors on; returns nothing, reports through the run.
+fn execute(
+    task: Task,
+    track: usize,
+    profiler: &Profiler,
+    cpu: &Sender<Task>,
+    gpu: &Option<Sender<Task>>,
+    mut local_gpu: Option<&mut Vec<Task>>,
+    batch: Option<u64>,
+) {
+    let run = &task.run;
+    let node = &run.graph.nodes[task.node];
+    if !run.failed.load(Ordering::Acquire) {
+        let start = profiler.now_ns();
+        let ctx = Ctx { instance: &run.instance, node, graph: &run.graph };
+        let result = (node.kernel)(&ctx);
+        profiler.record(
+            task.node,
+            &node.name,
+            node.target,
+            run.frame,
+            track,
+            start,
+            profiler.now_ns(),
+            batch,
+        );
+        if let Err(message) = result
+            && !run.failed.swap(true, Ordering::AcqRel)
+        {
+            let _ = run.done.try_send(Err(GraphError::NodeFailed { node: node.name.clone(), message }));
+        }
+    }
+    for &s in &node.successors {
+        if run.pending_dependencies[s].fetch_sub(1, Ordering::AcqRel) == 1 {
+            dispatch(Task { run: Arc::clone(run), node: s }, cpu, gpu, local_gpu.as_deref_mut());
+        }
+    }
+    if run.remaining.fetch_sub(1, Ordering::AcqRel) == 1 {
+        if !run.failed.load(Ordering::Acquire) {
+            let _ = run.done.try_send(Ok(()));
+        }
+        run.active.fetch_sub(1, Ordering::AcqRel);
+    }
+}
+
+impl Executor {
+    /// An executor with `workers` CPU threads (at least one) and, with `gpu_queue`, a thread that
+    /// runs GPU nodes in batches.
+    pub fn new(workers: usize, gpu_queue: bool, profiler: Arc<Profiler>) -> Result<Self, GraphError> {
+        let (cpu_tx, cpu_rx) = crossbeam_channel::unbounded::<Task>();
+        let (gpu_tx, gpu_rx) = if gpu_queue {
+            let (tx, rx) = crossbeam_channel::unbounded::<Task>();
+            (Some(tx), Some(rx))
+        } else {
+            (None, None)
+        };
+        let mut threads = Vec::new();
+        let mut stop = Vec::new();
+        let spawn_error = |e: std::io::Error| GraphError::Thread(e.to_string());
+        // Workers hold senders of the task queue themselves (to hand on successors), so the queue
+        // never disconnects: each thread also listens on a stop channel of its own.
+        for track in 0..workers.max(1) {
+            let (rx, cpu, gpu, profiler) =
+                (cpu_rx.clone(), cpu_tx.clone(), gpu_tx.clone(), Arc::clone(&profiler));
+            let (stop_tx, stop_rx) = crossbeam_channel::bounded::<()>(1);
+            stop.push(stop_tx);
+            profiler.name_track(track, &format!("cpu worker {track}"));
+            threads.push(
+                std::thread::Builder::new()
+                    .name(format!("vx-cpu-{track}"))
+                    .spawn(move || {
+                        loop {
+                            crossbeam_channel::select! {
+                                recv(rx) -> task => match task {
+                                    Ok(task) => execute(task, track, &profiler, &cpu, &gpu, None, None),
+                                    Err(_) => return,
+                                },
+                                recv(stop_rx) -> _ => return,
+                            }
+                        }
+                    })
+                    .map_err(spawn_error)?,
+            );
+        }
+        if let Some(rx) = gpu_rx {
+            let track = workers.max(1);
+            profiler.name_track(track, "gpu queue");
+            let (cpu, gpu, profiler) = (cpu_tx.clone(), gpu_tx.clone(), Arc::clone(&profiler));
+            let (stop_tx, stop_rx) = crossbeam_channel::bounded::<()>(1);
+            stop.push(stop_tx);
+            threads.push(
+                std::thread::Builder::new()
+                    .name("vx-gpu".into())
+                    .spawn(move || {
+                        let mut batch_id = 0u64;
+                        loop {
+                            let first = crossbeam_channel::select! {
+                                recv(rx) -> task => match task { Ok(t) => t, Err(_) => return },
+                                recv(stop_rx) -> _ => return,
+                            };
+                            // GPU nodes that become ready while a batch runs join it.
+                            let mut batch = vec![first];
+                            while let Some(task) = batch.pop() {
+                                execute(task, track, &profiler, &cpu, &gpu, Some(&mut batch), Some(batch_id));
+                            }
+                            batch_id += 1;
+                        }
+                    })
+                    .map_err(spawn_error)?,
+            );
+        }
+        Ok(Self { cpu: cpu_tx, gpu: gpu_tx, stop, threads, profiler, active: Arc::new(AtomicUsize::new(0)) })
+    }
+
+    /// The profiler this executor records into.
+    pub fn profiler(&self) -> &Arc<Profiler> {
+        &self.profiler
+    }
+
+    /// Starts running `graph` on `instance` as frame `frame`; the receiver yields the result once.
+    pub fn submit(
+        &self,
+        graph: &Arc<Graph>,
+        instance: &Arc<Instance>,
+        frame: u64,
+    ) -> Receiver<Result<(), GraphError>> {
+        let (done, result) = crossbeam_channel::bounded(1);
+        if graph.nodes.is_empty() {
+            let _ = done.send(Ok(()));
+            return result;
+        }
+        self.active.fetch_add(1, Ordering::AcqRel);
+        let run = Arc::new(Run {
+            active: Arc::clone(&self.active),
+            graph: Arc::clone(graph),
+            instance: Arc::clone(instance),
+            frame,
+            pending_dependencies: graph.nodes.iter().map(|n| AtomicUsize::new(n.dependencies)).collect(),
+            remaining: AtomicUsize::new(graph.nodes.len()),
+            failed: AtomicBool::new(false),
+            done,
+        });
+        for (n, node) in graph.nodes.iter().enumerate() {
+            if node.dependencies == 0 {
+                dispatch(Task { run: Arc::clone(&run), node: n }, &self.cpu, &self.gpu, None);
+            }
+        }
+        result
+    }
+
+    /// Runs `graph` on `instance` and waits for it.
+    pub fn run(&self, graph: &Arc<Graph>, instance: &Arc<Instance>, frame: u64) -> Result<(), GraphError> {
+        self.submit(graph, instance, frame)
+            .recv()
+            .map_err(|_| GraphError::Thread("the executor stopped".into()))?
+    }
+}
+
+impl Drop for Executor {
+    fn drop(&mut self) {
+        // Let every submitted run finish (nothing in flight is lost), then stop the threads.
+        while self.active.load(Ordering::Acquire) > 0 {
+            std::thread::sleep(std::time::Duration::from_micros(200));
+        }
+        for s in &self.stop {
+            let _ = s.send(());
+        }
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}

@@ -1,0 +1,142 @@
+//! Per-node timing, exported as CSV and as a Chrome / Perfetto trace (one track per worker and one
+//! for the GPU queue).
+
+use std::fmt::Write as _;
+use std::time::Instant;
+
+use parking_lot::Mutex;
+
+use crate::builder::Target;
+
+/// One node execution.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Event {
+    /// Node index in the graph.
+    pub node: usize,
+    /// Node name.
+    pub name: String,
+    /// Where it ran.
+    pub target: Target,
+    /// Frame number of the run.
+    pub frame: u64,
+    /// The worker (or GPU queue) track.
+    pub track: usize,
+    /// Start, nanoseconds since the profiler was made.
+    pub start_ns: u64,
+    /// End, nanoseconds since the profiler was made.
+    pub end_ns: u64,
+    /// GPU batch the node ran in, for GPU nodes.
+    pub batch: Option<u64>,
+}
+
+/// Collects [`Event`]s when enabled; recording costs one uncontended lock per node.
+#[derive(Debug)]
+pub struct Profiler {
+    enabled: bool,
+    epoch: Instant,
+    events: Mutex<Vec<Event>>,
+    tracks: Mutex<Vec<(usize, String)>>,
+}
+
+impl Profiler {
+    /// A profiler; a disabled one records nothing.
+    pub fn new(enabled: bool) -> Self {
+        Self {
+            enabled,
+            epoch: Instant::now(),
+            events: Mutex::new(Vec::new()),
+            tracks: Mutex::new(Vec::new()),
+        }
+    }
+
+    pub(crate) fn now_ns(&self) -> u64 {
+        if self.enabled { self.epoch.elapsed().as_nanos() as u64 } else { 0 }
+    }
+
+    pub(crate) fn name_track(&self, track: usize, name: &str) {
+        self.tracks.lock().push((track, name.to_string()));
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn record(
+        &self,
+        node: usize,
+        name: &str,
+        target: Target,
+        frame: u64,
+        track: usize,
+        start_ns: u64,
+        end_ns: u64,
+        batch: Option<u64>,
+    ) {
+        if self.enabled {
+            self.events.lock().push(Event {
+                node,
+                name: name.to_string(),
+                target,
+                frame,
+                track,
+                start_ns,
+                end_ns,
+                batch,
+            });
+        }
+    }
+
+    /// Everything recorded so far, in recording order.
+    pub fn events(&self) -> Vec<Event> {
+        self.events.lock().clone()
+    }
+
+    /// `frame,node,target,track,start_us,duration_us` per event.
+    pub fn to_csv(&self) -> String {
+        let mut out = String::from("frame,node,target,track,start_us,duration_us,batch\n");
+        for e in self.events.lock().iter() {
+            let _ = writeln!(
+                out,
+                "{},{},{:?},{},{:.3},{:.3},{}",
+                e.frame,
+                e.name,
+                e.target,
+                e.track,
+                e.start_ns as f64 / 1e3,
+                (e.end_ns - e.start_ns) as f64 / 1e3,
+                e.batch.map_or(String::new(), |b| b.to_string())
+            );
+        }
+        out
+    }
+
+    /// The Chrome trace-event JSON that chrome://tracing and ui.perfetto.dev open.
+    pub fn to_chrome_trace(&self) -> String {
+        let escape = |s: &str| s.replace('\\', "\\\\").replace('"', "\\\"");
+        let mut out = String::from("{\"displayTimeUnit\":\"ms\",\"traceEvents\":[\n");
+        let mut first = true;
+        for (track, name) in self.tracks.lock().iter() {
+            let sep = if first { "" } else { ",\n" };
+            first = false;
+            let _ = write!(
+                out,
+                "{sep}{{\"name\":\"thread_name\",\"ph\":\"M\",\"pid\":1,\"tid\":{track},\"args\":{{\"name\":\"{}\"}}}}",
+                escape(name)
+            );
+        }
+        for e in self.events.lock().iter() {
+            let sep = if first { "" } else { ",\n" };
+            first = false;
+            let _ = write!(
+                out,
+                "{sep}{{\"name\":\"{}\",\"cat\":\"{:?}\",\"ph\":\"X\",\"pid\":1,\"tid\":{},\"ts\":{:.3},\"dur\":{:.3},\"args\":{{\"frame\":{}{}}}}}",
+                escape(&e.name),
+                e.target,
+                e.track,
+                e.start_ns as f64 / 1e3,
+                (e.end_ns - e.start_ns) as f64 / 1e3,
+                e.frame,
+                e.batch.map_or(String::new(), |b| format!(",\"gpu_batch\":{b}"))
+            );
+        }
+        out.push_str("\n]}\n");
+        out
+    }
+}
