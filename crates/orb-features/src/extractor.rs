@@ -77,41 +77,52 @@ pub enum ExtractError {
 /// Smallest image side the extractor accepts: the two cell borders plus one cell.
 pub const MIN_IMAGE_SIDE: usize = 2 * (EDGE_THRESHOLD - 3) + CELL_SIZE as usize;
 
-/// Scratch of the per-level detection stage.
+/// Scratch of the per-level detection stages.
 #[derive(Clone, Debug, Default)]
 pub struct DetectScratch {
     fast: FastScratch,
     map: Vec<u8>,
     cell: Vec<Corner>,
     candidates: Vec<Candidate>,
+    kept: Vec<LevelKeypoint>,
 }
 
-/// FAST on 30-pixel cells (6 pixels of overlap) at `ini_th`, again at `min_th` in cells where it
-/// found nothing, then the quadtree keeps `wanted` well-spread corners. Appends them to `out` in
-/// level coordinates, without orientation.
-pub fn detect_level(
-    level: &PaddedImage,
-    ini_th: u8,
-    min_th: u8,
-    wanted: usize,
-    scratch: &mut DetectScratch,
-    out: &mut Vec<LevelKeypoint>,
-) {
-    let image = level.interior();
-    let (cols, rows) = (image.width() as i32, image.height() as i32);
+/// The cell grid of a level: `(min_border, max_x, max_y, n_cols, n_rows, w_cell, h_cell)`, as
+/// ORB-SLAM2's `ComputeKeyPointsOctTree` lays it out; `None` when the level has no full cell.
+fn cell_grid(level: &PaddedImage) -> Option<(i32, i32, i32, i32, i32, i32, i32)> {
+    let (cols, rows) = (level.width() as i32, level.height() as i32);
     let min_border = (EDGE_THRESHOLD - 3) as i32;
     let (max_x, max_y) = (cols - EDGE_THRESHOLD as i32 + 3, rows - EDGE_THRESHOLD as i32 + 3);
     let (width, height) = ((max_x - min_border) as f32, (max_y - min_border) as f32);
     let n_cols = (width / CELL_SIZE) as i32;
     let n_rows = (height / CELL_SIZE) as i32;
     if n_cols <= 0 || n_rows <= 0 {
-        return;
+        return None;
     }
     let w_cell = (width / n_cols as f32).ceil() as i32;
     let h_cell = (height / n_rows as f32).ceil() as i32;
-    scratch.candidates.clear();
-    // Score the level once at the first threshold; each cell reads its window out of the map.
-    score_map(image, ini_th, &mut scratch.map, &mut scratch.fast);
+    Some((min_border, max_x, max_y, n_cols, n_rows, w_cell, h_cell))
+}
+
+/// FAST scores of a whole level at the first threshold (stage 1 of detection).
+pub fn fast_scores(level: &PaddedImage, ini_th: u8, map: &mut Vec<u8>, scratch: &mut FastScratch) {
+    score_map(level.interior(), ini_th, map, scratch);
+}
+
+/// The corners of every 30-pixel cell (6 pixels of overlap) read from the level's score `map`
+/// (made by [`fast_scores`] at `ini_th`), FAST again at `min_th` in cells where there are none
+/// (stage 2). Positions are relative to the cell grid's corner, as ORB-SLAM2 keeps them.
+pub fn cell_candidates(
+    level: &PaddedImage,
+    map: &[u8],
+    ini_th: u8,
+    min_th: u8,
+    scratch: &mut DetectScratch,
+    out: &mut Vec<Candidate>,
+) {
+    out.clear();
+    let Some((min_border, max_x, max_y, n_cols, n_rows, w_cell, h_cell)) = cell_grid(level) else { return };
+    let image = level.interior();
     for i in 0..n_rows {
         let ini_y = min_border + i * h_cell;
         if ini_y >= max_y - 3 {
@@ -126,7 +137,7 @@ pub fn detect_level(
             let end_x = (ini_x + w_cell + 6).min(max_x);
             let (x0, y0, x1, y1) = (ini_x as usize, ini_y as usize, end_x as usize, end_y as usize);
             scratch.cell.clear();
-            window_corners(&scratch.map, image.width(), (x0, y0, x1, y1), ini_th, &mut scratch.cell);
+            window_corners(map, image.width(), (x0, y0, x1, y1), ini_th, &mut scratch.cell);
             if scratch.cell.is_empty() {
                 let offset = y0 * image.stride() + x0;
                 let Ok(cell) = ImageView::new(&image.data()[offset..], x1 - x0, y1 - y0, image.stride())
@@ -136,7 +147,7 @@ pub fn detect_level(
                 detect(cell, min_th, &mut scratch.cell, &mut scratch.fast);
             }
             for c in &scratch.cell {
-                scratch.candidates.push(Candidate {
+                out.push(Candidate {
                     x: f32::from(c.x) + (j * w_cell) as f32,
                     y: f32::from(c.y) + (i * h_cell) as f32,
                     response: f32::from(c.score),
@@ -144,15 +155,60 @@ pub fn detect_level(
             }
         }
     }
-    let kept = distribute(&scratch.candidates, max_x - min_border, max_y - min_border, wanted);
+}
+
+/// The quadtree keeps `wanted` well-spread candidates (stage 3), in level coordinates, without
+/// orientation.
+pub fn distribute_candidates(
+    level: &PaddedImage,
+    candidates: &[Candidate],
+    wanted: usize,
+    out: &mut Vec<LevelKeypoint>,
+) {
+    out.clear();
+    let Some((min_border, max_x, max_y, ..)) = cell_grid(level) else { return };
+    let kept = distribute(candidates, max_x - min_border, max_y - min_border, wanted);
     out.extend(kept.into_iter().map(|k| {
-        let c = scratch.candidates[k];
+        let c = candidates[k];
         LevelKeypoint {
             x: c.x + min_border as f32,
             y: c.y + min_border as f32,
             response: c.response,
             angle_deg: 0.0,
         }
+    }));
+}
+
+/// FAST on cells with the threshold fallback and the quadtree: [`fast_scores`],
+/// [`cell_candidates`] and [`distribute_candidates`] in a row. Appends to `out`.
+pub fn detect_level(
+    level: &PaddedImage,
+    ini_th: u8,
+    min_th: u8,
+    wanted: usize,
+    scratch: &mut DetectScratch,
+    out: &mut Vec<LevelKeypoint>,
+) {
+    let mut map = std::mem::take(&mut scratch.map);
+    let mut candidates = std::mem::take(&mut scratch.candidates);
+    let mut kept = std::mem::take(&mut scratch.kept);
+    fast_scores(level, ini_th, &mut map, &mut scratch.fast);
+    cell_candidates(level, &map, ini_th, min_th, scratch, &mut candidates);
+    distribute_candidates(level, &candidates, wanted, &mut kept);
+    out.extend_from_slice(&kept);
+    (scratch.map, scratch.candidates, scratch.kept) = (map, candidates, kept);
+}
+
+/// Level keypoints in level-0 pixels, with their octave and patch size (the last stage).
+pub fn scale_keypoints(keys: &[LevelKeypoint], octave: usize, scale: f32, out: &mut Vec<Keypoint>) {
+    let size = (PATCH_SIZE * scale) as i32 as f32;
+    out.extend(keys.iter().map(|k| Keypoint {
+        x: if octave == 0 { k.x } else { k.x * scale },
+        y: if octave == 0 { k.y } else { k.y * scale },
+        octave: octave as u8,
+        angle_deg: k.angle_deg,
+        response: k.response,
+        size,
     }));
 }
 
@@ -270,16 +326,7 @@ impl OrbExtractor {
             blur_level(level, &mut self.blurred, &mut self.copy, &mut self.blur);
             self.level_descriptors.clear();
             compute_descriptors(&self.blurred, level.width(), &self.level_keys, &mut self.level_descriptors);
-            let scale = self.scales[level_index];
-            let size = (PATCH_SIZE * scale) as i32 as f32;
-            out.keypoints.extend(self.level_keys.iter().map(|k| Keypoint {
-                x: if level_index == 0 { k.x } else { k.x * scale },
-                y: if level_index == 0 { k.y } else { k.y * scale },
-                octave: level_index as u8,
-                angle_deg: k.angle_deg,
-                response: k.response,
-                size,
-            }));
+            scale_keypoints(&self.level_keys, level_index, self.scales[level_index], &mut out.keypoints);
             out.descriptors.extend_from_slice(&self.level_descriptors);
         }
         Ok(())

@@ -11,12 +11,17 @@
 //! [`matching`] has ORB-SLAM2's matcher helpers: Hamming distance, ratio test, window search
 //! on a feature grid, and the rotation-consistency histogram.
 //!
+//! [`graph`] builds the same extraction as a `vx-graph` dataflow graph of 65 nodes (per level:
+//! resize, FAST, cell filter, quadtree, angle, Gaussian, descriptor, scale; then a merge), whose
+//! output equals [`OrbExtractor`]'s bit for bit.
+//!
 //! Coordinates are pixels with `(0, 0)` the centre of the top-left pixel, x right, y down.
 
 pub mod blur;
 pub mod descriptor;
 mod extractor;
 pub mod fast;
+pub mod graph;
 mod image;
 pub mod matching;
 pub mod orientation;
@@ -28,8 +33,10 @@ pub mod quadtree;
 pub use descriptor::{Descriptor, distance};
 pub use extractor::{
     CELL_SIZE, DetectScratch, ExtractError, Features, Keypoint, LevelKeypoint, MIN_IMAGE_SIDE, OrbExtractor,
-    PATCH_SIZE, blur_level, compute_descriptors, compute_orientations, detect_level,
+    PATCH_SIZE, blur_level, cell_candidates, compute_descriptors, compute_orientations, detect_level,
+    distribute_candidates, fast_scores, scale_keypoints,
 };
+pub use graph::{GrayFrame, OrbGraph};
 pub use image::{ImageError, ImageView, PaddedImage, reflect101};
 pub use params::{OrbParams, ParamsError};
 pub use pyramid::{EDGE_THRESHOLD, Pyramid};

@@ -7,7 +7,9 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use slam::dataset_io::{self, Settings};
-use slam::orb_features::{Features, ImageView, OrbExtractor, OrbParams};
+use slam::orb_features::{Features, GrayFrame, ImageView, OrbExtractor, OrbGraph, OrbParams};
+use slam::vx_graph::{Executor, Pipeline, Profiler, Target};
+use std::sync::Arc;
 
 #[derive(Args, Debug)]
 pub(crate) struct ExtractArgs {
@@ -32,6 +34,18 @@ pub(crate) struct ExtractArgs {
     /// Output folder for `<image stem>.txt` files.
     #[arg(long, default_value = ".")]
     out: PathBuf,
+    /// Run the extraction as a dataflow graph (65 nodes) on a worker pool.
+    #[arg(long)]
+    graph: bool,
+    /// With --graph: images in flight at once.
+    #[arg(long, default_value_t = 2, requires = "graph")]
+    pipeline: usize,
+    /// With --graph: worker threads (default: all cores).
+    #[arg(long, requires = "graph")]
+    threads: Option<usize>,
+    /// With --graph: write the per-node timeline as a Chrome / Perfetto trace (JSON) here.
+    #[arg(long, requires = "graph")]
+    trace: Option<PathBuf>,
 }
 
 fn parse_fast(text: &str) -> Result<(u8, u8), String> {
@@ -82,11 +96,90 @@ pub(crate) fn features_text(features: &Features) -> String {
     text
 }
 
+fn output_path(args: &ExtractArgs, image: &std::path::Path) -> Result<PathBuf> {
+    let Some(stem) = image.file_stem() else { bail!("{}: not a file name", image.display()) };
+    Ok(args.out.join(format!("{}.txt", stem.to_string_lossy())))
+}
+
+fn run_graph(args: &ExtractArgs, params: OrbParams) -> Result<()> {
+    let load = |path: &PathBuf| -> Result<GrayFrame> {
+        let image = dataset_io::load_gray(path, None)?;
+        Ok(GrayFrame {
+            width: image.width() as usize,
+            height: image.height() as usize,
+            data: image.into_raw(),
+        })
+    };
+    let first = load(&args.images[0])?;
+    let (width, height) = (first.width, first.height);
+    let slam::orb_features::graph::BuiltOrbGraph { graph, input, output } =
+        OrbGraph::new(params, width, height)?.build(Target::Cpu)?;
+    let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let profiler = Arc::new(Profiler::new(args.trace.is_some()));
+    let executor = Executor::new(threads, false, Arc::clone(&profiler))?;
+    let nodes = graph.node_count();
+    let mut pipeline: Pipeline<GrayFrame, Features> = Pipeline::new(
+        graph,
+        executor,
+        args.pipeline,
+        move |instance, frame| {
+            *instance.write(input).ok_or("graph input")? = frame;
+            Ok(())
+        },
+        move |instance| Ok(instance.read(output).ok_or("graph output")?.clone()),
+    );
+    let start = Instant::now();
+    let mut written = 0;
+    let write = |features: Features, path: &PathBuf| -> Result<()> {
+        let out = output_path(args, path)?;
+        dataset_io::write_atomically(&out, features_text(&features).as_bytes())?;
+        println!("{}: {} keypoints -> {}", path.display(), features.keypoints.len(), out.display());
+        Ok(())
+    };
+    let mut frames = vec![first];
+    for (i, path) in args.images.iter().enumerate() {
+        let frame = if i == 0 { frames.remove(0) } else { load(path)? };
+        if (frame.width, frame.height) != (width, height) {
+            bail!(
+                "{}: {}×{}, but the graph was built for {width}×{height} (the first image)",
+                path.display(),
+                frame.width,
+                frame.height
+            );
+        }
+        pipeline.enqueue(frame);
+        while pipeline.in_flight() > args.pipeline {
+            let Some(result) = pipeline.dequeue() else { break };
+            write(result?, &args.images[written])?;
+            written += 1;
+        }
+    }
+    while let Some(result) = pipeline.dequeue() {
+        write(result?, &args.images[written])?;
+        written += 1;
+    }
+    let elapsed = start.elapsed().as_secs_f64();
+    println!(
+        "{written} images through the graph ({nodes} nodes, {threads} threads, {} in flight) in {:.1} ms: {:.1} images/s",
+        args.pipeline,
+        elapsed * 1e3,
+        written as f64 / elapsed.max(1e-9)
+    );
+    if let Some(path) = &args.trace {
+        dataset_io::write_atomically(path, profiler.to_chrome_trace().as_bytes())?;
+        println!("trace -> {} (open in ui.perfetto.dev or chrome://tracing)", path.display());
+    }
+    Ok(())
+}
+
 pub(crate) fn run(args: &ExtractArgs) -> Result<()> {
     let params = params(args)?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    if args.graph {
+        return run_graph(args, params);
+    }
     let mut extractor = OrbExtractor::new(params)?;
     let mut features = Features::default();
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let mut times_ms = Vec::with_capacity(args.images.len());
     for path in &args.images {
         let image = dataset_io::load_gray(path, None)?;
@@ -94,8 +187,7 @@ pub(crate) fn run(args: &ExtractArgs) -> Result<()> {
         let start = Instant::now();
         extractor.extract(view, &mut features).with_context(|| format!("{}", path.display()))?;
         times_ms.push(start.elapsed().as_secs_f64() * 1e3);
-        let Some(stem) = path.file_stem() else { bail!("{}: not a file name", path.display()) };
-        let out = args.out.join(format!("{}.txt", stem.to_string_lossy()));
+        let out = output_path(args, path)?;
         dataset_io::write_atomically(&out, features_text(&features).as_bytes())?;
         println!("{}: {} keypoints -> {}", path.display(), features.keypoints.len(), out.display());
     }

@@ -72,3 +72,40 @@ fn bad_input_is_a_clear_error() {
     let (ok, _, stderr) = slam(&["extract", "x.png", "--levels", "0"]);
     assert!(!ok && stderr.contains("n_levels"), "{stderr}");
 }
+
+#[test]
+fn graph_mode_writes_the_same_files_and_a_trace() {
+    let Some(kitti) = test_data::shared_data("kitti/00") else { return };
+    let images: Vec<String> =
+        (0..3).map(|i| kitti.join(format!("image_0/{i:06}.png")).to_str().unwrap().to_string()).collect();
+    let (plain, graph) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let trace = graph.path().join("trace.json");
+    let mut args: Vec<&str> = vec!["extract"];
+    args.extend(images.iter().map(String::as_str));
+    let (ok, _, stderr) = slam(&[args.as_slice(), &["--out", plain.path().to_str().unwrap()]].concat());
+    assert!(ok, "{stderr}");
+    let graph_args = [
+        "--graph",
+        "--pipeline",
+        "2",
+        "--threads",
+        "2",
+        "--trace",
+        trace.to_str().unwrap(),
+        "--out",
+        graph.path().to_str().unwrap(),
+    ];
+    let (ok, stdout, stderr) = slam(&[args.as_slice(), &graph_args].concat());
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("65 nodes"), "{stdout}");
+    for i in 0..3 {
+        let name = format!("{i:06}.txt");
+        assert_eq!(
+            std::fs::read(plain.path().join(&name)).unwrap(),
+            std::fs::read(graph.path().join(&name)).unwrap(),
+            "{name}"
+        );
+    }
+    let trace = std::fs::read_to_string(trace).unwrap();
+    assert_eq!(trace.matches("\"ph\":\"X\"").count(), 3 * 65);
+}

@@ -9,3 +9,4 @@ pub use geometry;
 pub use metrics;
 pub use orb_features;
 pub use synth;
+pub use vx_graph;

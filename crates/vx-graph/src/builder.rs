@@ -134,6 +134,57 @@ impl GraphBuilder {
         self.data.iter().position(|d| d.name == name).ok_or_else(|| name.to_string())
     }
 
+    /// The typed handle of the data object called `name`, checking its type.
+    pub fn handle<T: Any>(&self, name: &str) -> Result<DataId<T>, crate::GraphError> {
+        let index = self
+            .find(name)
+            .map_err(|data| crate::GraphError::UnknownData { node: "(handle)".into(), data })?;
+        let decl = &self.data[index];
+        if decl.type_id != TypeId::of::<T>() {
+            return Err(crate::GraphError::TypeMismatch {
+                node: "(handle)".into(),
+                data: decl.name.clone(),
+                expected: std::any::type_name::<T>().into(),
+                found: decl.type_name.into(),
+            });
+        }
+        Ok(DataId { index, _type: PhantomData })
+    }
+
+    /// Adds an implementation for `target` to the node called `node` (e.g. a GPU kernel for a
+    /// node a CPU crate declared).
+    pub fn implement(
+        &mut self,
+        node: &str,
+        target: Target,
+        f: impl Fn(&Ctx<'_>) -> Result<(), String> + Send + Sync + 'static,
+    ) -> Result<(), crate::GraphError> {
+        let decl = self
+            .nodes
+            .iter_mut()
+            .find(|n| n.name == node)
+            .ok_or_else(|| crate::GraphError::UnknownNode(node.to_string()))?;
+        decl.implementations.push((target, Arc::new(f)));
+        Ok(())
+    }
+
+    /// Replaces every implementation of the node called `node` with `f` on `target`: how a user
+    /// swaps in a custom stage.
+    pub fn replace(
+        &mut self,
+        node: &str,
+        target: Target,
+        f: impl Fn(&Ctx<'_>) -> Result<(), String> + Send + Sync + 'static,
+    ) -> Result<(), crate::GraphError> {
+        let decl = self
+            .nodes
+            .iter_mut()
+            .find(|n| n.name == node)
+            .ok_or_else(|| crate::GraphError::UnknownNode(node.to_string()))?;
+        decl.implementations = vec![(target, Arc::new(f))];
+        Ok(())
+    }
+
     /// Verifies the graph and chooses one implementation per node, preferring `preferred` where a
     /// node has it and falling back to the CPU.
     pub fn build(self, preferred: Target) -> Result<crate::Graph, GraphError> {

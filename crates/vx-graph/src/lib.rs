@@ -31,6 +31,9 @@ pub enum GraphError {
     /// Two nodes have the same name.
     #[error("two nodes are named `{0}`")]
     DuplicateNode(String),
+    /// No node has this name.
+    #[error("the graph has no node `{0}`")]
+    UnknownNode(String),
     /// A node names a data object that does not exist.
     #[error("node `{node}` uses `{data}`, which is not a data object of the graph")]
     UnknownData {

@@ -1,0 +1,270 @@
+//! ORB extraction as a dataflow graph (Fig. 4 of Data Flow ORB-SLAM): per pyramid level
+//! `resize → FAST → cells → quadtree → angle`, `resize → gaussian`, `angle + gaussian →
+//! descriptor`, `angle → scale`, then one `merge`. Node names are `resize/L`, `fast/L`,
+//! `cells/L`, `quadtree/L`, `angle/L`, `gaussian/L`, `descriptor/L`, `scale/L` and `merge`, so
+//! that another crate can add a GPU implementation to a node or a user can replace one.
+
+use std::sync::Arc;
+
+use vx_graph::{DataId, GraphBuilder, GraphError, Target};
+
+use crate::blur::BlurScratch;
+use crate::descriptor::Descriptor;
+use crate::extractor::{
+    DetectScratch, ExtractError, Features, Keypoint, LevelKeypoint, MIN_IMAGE_SIDE, blur_level,
+    cell_candidates, compute_descriptors, compute_orientations, distribute_candidates, fast_scores,
+    scale_keypoints,
+};
+use crate::fast::FastScratch;
+use crate::image::{ImageView, PaddedImage};
+use crate::params::OrbParams;
+use crate::pyramid::{EDGE_THRESHOLD, ResizeScratch, resize_linear};
+use crate::quadtree::Candidate;
+
+/// An owned 8-bit gray image, the graph's input.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct GrayFrame {
+    /// Pixels, row-major, `width × height`.
+    pub data: Vec<u8>,
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+}
+
+/// A pyramid level with its resize scratch.
+#[derive(Default)]
+pub struct LevelImage {
+    /// The level, with its reflected border.
+    pub image: PaddedImage,
+    scratch: ResizeScratch,
+}
+
+/// The FAST score map of a level at the first threshold.
+#[derive(Default)]
+pub struct ScoreMap {
+    /// Scores, row-major over the level's interior.
+    pub scores: Vec<u8>,
+    scratch: FastScratch,
+}
+
+/// The corners of the cells of a level, before distribution.
+#[derive(Default)]
+pub struct CellCorners {
+    /// Candidates in cell-grid coordinates.
+    pub candidates: Vec<Candidate>,
+    scratch: DetectScratch,
+}
+
+/// The blurred copy of a level.
+#[derive(Default)]
+pub struct Blurred {
+    /// Pixels, tightly packed, the level's size.
+    pub pixels: Vec<u8>,
+    copy: Vec<u8>,
+    scratch: BlurScratch,
+}
+
+/// The scaled keypoints and descriptors of one level, merged at the end.
+type LevelOutputs = (DataId<Vec<Keypoint>>, DataId<Vec<Descriptor>>);
+
+/// A verified extraction graph with the handles of its input and output.
+pub struct BuiltOrbGraph {
+    /// The graph.
+    pub graph: Arc<vx_graph::Graph>,
+    /// The image to extract from.
+    pub input: DataId<GrayFrame>,
+    /// The features.
+    pub output: DataId<Features>,
+}
+
+/// The extraction graph, ready to build, with the handles of its input and output.
+pub struct OrbGraph {
+    /// The graph's declarations; nodes can be given other implementations before building.
+    pub builder: GraphBuilder,
+    /// The image to extract from.
+    pub input: DataId<GrayFrame>,
+    /// The features, in [`crate::OrbExtractor`]'s order.
+    pub output: DataId<Features>,
+}
+
+impl OrbGraph {
+    /// Declares the extraction of `params` for images of `width × height`.
+    pub fn new(params: OrbParams, width: usize, height: usize) -> Result<Self, ExtractError> {
+        params.validate()?;
+        if width < MIN_IMAGE_SIDE || height < MIN_IMAGE_SIDE {
+            return Err(ExtractError::TooSmall { width, height, min: MIN_IMAGE_SIDE });
+        }
+        let scales = params.scales();
+        let per_level = params.features_per_level();
+        let (ini, min) = (params.ini_th_fast, params.min_th_fast);
+        let mut g = GraphBuilder::new();
+        let input = g.input("image", GrayFrame::default);
+        g.set_shape(input, &[width, height]);
+        let output = g.data("features", Features::default);
+        let mut previous: Option<DataId<LevelImage>> = None;
+        let mut merged: Vec<LevelOutputs> = Vec::new();
+        for (l, &scale) in scales.iter().enumerate() {
+            let inv = 1.0 / scale;
+            let (w, h) = (
+                (width as f32 * inv).round_ties_even() as usize,
+                (height as f32 * inv).round_ties_even() as usize,
+            );
+            let level = g.data(&format!("level/{l}"), LevelImage::default);
+            g.set_shape(level, &[w, h]);
+            let scores = g.data(&format!("scores/{l}"), ScoreMap::default);
+            let cells = g.data(&format!("cells/{l}"), CellCorners::default);
+            let keys = g.data(&format!("keys/{l}"), Vec::<LevelKeypoint>::new);
+            let oriented = g.data(&format!("oriented/{l}"), Vec::<LevelKeypoint>::new);
+            let blurred = g.data(&format!("blurred/{l}"), Blurred::default);
+            let descriptors = g.data(&format!("descriptors/{l}"), Vec::<Descriptor>::new);
+            let scaled = g.data(&format!("scaled/{l}"), Vec::<Keypoint>::new);
+
+            match previous {
+                None => g
+                    .node("resize/0")
+                    .reads_shaped(input, &[width, height])
+                    .writes(level)
+                    .kernel(Target::Cpu, move |ctx| {
+                        let frame = ctx.read(input)?;
+                        let view = ImageView::packed(&frame.data, frame.width, frame.height)
+                            .map_err(|e| e.to_string())?;
+                        let mut out = ctx.write(level)?;
+                        out.image.reshape(frame.width, frame.height, EDGE_THRESHOLD);
+                        for y in 0..frame.height {
+                            out.image.interior_row_mut(y).copy_from_slice(view.row(y));
+                        }
+                        out.image.fill_border_reflect101();
+                        Ok(())
+                    })
+                    .add(),
+                Some(finer) => g
+                    .node(&format!("resize/{l}"))
+                    .reads(finer)
+                    .writes(level)
+                    .kernel(Target::Cpu, move |ctx| {
+                        let src = ctx.read(finer)?;
+                        let mut out = ctx.write(level)?;
+                        let LevelImage { image, scratch } = &mut *out;
+                        image.reshape(w, h, EDGE_THRESHOLD);
+                        resize_linear(src.image.interior(), image, scratch);
+                        image.fill_border_reflect101();
+                        Ok(())
+                    })
+                    .add(),
+            }
+            g.node(&format!("fast/{l}"))
+                .reads(level)
+                .writes(scores)
+                .kernel(Target::Cpu, move |ctx| {
+                    let level = ctx.read(level)?;
+                    let mut out = ctx.write(scores)?;
+                    let ScoreMap { scores, scratch } = &mut *out;
+                    fast_scores(&level.image, ini, scores, scratch);
+                    Ok(())
+                })
+                .add();
+            g.node(&format!("cells/{l}"))
+                .reads(level)
+                .reads(scores)
+                .writes(cells)
+                .kernel(Target::Cpu, move |ctx| {
+                    let (level, map) = (ctx.read(level)?, ctx.read(scores)?);
+                    let mut out = ctx.write(cells)?;
+                    let CellCorners { candidates, scratch } = &mut *out;
+                    cell_candidates(&level.image, &map.scores, ini, min, scratch, candidates);
+                    Ok(())
+                })
+                .add();
+            let wanted = per_level[l];
+            g.node(&format!("quadtree/{l}"))
+                .reads(level)
+                .reads(cells)
+                .writes(keys)
+                .kernel(Target::Cpu, move |ctx| {
+                    let (level, cells) = (ctx.read(level)?, ctx.read(cells)?);
+                    let mut out = ctx.write(keys)?;
+                    distribute_candidates(&level.image, &cells.candidates, wanted, &mut out);
+                    Ok(())
+                })
+                .add();
+            g.node(&format!("angle/{l}"))
+                .reads(level)
+                .reads(keys)
+                .writes(oriented)
+                .kernel(Target::Cpu, move |ctx| {
+                    let (level, keys) = (ctx.read(level)?, ctx.read(keys)?);
+                    let mut out = ctx.write(oriented)?;
+                    out.clear();
+                    out.extend_from_slice(&keys);
+                    compute_orientations(&level.image, &mut out);
+                    Ok(())
+                })
+                .add();
+            g.node(&format!("gaussian/{l}"))
+                .reads(level)
+                .writes(blurred)
+                .kernel(Target::Cpu, move |ctx| {
+                    let level = ctx.read(level)?;
+                    let mut out = ctx.write(blurred)?;
+                    let Blurred { pixels, copy, scratch } = &mut *out;
+                    blur_level(&level.image, pixels, copy, scratch);
+                    Ok(())
+                })
+                .add();
+            g.node(&format!("descriptor/{l}"))
+                .reads(blurred)
+                .reads(oriented)
+                .writes(descriptors)
+                .kernel(Target::Cpu, move |ctx| {
+                    let (blurred, keys) = (ctx.read(blurred)?, ctx.read(oriented)?);
+                    let mut out = ctx.write(descriptors)?;
+                    out.clear();
+                    compute_descriptors(&blurred.pixels, w, &keys, &mut out);
+                    Ok(())
+                })
+                .add();
+            g.node(&format!("scale/{l}"))
+                .reads(oriented)
+                .writes(scaled)
+                .kernel(Target::Cpu, move |ctx| {
+                    let keys = ctx.read(oriented)?;
+                    let mut out = ctx.write(scaled)?;
+                    out.clear();
+                    scale_keypoints(&keys, l, scale, &mut out);
+                    Ok(())
+                })
+                .add();
+            merged.push((scaled, descriptors));
+            previous = Some(level);
+        }
+        let parts = Arc::new(merged);
+        let mut merge = g.node("merge");
+        for &(k, d) in parts.iter() {
+            merge = merge.reads(k).reads(d);
+        }
+        merge
+            .writes(output)
+            .kernel(Target::Cpu, move |ctx| {
+                let mut out = ctx.write(output)?;
+                out.keypoints.clear();
+                out.descriptors.clear();
+                for &(k, d) in parts.iter() {
+                    out.keypoints.extend_from_slice(&ctx.read(k)?);
+                    out.descriptors.extend_from_slice(&ctx.read(d)?);
+                }
+                Ok(())
+            })
+            .add();
+        Ok(Self { builder: g, input, output })
+    }
+
+    /// Verifies the graph (preferring `target` where a node has it) and returns it with its handles.
+    pub fn build(self, target: Target) -> Result<BuiltOrbGraph, GraphError> {
+        Ok(BuiltOrbGraph {
+            graph: Arc::new(self.builder.build(target)?),
+            input: self.input,
+            output: self.output,
+        })
+    }
+}
