@@ -134,6 +134,13 @@ impl GraphBuilder {
         self.data.iter().position(|d| d.name == name).ok_or_else(|| name.to_string())
     }
 
+    fn node_mut(&mut self, name: &str) -> Result<&mut NodeDecl, crate::GraphError> {
+        self.nodes
+            .iter_mut()
+            .find(|n| n.name == name)
+            .ok_or_else(|| crate::GraphError::UnknownNode(name.to_string()))
+    }
+
     /// The typed handle of the data object called `name`, checking its type.
     pub fn handle<T: Any>(&self, name: &str) -> Result<DataId<T>, crate::GraphError> {
         let index = self
@@ -159,11 +166,7 @@ impl GraphBuilder {
         target: Target,
         f: impl Fn(&Ctx<'_>) -> Result<(), String> + Send + Sync + 'static,
     ) -> Result<(), crate::GraphError> {
-        let decl = self
-            .nodes
-            .iter_mut()
-            .find(|n| n.name == node)
-            .ok_or_else(|| crate::GraphError::UnknownNode(node.to_string()))?;
+        let decl = self.node_mut(node)?;
         decl.implementations.push((target, Arc::new(f)));
         Ok(())
     }
@@ -176,11 +179,7 @@ impl GraphBuilder {
         target: Target,
         f: impl Fn(&Ctx<'_>) -> Result<(), String> + Send + Sync + 'static,
     ) -> Result<(), crate::GraphError> {
-        let decl = self
-            .nodes
-            .iter_mut()
-            .find(|n| n.name == node)
-            .ok_or_else(|| crate::GraphError::UnknownNode(node.to_string()))?;
+        let decl = self.node_mut(node)?;
         decl.implementations = vec![(target, Arc::new(f))];
         Ok(())
     }

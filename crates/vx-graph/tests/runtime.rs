@@ -93,38 +93,54 @@ fn runs_a_diamond_and_returns_outputs_in_input_order() {
     }
 }
 
-#[test]
-fn backpressure_keeps_at_most_depth_frames_running() {
-    let running = Arc::new(AtomicUsize::new(0));
-    let peak = Arc::new(AtomicUsize::new(0));
+/// A one-node graph `y = x` whose node runs `before` and sleeps `ms`, in a pipeline.
+fn slow_pipeline(
+    ms: u64,
+    workers: usize,
+    depth: usize,
+    before: impl Fn() + Send + Sync + 'static,
+    after: impl Fn() + Send + Sync + 'static,
+) -> Pipeline<u32, u32> {
     let mut g = GraphBuilder::new();
     let x = g.input("x", || 0u32);
     let y = g.data("y", || 0u32);
-    let (r, pk) = (Arc::clone(&running), Arc::clone(&peak));
     g.node("slow")
         .reads(x)
         .writes(y)
         .kernel(Target::Cpu, move |ctx| {
-            let now = r.fetch_add(1, Ordering::SeqCst) + 1;
-            pk.fetch_max(now, Ordering::SeqCst);
-            std::thread::sleep(Duration::from_millis(5));
-            r.fetch_sub(1, Ordering::SeqCst);
+            before();
+            std::thread::sleep(Duration::from_millis(ms));
+            after();
             *ctx.write(y)? = *ctx.read(x)?;
             Ok(())
         })
         .add();
     let graph = Arc::new(g.build(Target::Cpu).unwrap());
-    let executor = Executor::new(4, false, Arc::new(Profiler::new(false))).unwrap();
-    let mut p: Pipeline<u32, u32> = Pipeline::new(
+    let executor = Executor::new(workers, false, Arc::new(Profiler::new(false))).unwrap();
+    Pipeline::new(
         graph,
         executor,
-        2,
+        depth,
         move |i, v| {
             *i.write(x).ok_or("x")? = v;
             Ok(())
         },
         move |i| Ok(*i.read(y).ok_or("y")?),
-    );
+    )
+}
+
+#[test]
+fn backpressure_keeps_at_most_depth_frames_running() {
+    let running = Arc::new(AtomicUsize::new(0));
+    let peak = Arc::new(AtomicUsize::new(0));
+    let (r, pk, r2) = (Arc::clone(&running), Arc::clone(&peak), Arc::clone(&running));
+    let before = move || {
+        let now = r.fetch_add(1, Ordering::SeqCst) + 1;
+        pk.fetch_max(now, Ordering::SeqCst);
+    };
+    let mut p = slow_pipeline(5, 4, 2, before, move || {
+        r2.fetch_sub(1, Ordering::SeqCst);
+    });
     for v in 0..12 {
         p.enqueue(v);
     }
@@ -135,30 +151,7 @@ fn backpressure_keeps_at_most_depth_frames_running() {
 
 #[test]
 fn realtime_offers_drop_the_older_waiting_frame() {
-    let mut g = GraphBuilder::new();
-    let x = g.input("x", || 0u32);
-    let y = g.data("y", || 0u32);
-    g.node("slow")
-        .reads(x)
-        .writes(y)
-        .kernel(Target::Cpu, move |ctx| {
-            std::thread::sleep(Duration::from_millis(30));
-            *ctx.write(y)? = *ctx.read(x)?;
-            Ok(())
-        })
-        .add();
-    let graph = Arc::new(g.build(Target::Cpu).unwrap());
-    let executor = Executor::new(1, false, Arc::new(Profiler::new(false))).unwrap();
-    let mut p: Pipeline<u32, u32> = Pipeline::new(
-        graph,
-        executor,
-        1,
-        move |i, v| {
-            *i.write(x).ok_or("x")? = v;
-            Ok(())
-        },
-        move |i| Ok(*i.read(y).ok_or("y")?),
-    );
+    let mut p = slow_pipeline(30, 1, 1, || {}, || {});
     let mut outputs = Vec::new();
     let mut offers = Vec::new();
     for v in 0..10 {
