@@ -1,6 +1,10 @@
 //! Per-frame tracking.
 //!
-//! This crate will own frame construction, stereo and RGB-D matching, motion-model, reference-keyframe
-//! and local-map tracking, relocalization, the keyframe decision and monocular initialization.
+//! Built so far: [`stereo::match_stereo`], ORB-SLAM2's stereo matching of a rectified pair (row
+//! band, descriptor distance, SAD refinement with a parabola fit, median-based rejection).
 //!
-//! Not implemented yet: see the project issue for stereo and RGB-D SLAM.
+//! Still to come with the SLAM issue: frame construction, RGB-D depth association, motion-model,
+//! reference-keyframe and local-map tracking, relocalization, the keyframe decision and monocular
+//! initialization.
+
+pub mod stereo;

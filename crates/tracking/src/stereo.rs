@@ -1,0 +1,170 @@
+//! Stereo matching of a rectified pair as ORB-SLAM2's `Frame::ComputeStereoMatches`: for each left
+//! keypoint, the best right keypoint by descriptor on its row band and in the disparity range,
+//! refined by SAD over an 11×11 window at the keypoint's level, a parabola fit for the sub-pixel,
+//! and a final rejection of matches whose SAD is far above the median.
+
+use orb_features::matching::{TH_HIGH, TH_LOW};
+use orb_features::{Features, Pyramid, distance};
+
+/// A left keypoint's match in the right image.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StereoMatch {
+    /// Column of the match in the right image, level-0 pixels.
+    pub u_right: f32,
+    /// Depth of the point along the optical axis, metres (`bf / disparity`).
+    pub depth_m: f32,
+}
+
+/// One image of the pair: its features and the pyramid they were extracted from.
+#[derive(Clone, Copy)]
+pub struct StereoView<'a> {
+    /// Keypoints and descriptors.
+    pub features: &'a Features,
+    /// The image pyramid (unblurred levels).
+    pub pyramid: &'a Pyramid,
+}
+
+const WINDOW: isize = 5;
+const SEARCH: isize = 5;
+
+/// SAD of the `(2w+1)²` windows, each made relative to its centre pixel, as ORB-SLAM2 computes it
+/// (in `f32`, through OpenCV's `norm(NORM_L1)`).
+fn window_sad(left: &[u8], right: &[u8], stride: usize, (ul, vl): (isize, isize), ur: isize) -> f32 {
+    let centre_l = f32::from(left[vl as usize * stride + ul as usize]);
+    let centre_r = f32::from(right[vl as usize * stride + ur as usize]);
+    let mut sum = 0.0f32;
+    for dy in -WINDOW..=WINDOW {
+        let row = (vl + dy) as usize * stride;
+        for dx in -WINDOW..=WINDOW {
+            let a = f32::from(left[row + (ul + dx) as usize]) - centre_l;
+            let b = f32::from(right[row + (ur + dx) as usize]) - centre_r;
+            sum += (a - b).abs();
+        }
+    }
+    sum
+}
+
+/// Matches every left keypoint to the right image. `scales` are the pyramid's level scales, `bf`
+/// the baseline times fx (pixel·metres), `baseline_m` the baseline (the closest depth searched).
+pub fn match_stereo(
+    left: StereoView<'_>,
+    right: StereoView<'_>,
+    scales: &[f32],
+    bf: f32,
+    baseline_m: f32,
+) -> Vec<Option<StereoMatch>> {
+    let (lk, rk) = (&left.features.keypoints, &right.features.keypoints);
+    let mut out = vec![None; lk.len()];
+    let Some(level0) = left.pyramid.levels().first() else { return out };
+    let rows = level0.height();
+    // Right keypoints by the rows their band covers (±2 · scale).
+    let mut by_row: Vec<Vec<u32>> = vec![Vec::new(); rows];
+    for (i, kp) in rk.iter().enumerate() {
+        let r = 2.0 * scales[kp.octave as usize];
+        let (lo, hi) = ((kp.y - r).floor().max(0.0) as usize, ((kp.y + r).ceil() as usize).min(rows - 1));
+        for row in &mut by_row[lo..=hi] {
+            row.push(i as u32);
+        }
+    }
+    let (min_z, min_d) = (baseline_m, 0.0f32);
+    let max_d = bf / min_z;
+    let th_orb = (TH_HIGH + TH_LOW) / 2;
+    let mut accepted: Vec<(i32, usize)> = Vec::new();
+    for (il, kp) in lk.iter().enumerate() {
+        let Some(candidates) = by_row.get(kp.y as usize) else { continue };
+        let (min_u, max_u) = (kp.x - max_d, kp.x - min_d);
+        if candidates.is_empty() || max_u < 0.0 {
+            continue;
+        }
+        let level = i32::from(kp.octave);
+        let (mut best, mut best_idx) = (TH_HIGH, None);
+        for &ir in candidates {
+            let kr = &rk[ir as usize];
+            if i32::from(kr.octave) < level - 1
+                || i32::from(kr.octave) > level + 1
+                || kr.x < min_u
+                || kr.x > max_u
+            {
+                continue;
+            }
+            let d = distance(&left.features.descriptors[il], &right.features.descriptors[ir as usize]);
+            if d < best {
+                best = d;
+                best_idx = Some(ir as usize);
+            }
+        }
+        let Some(ir) = best_idx.filter(|_| best < th_orb) else { continue };
+        let octave = kp.octave as usize;
+        let (Some(l_img), Some(r_img)) =
+            (left.pyramid.levels().get(octave), right.pyramid.levels().get(octave))
+        else {
+            continue;
+        };
+        let inv = 1.0 / scales[octave];
+        let ul = (kp.x * inv).round() as isize;
+        let vl = (kp.y * inv).round() as isize;
+        let ur0 = (rk[ir].x * inv).round() as isize;
+        let (w, h) = (l_img.width() as isize, l_img.height() as isize);
+        let ini_u = ur0 + SEARCH - WINDOW;
+        let end_u = ur0 + SEARCH + WINDOW + 1;
+        if ini_u < 0
+            || end_u >= w
+            || ur0 - SEARCH - WINDOW < 0
+            || ul - WINDOW < 0
+            || ul + WINDOW >= w
+            || vl - WINDOW < 0
+            || vl + WINDOW >= h
+        {
+            continue;
+        }
+        let (li, ri) = (l_img.interior(), r_img.interior());
+        let stride = li.stride();
+        let (ldata, rdata) = (li.data(), ri.data());
+        let mut dists = [0.0f32; (2 * SEARCH + 1) as usize];
+        let (mut best_sad, mut best_inc) = (i32::MAX, 0isize);
+        for inc in -SEARCH..=SEARCH {
+            let d = window_sad(ldata, rdata, stride, (ul, vl), ur0 + inc);
+            // ORB-SLAM2 keeps the best SAD in an int: the comparison is against the truncated value.
+            if d < best_sad as f32 {
+                best_sad = d as i32;
+                best_inc = inc;
+            }
+            dists[(SEARCH + inc) as usize] = d;
+        }
+        if best_inc == -SEARCH || best_inc == SEARCH {
+            continue;
+        }
+        let (d1, d2, d3) = (
+            dists[(SEARCH + best_inc - 1) as usize],
+            dists[(SEARCH + best_inc) as usize],
+            dists[(SEARCH + best_inc + 1) as usize],
+        );
+        let delta = (d1 - d3) / (2.0 * (d1 + d3 - 2.0 * d2));
+        if !(-1.0..=1.0).contains(&delta) {
+            continue;
+        }
+        let mut best_ur = scales[octave] * (ur0 as f32 + best_inc as f32 + delta);
+        let mut disparity = kp.x - best_ur;
+        if disparity >= min_d && disparity < max_d {
+            if disparity <= 0.0 {
+                disparity = 0.01;
+                best_ur = kp.x - 0.01;
+            }
+            out[il] = Some(StereoMatch { u_right: best_ur, depth_m: bf / disparity });
+            accepted.push((best_sad, il));
+        }
+    }
+    if accepted.is_empty() {
+        return out;
+    }
+    accepted.sort_unstable();
+    let median = accepted[accepted.len() / 2].0 as f32;
+    let threshold = 1.5 * 1.4 * median;
+    for &(sad, il) in accepted.iter().rev() {
+        if (sad as f32) < threshold {
+            break;
+        }
+        out[il] = None;
+    }
+    out
+}
