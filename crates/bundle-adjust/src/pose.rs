@@ -1,0 +1,224 @@
+//! Motion-only bundle adjustment: the camera pose that best explains fixed 3-D points, as
+//! ORB-SLAM2's `Optimizer::PoseOptimization` — four rounds of ten Levenberg–Marquardt iterations,
+//! each from the initial pose, Huber-robust until the third round, and after each round the
+//! observations whose χ² exceeds the 95 % threshold (5.991 for 2 dof, 7.815 for 3) set aside.
+
+use geometry::nalgebra::{Matrix2x6, Matrix3x6, Matrix6, Point3, Vector2, Vector3, Vector6};
+use geometry::{Pinhole, Se3, se3_exp, skew};
+
+/// χ² at 95 % for 2 degrees of freedom (a monocular observation).
+pub const CHI2_MONO: f64 = 5.991;
+/// χ² at 95 % for 3 degrees of freedom (a stereo observation).
+pub const CHI2_STEREO: f64 = 7.815;
+const ROUNDS: usize = 4;
+const ITERATIONS: usize = 10;
+
+/// What was measured of a point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Measurement {
+    /// Its pixel in the (left) image.
+    Mono(Vector2<f64>),
+    /// Its pixel in the left image and its column in the right image of a rectified pair.
+    Stereo {
+        /// Left pixel `(u, v)`.
+        uv: Vector2<f64>,
+        /// Right column.
+        u_right: f64,
+    },
+}
+
+/// One observation of a fixed point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Observation {
+    /// The point, world frame, metres.
+    pub point_in_world: Point3<f64>,
+    /// Its measurement.
+    pub measurement: Measurement,
+    /// Inverse variance of the measurement, 1/px² (ORB-SLAM2: `1 / scale²` of the keypoint level).
+    pub information: f64,
+}
+
+/// The optimized pose and which observations it explains.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PoseEstimate {
+    /// The pose, `camera_from_world`.
+    pub camera_from_world: Se3,
+    /// Per observation: whether it is an inlier at the end.
+    pub inliers: Vec<bool>,
+    /// Number of inliers.
+    pub inlier_count: usize,
+}
+
+/// Residual (measurement − prediction) and its Jacobian w.r.t. a left perturbation `(ω, υ)`.
+fn linearize(camera: &Pinhole, bf: f64, pose: &Se3, o: &Observation) -> Option<(Vec<f64>, Vec<[f64; 6]>)> {
+    let p = pose * o.point_in_world;
+    if p.z <= 1e-6 {
+        return None;
+    }
+    let uv = camera.project(&p)?;
+    // ∂p/∂δ for p = exp(δ) · T · X: [-[p]ₓ | I].
+    let mut dp = Matrix3x6::zeros();
+    dp.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-skew(&p.coords)));
+    dp.fixed_view_mut::<3, 3>(0, 3).copy_from(&geometry::nalgebra::Matrix3::identity());
+    let j_uv: Matrix2x6<f64> = camera.projection_jacobian(&p) * dp;
+    match o.measurement {
+        Measurement::Mono(obs) => {
+            let r = obs - uv;
+            let rows = (0..2).map(|i| std::array::from_fn(|k| -j_uv[(i, k)])).collect();
+            Some((vec![r.x, r.y], rows))
+        }
+        Measurement::Stereo { uv: obs, u_right } => {
+            let ur = uv.x - bf / p.z;
+            let r = Vector3::new(obs.x - uv.x, obs.y - uv.y, u_right - ur);
+            // ∂u_r/∂p = ∂u/∂p + (0, 0, bf / z²).
+            let mut dur = j_uv.row(0).clone_owned();
+            dur += (bf / (p.z * p.z)) * dp.row(2);
+            let mut rows: Vec<[f64; 6]> = (0..2).map(|i| std::array::from_fn(|k| -j_uv[(i, k)])).collect();
+            rows.push(std::array::from_fn(|k| -dur[k]));
+            Some((vec![r.x, r.y, r.z], rows))
+        }
+    }
+}
+
+fn chi2(camera: &Pinhole, bf: f64, pose: &Se3, o: &Observation) -> f64 {
+    linearize(camera, bf, pose, o)
+        .map_or(f64::INFINITY, |(r, _)| o.information * r.iter().map(|v| v * v).sum::<f64>())
+}
+
+fn threshold(o: &Observation) -> f64 {
+    match o.measurement {
+        Measurement::Mono(_) => CHI2_MONO,
+        Measurement::Stereo { .. } => CHI2_STEREO,
+    }
+}
+
+/// Total robust cost of the active observations at `pose`.
+fn cost(camera: &Pinhole, bf: f64, pose: &Se3, obs: &[Observation], active: &[bool], robust: bool) -> f64 {
+    obs.iter()
+        .zip(active)
+        .filter(|(_, a)| **a)
+        .map(|(o, _)| {
+            let e2 = chi2(camera, bf, pose, o);
+            let delta2 = threshold(o);
+            if robust && e2 > delta2 { 2.0 * (delta2 * e2).sqrt() - delta2 } else { e2 }
+        })
+        .sum()
+}
+
+/// Levenberg–Marquardt on the 6-dof pose over the active observations.
+fn levenberg_marquardt(
+    camera: &Pinhole,
+    bf: f64,
+    initial: Se3,
+    obs: &[Observation],
+    active: &[bool],
+    robust: bool,
+) -> Se3 {
+    let mut pose = initial;
+    let mut current = cost(camera, bf, &pose, obs, active, robust);
+    let mut lambda: Option<f64> = None;
+    let mut nu = 2.0;
+    for _ in 0..ITERATIONS {
+        let mut h = Matrix6::<f64>::zeros();
+        let mut g = Vector6::<f64>::zeros();
+        for (o, _) in obs.iter().zip(active).filter(|(_, a)| **a) {
+            let Some((r, rows)) = linearize(camera, bf, &pose, o) else { continue };
+            let e2 = o.information * r.iter().map(|v| v * v).sum::<f64>();
+            let delta2 = threshold(o);
+            let weight = o.information * if robust && e2 > delta2 { (delta2 / e2).sqrt() } else { 1.0 };
+            for (ri, row) in r.iter().zip(&rows) {
+                let j = Vector6::from_column_slice(row);
+                h += weight * j * j.transpose();
+                g += weight * j * *ri;
+            }
+        }
+        let lambda_now =
+            *lambda.get_or_insert_with(|| 1e-5 * (0..6).map(|i| h[(i, i)]).fold(0.0, f64::max).max(1e-12));
+        // Solve (H + λI) δ = −g, growing λ until the step lowers the cost.
+        let mut improved = false;
+        let mut lam = lambda_now;
+        for _ in 0..10 {
+            let damped = h + Matrix6::identity() * lam;
+            let Some(chol) = damped.cholesky() else {
+                lam *= nu;
+                nu *= 2.0;
+                continue;
+            };
+            let step = chol.solve(&(-g));
+            let candidate = se3_exp(&step) * pose;
+            let new_cost = cost(camera, bf, &candidate, obs, active, robust);
+            let predicted = step.dot(&(lam * step - g));
+            let rho = (current - new_cost) / predicted.max(1e-300);
+            if new_cost < current && rho > 0.0 {
+                pose = candidate;
+                current = new_cost;
+                lam *= (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3));
+                nu = 2.0;
+                improved = true;
+                break;
+            }
+            lam *= nu;
+            nu *= 2.0;
+        }
+        lambda = Some(lam);
+        if !improved {
+            break;
+        }
+    }
+    pose
+}
+
+/// Optimizes `camera_from_world` starting at `initial` against `observations` of fixed points,
+/// with the rectified-stereo `bf` (pixel·metres) for stereo measurements.
+pub fn optimize_pose(camera: &Pinhole, bf: f64, initial: Se3, observations: &[Observation]) -> PoseEstimate {
+    let n = observations.len();
+    let mut active = vec![true; n];
+    let mut pose = initial;
+    for round in 0..ROUNDS {
+        // Every round restarts from the initial pose with the current inlier set.
+        pose = levenberg_marquardt(camera, bf, initial, observations, &active, round < 2);
+        for (o, a) in observations.iter().zip(active.iter_mut()) {
+            *a = chi2(camera, bf, &pose, o) <= threshold(o);
+        }
+        if active.iter().filter(|a| **a).count() < 10 {
+            break;
+        }
+    }
+    let inlier_count = active.iter().filter(|a| **a).count();
+    PoseEstimate { camera_from_world: pose, inliers: active, inlier_count }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use geometry::nalgebra::{Translation3, UnitQuaternion};
+
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        let camera = Pinhole { fx: 700.0, fy: 710.0, cx: 600.0, cy: 180.0 };
+        let pose = Se3::from_parts(
+            Translation3::new(0.2, -0.1, 0.5),
+            UnitQuaternion::from_euler_angles(0.1, -0.2, 0.05),
+        );
+        for measurement in [
+            Measurement::Mono(Vector2::new(650.0, 200.0)),
+            Measurement::Stereo { uv: Vector2::new(650.0, 200.0), u_right: 620.0 },
+        ] {
+            let o = Observation { point_in_world: Point3::new(1.0, 0.5, 9.0), measurement, information: 1.0 };
+            let (r0, rows) = linearize(&camera, 380.0, &pose, &o).unwrap();
+            for k in 0..6 {
+                let mut d = Vector6::zeros();
+                d[k] = 1e-7;
+                let (r1, _) = linearize(&camera, 380.0, &(se3_exp(&d) * pose), &o).unwrap();
+                for i in 0..r0.len() {
+                    let numeric = (r1[i] - r0[i]) / 1e-7;
+                    assert!(
+                        (numeric - rows[i][k]).abs() < 1e-3 * (1.0 + numeric.abs()),
+                        "row {i} col {k}: {numeric} vs {}",
+                        rows[i][k]
+                    );
+                }
+            }
+        }
+    }
+}
