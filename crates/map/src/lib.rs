@@ -1,7 +1,438 @@
-//! The shared SLAM map.
+//! The shared SLAM map: keyframes, map points, their observations, the covisibility graph and
+//! the spanning tree, as ORB-SLAM2 keeps them.
 //!
-//! This crate will own keyframes, map points, observations, the covisibility graph, the spanning
-//! tree, the essential graph and the keyframe database, safe to share between the tracking, local
-//! mapping and loop closing threads.
-//!
-//! Not implemented yet: see the project issue for stereo and RGB-D SLAM.
+//! [`Map`] is plain data with methods that keep it consistent (an observation is recorded on both
+//! sides; erasing a point removes its observations; erasing a keyframe hands its children to
+//! another parent). [`SharedMap`] wraps it in a `parking_lot::RwLock` for the tracking, local
+//! mapping and loop closing threads, which take the lock for short critical sections only.
+//! Features are stored as plain data ([`Feature`], 32-byte descriptors) so the map depends on no
+//! extractor.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::sync::Arc;
+
+use geometry::Se3;
+use geometry::nalgebra::Point3;
+
+/// Identifier of a keyframe; never reused.
+pub type KeyFrameId = u64;
+/// Identifier of a map point; never reused.
+pub type MapPointId = u64;
+
+/// A keypoint of a keyframe, with its stereo measurement when it has one.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Feature {
+    /// Column, level-0 pixels.
+    pub x: f32,
+    /// Row, level-0 pixels.
+    pub y: f32,
+    /// Pyramid level.
+    pub octave: u8,
+    /// Orientation, degrees.
+    pub angle_deg: f32,
+    /// Column in the right image and depth (metres), for stereo / RGB-D keypoints.
+    pub stereo: Option<(f32, f32)>,
+}
+
+/// A keyframe: a frame kept in the map.
+#[derive(Clone, Debug, PartialEq)]
+pub struct KeyFrame {
+    /// Sequence index of the frame it was made from.
+    pub frame_index: usize,
+    /// Capture time, seconds.
+    pub timestamp_s: f64,
+    /// Pose, `camera_from_world`.
+    pub camera_from_world: Se3,
+    /// Its keypoints.
+    pub features: Vec<Feature>,
+    /// One descriptor per keypoint.
+    pub descriptors: Vec<[u8; 32]>,
+    /// The map point each keypoint observes, if any.
+    points: Vec<Option<MapPointId>>,
+    /// Covisibility: shared map points with every other keyframe.
+    weights: BTreeMap<KeyFrameId, usize>,
+    /// Neighbours with at least [`COVISIBILITY_THRESHOLD`] shared points (or the best one), by
+    /// decreasing weight.
+    ordered: Vec<(KeyFrameId, usize)>,
+    parent: Option<KeyFrameId>,
+    children: BTreeSet<KeyFrameId>,
+}
+
+impl KeyFrame {
+    /// A keyframe with no map points yet.
+    pub fn new(
+        frame_index: usize,
+        timestamp_s: f64,
+        camera_from_world: Se3,
+        features: Vec<Feature>,
+        descriptors: Vec<[u8; 32]>,
+    ) -> Self {
+        let n = features.len();
+        Self {
+            frame_index,
+            timestamp_s,
+            camera_from_world,
+            features,
+            descriptors,
+            points: vec![None; n],
+            weights: BTreeMap::new(),
+            ordered: Vec::new(),
+            parent: None,
+            children: BTreeSet::new(),
+        }
+    }
+
+    /// The map point observed by keypoint `index`.
+    pub fn point(&self, index: usize) -> Option<MapPointId> {
+        self.points.get(index).copied().flatten()
+    }
+
+    /// Every `(keypoint index, map point)` of this keyframe.
+    pub fn points(&self) -> impl Iterator<Item = (usize, MapPointId)> + '_ {
+        self.points.iter().enumerate().filter_map(|(i, p)| p.map(|p| (i, p)))
+    }
+
+    /// Covisibility weight (shared points) with another keyframe.
+    pub fn weight(&self, other: KeyFrameId) -> usize {
+        self.weights.get(&other).copied().unwrap_or(0)
+    }
+
+    /// The spanning-tree parent (`None` for the first keyframe).
+    pub fn parent(&self) -> Option<KeyFrameId> {
+        self.parent
+    }
+
+    /// The spanning-tree children.
+    pub fn children(&self) -> &BTreeSet<KeyFrameId> {
+        &self.children
+    }
+}
+
+/// A 3-D point of the map.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MapPoint {
+    /// Position in the world frame, metres.
+    pub position: Point3<f64>,
+    /// Representative descriptor.
+    pub descriptor: [u8; 32],
+    /// The keyframe that created it.
+    pub reference: KeyFrameId,
+    observations: BTreeMap<KeyFrameId, usize>,
+}
+
+impl MapPoint {
+    /// The keyframes that observe it, with the keypoint index in each.
+    pub fn observations(&self) -> &BTreeMap<KeyFrameId, usize> {
+        &self.observations
+    }
+}
+
+/// Shared points above which two keyframes are covisibility neighbours (ORB-SLAM2: 15).
+pub const COVISIBILITY_THRESHOLD: usize = 15;
+
+/// Why a map operation was refused.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum MapError {
+    /// No keyframe with this id.
+    #[error("no keyframe {0} in the map")]
+    UnknownKeyFrame(KeyFrameId),
+    /// No map point with this id.
+    #[error("no map point {0} in the map")]
+    UnknownPoint(MapPointId),
+    /// The keypoint index is out of range for the keyframe.
+    #[error("keyframe {0} has no keypoint {1}")]
+    NoSuchKeypoint(KeyFrameId, usize),
+}
+
+/// The map.
+#[derive(Clone, Debug, Default)]
+pub struct Map {
+    keyframes: BTreeMap<KeyFrameId, KeyFrame>,
+    points: BTreeMap<MapPointId, MapPoint>,
+    next_keyframe: KeyFrameId,
+    next_point: MapPointId,
+}
+
+impl Map {
+    /// An empty map.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Adds a keyframe and returns its id.
+    pub fn add_keyframe(&mut self, keyframe: KeyFrame) -> KeyFrameId {
+        let id = self.next_keyframe;
+        self.next_keyframe += 1;
+        self.keyframes.insert(id, keyframe);
+        id
+    }
+
+    /// Adds a point created by `reference` and returns its id.
+    pub fn add_point(
+        &mut self,
+        position: Point3<f64>,
+        descriptor: [u8; 32],
+        reference: KeyFrameId,
+    ) -> Result<MapPointId, MapError> {
+        if !self.keyframes.contains_key(&reference) {
+            return Err(MapError::UnknownKeyFrame(reference));
+        }
+        let id = self.next_point;
+        self.next_point += 1;
+        self.points.insert(id, MapPoint { position, descriptor, reference, observations: BTreeMap::new() });
+        Ok(id)
+    }
+
+    /// Records that keypoint `index` of `keyframe` observes `point` (on both sides).
+    pub fn add_observation(
+        &mut self,
+        point: MapPointId,
+        keyframe: KeyFrameId,
+        index: usize,
+    ) -> Result<(), MapError> {
+        if !self.points.contains_key(&point) {
+            return Err(MapError::UnknownPoint(point));
+        }
+        let kf = self.keyframes.get_mut(&keyframe).ok_or(MapError::UnknownKeyFrame(keyframe))?;
+        let slot = kf.points.get_mut(index).ok_or(MapError::NoSuchKeypoint(keyframe, index))?;
+        // A keypoint observes one point: a previous one loses this observation.
+        if let Some(previous) = slot.replace(point)
+            && previous != point
+            && let Some(old) = self.points.get_mut(&previous)
+        {
+            old.observations.remove(&keyframe);
+        }
+        if let Some(mp) = self.points.get_mut(&point) {
+            mp.observations.insert(keyframe, index);
+        }
+        Ok(())
+    }
+
+    /// Removes a point and every observation of it.
+    pub fn erase_point(&mut self, point: MapPointId) -> Result<(), MapError> {
+        let mp = self.points.remove(&point).ok_or(MapError::UnknownPoint(point))?;
+        for (kf, index) in mp.observations {
+            if let Some(k) = self.keyframes.get_mut(&kf) {
+                k.points[index] = None;
+            }
+        }
+        Ok(())
+    }
+
+    /// Recomputes `keyframe`'s covisibility from the points it shares, on both sides, as
+    /// ORB-SLAM2's `UpdateConnections`; the first time it connects, its best neighbour becomes its
+    /// spanning-tree parent.
+    pub fn update_connections(&mut self, keyframe: KeyFrameId) -> Result<(), MapError> {
+        let kf = self.keyframes.get(&keyframe).ok_or(MapError::UnknownKeyFrame(keyframe))?;
+        let mut counts: BTreeMap<KeyFrameId, usize> = BTreeMap::new();
+        for (_, p) in kf.points() {
+            if let Some(mp) = self.points.get(&p) {
+                for &other in mp.observations.keys() {
+                    if other != keyframe {
+                        *counts.entry(other).or_default() += 1;
+                    }
+                }
+            }
+        }
+        if counts.is_empty() {
+            return Ok(());
+        }
+        let mut ordered: Vec<(KeyFrameId, usize)> =
+            counts.iter().filter(|(_, c)| **c >= COVISIBILITY_THRESHOLD).map(|(k, c)| (*k, *c)).collect();
+        if ordered.is_empty() {
+            let best =
+                counts.iter().max_by_key(|(k, c)| (**c, std::cmp::Reverse(**k))).map(|(k, c)| (*k, *c));
+            ordered.extend(best);
+        }
+        ordered.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+        for (&other, &count) in &counts {
+            if let Some(o) = self.keyframes.get_mut(&other) {
+                o.weights.insert(keyframe, count);
+                o.ordered.retain(|(k, _)| *k != keyframe);
+                if count >= COVISIBILITY_THRESHOLD || ordered.first().is_some_and(|(k, _)| *k == other) {
+                    o.ordered.push((keyframe, count));
+                    o.ordered.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+                }
+            }
+        }
+        let parent = ordered.first().map(|(k, _)| *k);
+        let is_first = self.first_keyframe() == Some(keyframe);
+        let kf = self.keyframes.get_mut(&keyframe).ok_or(MapError::UnknownKeyFrame(keyframe))?;
+        kf.weights = counts;
+        kf.ordered = ordered;
+        let first_connection = kf.parent.is_none() && !is_first;
+        if first_connection && let Some(parent) = parent {
+            kf.parent = Some(parent);
+            if let Some(p) = self.keyframes.get_mut(&parent) {
+                p.children.insert(keyframe);
+            }
+        }
+        Ok(())
+    }
+
+    fn first_keyframe(&self) -> Option<KeyFrameId> {
+        self.keyframes.keys().next().copied()
+    }
+
+    /// The `n` best covisible keyframes of `keyframe`, by decreasing shared points.
+    pub fn covisible(&self, keyframe: KeyFrameId, n: usize) -> Vec<KeyFrameId> {
+        self.keyframes
+            .get(&keyframe)
+            .map_or_else(Vec::new, |kf| kf.ordered.iter().take(n).map(|(k, _)| *k).collect())
+    }
+
+    /// Removes a keyframe (keyframe culling): its observations go, its neighbours forget it, and its
+    /// children are re-parented to its parent (ORB-SLAM2 picks among candidates by weight; here the
+    /// parent inherits them, which keeps the tree connected).
+    pub fn erase_keyframe(&mut self, keyframe: KeyFrameId) -> Result<(), MapError> {
+        if self.first_keyframe() == Some(keyframe) {
+            // ORB-SLAM2 never erases the first keyframe: it anchors the world frame.
+            return Ok(());
+        }
+        let kf = self.keyframes.remove(&keyframe).ok_or(MapError::UnknownKeyFrame(keyframe))?;
+        for (_, p) in kf.points() {
+            if let Some(mp) = self.points.get_mut(&p) {
+                mp.observations.remove(&keyframe);
+            }
+        }
+        for other in kf.weights.keys() {
+            if let Some(o) = self.keyframes.get_mut(other) {
+                o.weights.remove(&keyframe);
+                o.ordered.retain(|(k, _)| *k != keyframe);
+            }
+        }
+        if let Some(parent) = kf.parent {
+            if let Some(p) = self.keyframes.get_mut(&parent) {
+                p.children.remove(&keyframe);
+                p.children.extend(kf.children.iter().copied());
+            }
+            for child in &kf.children {
+                if let Some(c) = self.keyframes.get_mut(child) {
+                    c.parent = Some(parent);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// A keyframe.
+    pub fn keyframe(&self, id: KeyFrameId) -> Option<&KeyFrame> {
+        self.keyframes.get(&id)
+    }
+
+    /// A keyframe, mutably (its pose and features; observations go through the map's methods).
+    pub fn keyframe_mut(&mut self, id: KeyFrameId) -> Option<&mut KeyFrame> {
+        self.keyframes.get_mut(&id)
+    }
+
+    /// A map point.
+    pub fn point(&self, id: MapPointId) -> Option<&MapPoint> {
+        self.points.get(&id)
+    }
+
+    /// Moves a map point (after bundle adjustment).
+    pub fn set_position(&mut self, id: MapPointId, position: Point3<f64>) -> Result<(), MapError> {
+        self.points.get_mut(&id).ok_or(MapError::UnknownPoint(id))?.position = position;
+        Ok(())
+    }
+
+    /// Number of keyframes.
+    pub fn keyframe_count(&self) -> usize {
+        self.keyframes.len()
+    }
+
+    /// Number of map points.
+    pub fn point_count(&self) -> usize {
+        self.points.len()
+    }
+
+    /// Every keyframe id, in creation order.
+    pub fn keyframe_ids(&self) -> impl Iterator<Item = KeyFrameId> + '_ {
+        self.keyframes.keys().copied()
+    }
+}
+
+/// The map shared between threads.
+pub type SharedMap = Arc<parking_lot::RwLock<Map>>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn keyframe(n: usize) -> KeyFrame {
+        let features = (0..n)
+            .map(|i| Feature { x: i as f32, y: 0.0, octave: 0, angle_deg: 0.0, stereo: None })
+            .collect();
+        KeyFrame::new(0, 0.0, Se3::identity(), features, vec![[0; 32]; n])
+    }
+
+    /// Three keyframes: 0 and 1 share 20 points, 1 and 2 share 16, 0 and 2 share 5.
+    fn three() -> (Map, [KeyFrameId; 3], Vec<MapPointId>) {
+        let mut map = Map::new();
+        let ids =
+            [map.add_keyframe(keyframe(60)), map.add_keyframe(keyframe(60)), map.add_keyframe(keyframe(60))];
+        let mut points = Vec::new();
+        let mut share = |map: &mut Map, kfs: &[KeyFrameId], n: usize, start: usize| {
+            for i in 0..n {
+                let p = map.add_point(Point3::origin(), [0; 32], kfs[0]).unwrap();
+                for &k in kfs {
+                    map.add_observation(p, k, start + i).unwrap();
+                }
+                points.push(p);
+            }
+        };
+        share(&mut map, &[ids[0], ids[1]], 20, 0);
+        share(&mut map, &[ids[1], ids[2]], 16, 20);
+        share(&mut map, &[ids[0], ids[2]], 5, 40);
+        for &k in &ids {
+            map.update_connections(k).unwrap();
+        }
+        (map, ids, points)
+    }
+
+    #[test]
+    fn covisibility_and_spanning_tree() {
+        let (map, [a, b, c], _) = three();
+        assert_eq!(map.keyframe(a).unwrap().weight(b), 20);
+        assert_eq!(map.keyframe(b).unwrap().weight(c), 16);
+        assert_eq!(map.keyframe(a).unwrap().weight(c), 5);
+        assert_eq!(map.covisible(b, 5), vec![a, c]);
+        // 0 and 2 share only 5 points: below the threshold, not neighbours.
+        assert_eq!(map.covisible(a, 5), vec![b]);
+        assert_eq!(map.keyframe(a).unwrap().parent(), None);
+        assert_eq!(map.keyframe(b).unwrap().parent(), Some(a));
+        assert_eq!(map.keyframe(c).unwrap().parent(), Some(b));
+        assert!(map.keyframe(a).unwrap().children().contains(&b));
+    }
+
+    #[test]
+    fn erasing_keeps_both_sides_consistent() {
+        let (mut map, [a, b, c], points) = three();
+        map.erase_point(points[0]).unwrap();
+        assert_eq!(map.keyframe(a).unwrap().point(0), None);
+        assert_eq!(map.keyframe(b).unwrap().point(0), None);
+        assert_eq!(map.point_count(), 40);
+        map.erase_keyframe(b).unwrap();
+        assert_eq!(map.keyframe(c).unwrap().parent(), Some(a), "the child is handed to the grandparent");
+        assert!(map.keyframe(a).unwrap().children().contains(&c));
+        assert_eq!(map.keyframe(a).unwrap().weight(b), 0);
+        assert!(map.point(points[25]).unwrap().observations().keys().all(|&k| k != b));
+        map.erase_keyframe(a).unwrap();
+        assert!(map.keyframe(a).is_some(), "the first keyframe anchors the map");
+        assert_eq!(map.add_observation(points[1], 99, 0), Err(MapError::UnknownKeyFrame(99)));
+        assert_eq!(map.add_observation(points[1], a, 999), Err(MapError::NoSuchKeypoint(a, 999)));
+    }
+
+    #[test]
+    fn shared_map_is_usable_from_threads() {
+        let (map, [a, ..], _) = three();
+        let shared: SharedMap = Arc::new(parking_lot::RwLock::new(map));
+        let reader = {
+            let shared = Arc::clone(&shared);
+            std::thread::spawn(move || shared.read().covisible(a, 3).len())
+        };
+        shared.write().add_keyframe(keyframe(3));
+        assert_eq!(reader.join().unwrap(), 1);
+        assert_eq!(shared.read().keyframe_count(), 4);
+    }
+}
