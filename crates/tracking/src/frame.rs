@@ -1,0 +1,150 @@
+//! A frame ready for tracking: its features, their stereo or RGB-D depth, the camera, and a
+//! feature grid for area searches — ORB-SLAM2's `Frame`.
+
+use geometry::{Pinhole, Se3, StereoRig};
+use orb_features::matching::FeatureGrid;
+use orb_features::{Features, OrbExtractor};
+
+use crate::stereo::{StereoMatch, StereoView, match_stereo};
+
+/// The camera of a sequence and ORB-SLAM2's depth settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CameraSetup {
+    /// The rectified stereo rig (for RGB-D: the virtual baseline ORB-SLAM2 uses, `bf / fx`).
+    pub rig: StereoRig,
+    /// Close/far threshold, metres (`ThDepth · baseline`): closer stereo points are reliable
+    /// enough to create map points from a single frame.
+    pub close_depth_m: f64,
+    /// Image width and height, pixels.
+    pub size: (usize, usize),
+}
+
+/// A frame with its features and, once tracked, its pose.
+#[derive(Clone, Debug)]
+pub struct Frame {
+    /// Sequence index.
+    pub index: usize,
+    /// Capture time, seconds.
+    pub timestamp_s: f64,
+    /// Keypoints and descriptors (left image).
+    pub features: Features,
+    /// Per keypoint: its right-image column and depth, when measured.
+    pub stereo: Vec<Option<StereoMatch>>,
+    /// Scale of each pyramid level.
+    pub scales: Vec<f32>,
+    /// The camera.
+    pub setup: CameraSetup,
+    /// Keypoints bucketed for area searches.
+    pub grid: FeatureGrid,
+    /// The pose once estimated, `camera_from_world`.
+    pub camera_from_world: Option<Se3>,
+}
+
+impl Frame {
+    fn with(
+        index: usize,
+        timestamp_s: f64,
+        features: Features,
+        stereo: Vec<Option<StereoMatch>>,
+        scales: &[f32],
+        setup: CameraSetup,
+    ) -> Self {
+        let grid = FeatureGrid::new(&features.keypoints, setup.size.0, setup.size.1);
+        Self {
+            index,
+            timestamp_s,
+            features,
+            stereo,
+            scales: scales.to_vec(),
+            setup,
+            grid,
+            camera_from_world: None,
+        }
+    }
+
+    /// A stereo frame: `left` and `right` have just extracted the two images (their pyramids are
+    /// used for the SAD refinement).
+    pub fn stereo(
+        index: usize,
+        timestamp_s: f64,
+        left: &OrbExtractor,
+        left_features: Features,
+        right: &OrbExtractor,
+        right_features: &Features,
+        setup: CameraSetup,
+    ) -> Self {
+        let matches = match_stereo(
+            StereoView { features: &left_features, pyramid: left.pyramid() },
+            StereoView { features: right_features, pyramid: right.pyramid() },
+            left.scales(),
+            setup.rig.bf() as f32,
+            setup.rig.baseline_m as f32,
+        );
+        Self::with(index, timestamp_s, left_features, matches, left.scales(), setup)
+    }
+
+    /// A frame from the left image alone (monocular, or a stereo frame whose right image is
+    /// missing): no depth.
+    pub fn monocular(
+        index: usize,
+        timestamp_s: f64,
+        extractor: &OrbExtractor,
+        features: Features,
+        setup: CameraSetup,
+    ) -> Self {
+        let n = features.keypoints.len();
+        Self::with(index, timestamp_s, features, vec![None; n], extractor.scales(), setup)
+    }
+
+    /// An RGB-D frame: each keypoint takes the depth at its (rounded) pixel of `depth_m`
+    /// (row-major, metres, 0 = none) and a virtual right column `u − bf / d`, as ORB-SLAM2's
+    /// `ComputeStereoFromRGBD`.
+    pub fn rgbd(
+        index: usize,
+        timestamp_s: f64,
+        extractor: &OrbExtractor,
+        features: Features,
+        depth_m: &[f32],
+        setup: CameraSetup,
+    ) -> Self {
+        let (w, h) = setup.size;
+        let bf = setup.rig.bf() as f32;
+        let stereo = features
+            .keypoints
+            .iter()
+            .map(|kp| {
+                let (u, v) = (kp.x.round() as usize, kp.y.round() as usize);
+                let d = if u < w && v < h { depth_m.get(v * w + u).copied().unwrap_or(0.0) } else { 0.0 };
+                (d > 0.0).then(|| StereoMatch { u_right: kp.x - bf / d, depth_m: d })
+            })
+            .collect();
+        Self::with(index, timestamp_s, features, stereo, extractor.scales(), setup)
+    }
+
+    /// Number of keypoints.
+    pub fn len(&self) -> usize {
+        self.features.keypoints.len()
+    }
+
+    /// Whether the frame has no keypoints.
+    pub fn is_empty(&self) -> bool {
+        self.features.keypoints.is_empty()
+    }
+
+    /// The pinhole camera.
+    pub fn camera(&self) -> &Pinhole {
+        &self.setup.rig.camera
+    }
+
+    /// Keypoint `i` back-projected with its depth, in the camera frame (metres).
+    pub fn unproject(&self, i: usize) -> Option<geometry::nalgebra::Point3<f64>> {
+        let m = self.stereo.get(i).copied().flatten()?;
+        let kp = &self.features.keypoints[i];
+        Some(self.camera().unproject(f64::from(kp.x), f64::from(kp.y), f64::from(m.depth_m)))
+    }
+
+    /// Whether keypoint `i` has a depth below the close threshold.
+    pub fn is_close(&self, i: usize) -> bool {
+        self.stereo.get(i).copied().flatten().is_some_and(|m| f64::from(m.depth_m) < self.setup.close_depth_m)
+    }
+}

@@ -1,0 +1,98 @@
+//! One tracking step on exact synthetic data: stereo points of a frame, searched by projection in a
+//! later frame and fed to the motion-only BA from a perturbed pose, give back the true pose.
+#![allow(clippy::print_stderr)] // the test prints the figures it checks
+
+use bundle_adjust::pose::{Measurement, Observation, optimize_pose};
+use geometry::nalgebra::{Translation3, UnitQuaternion, Vector2};
+use geometry::{Pinhole, Se3, StereoRig};
+use orb_features::{Features, ImageView, OrbExtractor, OrbParams};
+use synth::{Scene, SynthConfig};
+use tracking::frame::{CameraSetup, Frame};
+use tracking::search::{ProjectedPoint, SearchParams, search_by_projection};
+
+fn stereo_frame(scene: &Scene, index: usize, setup: CameraSetup) -> Frame {
+    let rendered = scene.render_frame(index, true);
+    let (w, h) = setup.size;
+    let mut left = OrbExtractor::new(OrbParams::default()).unwrap();
+    let mut right = OrbExtractor::new(OrbParams::default()).unwrap();
+    let (mut lf, mut rf) = (Features::default(), Features::default());
+    left.extract(ImageView::packed(rendered.left.as_raw(), w, h).unwrap(), &mut lf).unwrap();
+    right
+        .extract(ImageView::packed(rendered.right.as_ref().unwrap().as_raw(), w, h).unwrap(), &mut rf)
+        .unwrap();
+    Frame::stereo(index, index as f64 * 0.1, &left, lf, &right, &rf, setup)
+}
+
+#[test]
+fn stereo_points_track_into_a_later_frame() {
+    let config = SynthConfig::kitti_like(60, 2);
+    let k = config.intrinsics;
+    let setup = CameraSetup {
+        rig: StereoRig {
+            camera: Pinhole { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy },
+            baseline_m: config.baseline_m,
+        },
+        close_depth_m: 35.0 * config.baseline_m,
+        size: (k.width as usize, k.height as usize),
+    };
+    let poses: Vec<Se3> = config.trajectory.iter().map(|p| p.inverse()).collect();
+    let scene = Scene::new(config);
+    let (a, b) = (30, 32);
+    let first = stereo_frame(&scene, a, setup);
+    let second = stereo_frame(&scene, b, setup);
+    // Map points from the first frame's close stereo keypoints, in the world frame.
+    let points: Vec<ProjectedPoint> = (0..first.len())
+        .filter(|&i| first.is_close(i))
+        .filter_map(|i| {
+            let kp = &first.features.keypoints[i];
+            Some(ProjectedPoint {
+                position: poses[a].inverse() * first.unproject(i)?,
+                descriptor: first.features.descriptors[i],
+                octave: kp.octave,
+                angle_deg: kp.angle_deg,
+            })
+        })
+        .collect();
+    let mut taken = vec![false; second.len()];
+    let params = SearchParams { radius_factor: 7.0, ratio: None, check_rotation: true };
+    let matches = search_by_projection(&second, &poses[b], &points, params, &mut taken);
+    let matched: Vec<(usize, usize)> =
+        matches.iter().enumerate().filter_map(|(p, m)| m.map(|i| (p, i))).collect();
+    eprintln!("{} close stereo points, {} found in frame {b}", points.len(), matched.len());
+    assert!(
+        points.len() > 300 && matched.len() * 2 >= points.len(),
+        "most points are found again two frames later"
+    );
+
+    let observations: Vec<Observation> = matched
+        .iter()
+        .map(|&(p, i)| {
+            let kp = &second.features.keypoints[i];
+            let uv = Vector2::new(f64::from(kp.x), f64::from(kp.y));
+            let measurement = match second.stereo[i] {
+                Some(m) => Measurement::Stereo { uv, u_right: f64::from(m.u_right) },
+                None => Measurement::Mono(uv),
+            };
+            let s = f64::from(second.scales[kp.octave as usize]);
+            Observation { point_in_world: points[p].position, measurement, information: 1.0 / (s * s) }
+        })
+        .collect();
+    let perturbed = Se3::from_parts(
+        Translation3::new(0.15, -0.05, 0.3),
+        UnitQuaternion::from_euler_angles(0.01, 0.02, -0.01),
+    ) * poses[b];
+    let estimate = optimize_pose(&setup.rig.camera, setup.rig.bf(), perturbed, &observations);
+    let error = estimate.camera_from_world * poses[b].inverse();
+    eprintln!(
+        "pose error {:.4} m, {:.4}°, {} of {} inliers",
+        error.translation.vector.norm(),
+        error.rotation.angle().to_degrees(),
+        estimate.inlier_count,
+        observations.len()
+    );
+    assert!(error.translation.vector.norm() < 0.03);
+    assert!(error.rotation.angle().to_degrees() < 0.1);
+    // Points triangulated from one stereo frame carry its disparity noise, so some residuals
+    // exceed the χ² test until local BA refines them.
+    assert!(estimate.inlier_count * 10 >= observations.len() * 7);
+}
