@@ -1,0 +1,414 @@
+//! The tracking loop for stereo and RGB-D frames, after ORB-SLAM2's `Tracking`: stereo
+//! initialization, tracking with the constant-velocity motion model (and against the reference
+//! keyframe when that fails), tracking of the local map, and the keyframe decision, creating map
+//! points from close stereo keypoints.
+//!
+//! What ORB-SLAM2 does in its local mapping thread (triangulation between keyframes, local BA,
+//! point and keyframe culling) is not here: tracking only adds keyframes and their stereo points.
+//! The reference-keyframe fallback matches descriptors exhaustively (ratio 0.7, rotation check)
+//! instead of by bag-of-words, which arrives with the loop closing issue.
+//!
+//! Known limits of this first version (tests pin what works): without local mapping, keyframes
+//! are inserted almost every frame and the points of a keyframe keep the noise of its single
+//! stereo measurement; on the built-in route the tracker follows the straight street of the first
+//! 36 frames (ATE 0.09 %) and then drifts and is lost in the first turn.
+
+use std::collections::BTreeSet;
+
+use bundle_adjust::pose::{Measurement, Observation, optimize_pose};
+use geometry::Se3;
+use geometry::nalgebra::Vector2;
+use map::{Feature, KeyFrame, KeyFrameId, Map, MapPointId};
+
+use crate::frame::Frame;
+use crate::search::{ProjectedPoint, SearchParams, search_by_projection};
+
+/// Tracking state after a frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TrackingState {
+    /// No map yet: the first usable stereo frame starts it.
+    NotInitialized,
+    /// The frame was tracked.
+    Ok,
+    /// The frame could not be tracked.
+    Lost,
+}
+
+/// What happened to one frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackResult {
+    /// The state after it.
+    pub state: TrackingState,
+    /// Its pose, `camera_from_world`, when tracked.
+    pub camera_from_world: Option<Se3>,
+    /// Map points it tracked (inliers of the last pose optimization).
+    pub tracked_points: usize,
+    /// Whether it became a keyframe.
+    pub new_keyframe: bool,
+}
+
+/// Thresholds of the tracker (ORB-SLAM2's values by default).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackerConfig {
+    /// Stereo points a first frame needs to start the map (ORB-SLAM2: 500).
+    pub min_initial_points: usize,
+    /// Matches below which the motion-model search is retried with a window twice as wide (20).
+    pub min_motion_matches: usize,
+    /// Inliers a tracked frame needs (ORB-SLAM2: 30 after the local map).
+    pub min_inliers: usize,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        Self { min_initial_points: 500, min_motion_matches: 20, min_inliers: 30 }
+    }
+}
+
+/// Tracks frames against a map it builds.
+pub struct Tracker {
+    config: TrackerConfig,
+    map: Map,
+    state: TrackingState,
+    /// The last tracked frame's `(keypoint, map point)` inlier matches, with its pose.
+    last: Option<(Frame, Vec<(usize, MapPointId)>)>,
+    velocity: Option<Se3>,
+    reference: Option<KeyFrameId>,
+}
+
+fn observation(frame: &Frame, i: usize, position: geometry::nalgebra::Point3<f64>) -> Observation {
+    let kp = &frame.features.keypoints[i];
+    let uv = Vector2::new(f64::from(kp.x), f64::from(kp.y));
+    let measurement = match frame.stereo[i] {
+        Some(m) => Measurement::Stereo { uv, u_right: f64::from(m.u_right) },
+        None => Measurement::Mono(uv),
+    };
+    let s = f64::from(frame.scales[kp.octave as usize]);
+    Observation { point_in_world: position, measurement, information: 1.0 / (s * s) }
+}
+
+impl Tracker {
+    /// A tracker with an empty map.
+    pub fn new(config: TrackerConfig) -> Self {
+        Self {
+            config,
+            map: Map::new(),
+            state: TrackingState::NotInitialized,
+            last: None,
+            velocity: None,
+            reference: None,
+        }
+    }
+
+    /// The map built so far.
+    pub fn map(&self) -> &Map {
+        &self.map
+    }
+
+    /// The state after the last frame.
+    pub fn state(&self) -> TrackingState {
+        self.state
+    }
+
+    /// Makes `frame` a keyframe and creates map points from its stereo keypoints that observe none
+    /// yet: every close one, and far ones while there are fewer than 100 (ORB-SLAM2's rule), or
+    /// all of them for the first keyframe (`all`).
+    fn insert_keyframe(
+        &mut self,
+        frame: &Frame,
+        pose: Se3,
+        matched: &[(usize, MapPointId)],
+        all: bool,
+    ) -> KeyFrameId {
+        let features = frame
+            .features
+            .keypoints
+            .iter()
+            .zip(&frame.stereo)
+            .map(|(k, s)| Feature {
+                x: k.x,
+                y: k.y,
+                octave: k.octave,
+                angle_deg: k.angle_deg,
+                stereo: s.map(|m| (m.u_right, m.depth_m)),
+            })
+            .collect();
+        let id = self.map.add_keyframe(KeyFrame::new(
+            frame.index,
+            frame.timestamp_s,
+            pose,
+            features,
+            frame.features.descriptors.clone(),
+        ));
+        let mut observed = vec![false; frame.len()];
+        for &(i, p) in matched {
+            if self.map.add_observation(p, id, i).is_ok() {
+                observed[i] = true;
+            }
+        }
+        let mut by_depth: Vec<(f32, usize)> = frame
+            .stereo
+            .iter()
+            .enumerate()
+            .filter_map(|(i, s)| s.map(|m| (m.depth_m, i)))
+            .filter(|&(_, i)| !observed[i])
+            .collect();
+        by_depth.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let world_from_camera = pose.inverse();
+        let mut created = 0;
+        for (depth, i) in by_depth {
+            if !all && f64::from(depth) > frame.setup.close_depth_m && created > 100 {
+                break;
+            }
+            let Some(p) = frame.unproject(i) else { continue };
+            let Ok(point) = self.map.add_point(world_from_camera * p, frame.features.descriptors[i], id)
+            else {
+                continue;
+            };
+            if self.map.add_observation(point, id, i).is_ok() {
+                created += 1;
+            }
+        }
+        let _ = self.map.update_connections(id);
+        self.reference = Some(id);
+        id
+    }
+
+    /// Points to search for: each with the octave and angle of a keypoint that saw it.
+    fn projected(
+        &self,
+        sources: impl Iterator<Item = (MapPointId, u8, f32)>,
+    ) -> (Vec<ProjectedPoint>, Vec<MapPointId>) {
+        let mut points = Vec::new();
+        let mut ids = Vec::new();
+        for (id, octave, angle_deg) in sources {
+            if let Some(mp) = self.map.point(id) {
+                points.push(ProjectedPoint {
+                    position: mp.position,
+                    descriptor: mp.descriptor,
+                    octave,
+                    angle_deg,
+                });
+                ids.push(id);
+            }
+        }
+        (points, ids)
+    }
+
+    /// Searches `points` in `frame` at `pose`, then optimizes the pose on the matches; returns the
+    /// pose and the inlier `(keypoint, point)` pairs.
+    fn search_and_optimize(
+        &self,
+        frame: &Frame,
+        pose: Se3,
+        points: &[ProjectedPoint],
+        ids: &[MapPointId],
+        params: SearchParams,
+        already: &[(usize, MapPointId)],
+    ) -> (Se3, Vec<(usize, MapPointId)>) {
+        let mut taken = vec![false; frame.len()];
+        let mut pairs: Vec<(usize, MapPointId)> = already.to_vec();
+        let known: BTreeSet<MapPointId> = already.iter().map(|&(_, p)| p).collect();
+        for &(i, _) in already {
+            taken[i] = true;
+        }
+        for (k, m) in search_by_projection(frame, &pose, points, params, &mut taken).into_iter().enumerate() {
+            if let Some(i) = m
+                && !known.contains(&ids[k])
+            {
+                pairs.push((i, ids[k]));
+            }
+        }
+        let observations: Vec<Observation> = pairs
+            .iter()
+            .filter_map(|&(i, p)| self.map.point(p).map(|mp| observation(frame, i, mp.position)))
+            .collect();
+        if observations.len() < 10 {
+            return (pose, Vec::new());
+        }
+        let estimate = optimize_pose(&frame.setup.rig.camera, frame.setup.rig.bf(), pose, &observations);
+        let inliers = pairs.into_iter().zip(estimate.inliers).filter(|(_, ok)| *ok).map(|(p, _)| p).collect();
+        (estimate.camera_from_world, inliers)
+    }
+
+    /// Tracks one frame and returns what happened.
+    pub fn track(&mut self, mut frame: Frame) -> TrackResult {
+        if self.state == TrackingState::NotInitialized {
+            let stereo_points = frame.stereo.iter().flatten().count();
+            if stereo_points < self.config.min_initial_points {
+                return TrackResult {
+                    state: self.state,
+                    camera_from_world: None,
+                    tracked_points: 0,
+                    new_keyframe: false,
+                };
+            }
+            let pose = Se3::identity();
+            self.insert_keyframe(&frame, pose, &[], true);
+            let id = self.reference.unwrap_or(0);
+            let matched: Vec<(usize, MapPointId)> =
+                self.map.keyframe(id).map(|k| k.points().collect()).unwrap_or_default();
+            frame.camera_from_world = Some(pose);
+            let tracked = matched.len();
+            self.last = Some((frame, matched));
+            self.state = TrackingState::Ok;
+            return TrackResult {
+                state: self.state,
+                camera_from_world: Some(pose),
+                tracked_points: tracked,
+                new_keyframe: true,
+            };
+        }
+        let Some((last_frame, last_matches)) = self.last.take() else {
+            self.state = TrackingState::Lost;
+            return TrackResult {
+                state: self.state,
+                camera_from_world: None,
+                tracked_points: 0,
+                new_keyframe: false,
+            };
+        };
+        let last_pose = last_frame.camera_from_world.unwrap_or_else(Se3::identity);
+
+        // 1. Motion model: the last frame's tracked points, in a window of 7 (then 14) × scale.
+        let mut inliers = Vec::new();
+        let mut pose = last_pose;
+        if let Some(velocity) = self.velocity {
+            let predicted = velocity * last_pose;
+            let (points, ids) = self.projected(last_matches.iter().map(|&(i, p)| {
+                let kp = &last_frame.features.keypoints[i];
+                (p, kp.octave, kp.angle_deg)
+            }));
+            let mut params = SearchParams { radius_factor: 7.0, ratio: None, check_rotation: true };
+            (pose, inliers) = self.search_and_optimize(&frame, predicted, &points, &ids, params, &[]);
+            if inliers.len() < self.config.min_motion_matches {
+                params.radius_factor = 14.0;
+                (pose, inliers) = self.search_and_optimize(&frame, predicted, &points, &ids, params, &[]);
+            }
+        }
+        // 2. Without a velocity, or when it fails: the reference keyframe, matched by descriptor
+        //    alone (ratio 0.7 and rotation consistency, standing in for ORB-SLAM2's BoW search).
+        if inliers.len() < self.config.min_motion_matches {
+            (pose, inliers) = self.track_reference_keyframe(&frame, last_pose);
+        }
+        if inliers.len() < self.config.min_motion_matches {
+            return self.lost(last_frame, last_matches);
+        }
+
+        // 3. Local map: the points of the keyframes that see the tracked points, and their neighbours.
+        let mut local: BTreeSet<KeyFrameId> = BTreeSet::new();
+        for &(_, p) in &inliers {
+            if let Some(mp) = self.map.point(p) {
+                local.extend(mp.observations().keys().copied());
+            }
+        }
+        let direct: Vec<KeyFrameId> = local.iter().copied().collect();
+        for k in direct {
+            local.extend(self.map.covisible(k, 10));
+        }
+        let mut sources = Vec::new();
+        let mut seen: BTreeSet<MapPointId> = inliers.iter().map(|&(_, p)| p).collect();
+        for &k in local.iter().rev().take(80) {
+            if let Some(kf) = self.map.keyframe(k) {
+                for (i, p) in kf.points() {
+                    if seen.insert(p) {
+                        sources.push((p, kf.features[i].octave, kf.features[i].angle_deg));
+                    }
+                }
+            }
+        }
+        let (points, ids) = self.projected(sources.into_iter());
+        let local_params = SearchParams { radius_factor: 3.0, ratio: Some(0.8), check_rotation: false };
+        let (local_pose, local_inliers) =
+            self.search_and_optimize(&frame, pose, &points, &ids, local_params, &inliers);
+        if local_inliers.len() < self.config.min_inliers {
+            return self.lost(last_frame, last_matches);
+        }
+        pose = local_pose;
+        inliers = local_inliers;
+        frame.camera_from_world = Some(pose);
+        self.velocity = Some(pose * last_pose.inverse());
+
+        // 4. Keyframe decision (ORB-SLAM2's stereo criteria; local mapping is always idle here).
+        let tracked: BTreeSet<usize> = inliers.iter().map(|&(i, _)| i).collect();
+        let (mut tracked_close, mut untracked_close) = (0, 0);
+        for i in 0..frame.len() {
+            if frame.is_close(i) {
+                if tracked.contains(&i) { tracked_close += 1 } else { untracked_close += 1 }
+            }
+        }
+        let need_close = tracked_close < 100 && untracked_close > 70;
+        // ORB-SLAM2 counts reference points seen by ≥ 3 keyframes (2 early on); those extra
+        // observations come from local mapping's fusion, absent here, so every observed point counts.
+        let min_obs = 1;
+        let reference_matches = self.reference.and_then(|r| self.map.keyframe(r)).map_or(0, |kf| {
+            kf.points()
+                .filter(|(_, p)| self.map.point(*p).is_some_and(|mp| mp.observations().len() >= min_obs))
+                .count()
+        });
+        let ratio = if self.map.keyframe_count() < 2 { 0.4 } else { 0.75 };
+        let n = inliers.len() as f64;
+        // ORB-SLAM2 inserts when (c1a: max frames passed ∨ c1b: local mapping idle ∨ c1c: weak
+        // tracking) ∧ c2. Local mapping runs in lock-step here, so it is always idle and c1 holds.
+        let new_keyframe = (n < reference_matches as f64 * ratio || need_close) && n > 15.0;
+        if new_keyframe {
+            self.insert_keyframe(&frame, pose, &inliers, false);
+        }
+        let tracked_points = inliers.len();
+        self.last = Some((frame, inliers));
+        self.state = TrackingState::Ok;
+        TrackResult { state: self.state, camera_from_world: Some(pose), tracked_points, new_keyframe }
+    }
+
+    fn track_reference_keyframe(&self, frame: &Frame, last_pose: Se3) -> (Se3, Vec<(usize, MapPointId)>) {
+        let Some(kf) = self.reference.and_then(|r| self.map.keyframe(r)) else {
+            return (last_pose, Vec::new());
+        };
+        let with_points: Vec<(usize, MapPointId)> = kf.points().collect();
+        let descriptors: Vec<[u8; 32]> = with_points.iter().map(|&(i, _)| kf.descriptors[i]).collect();
+        let raw = orb_features::matching::match_brute_force(
+            &descriptors,
+            &frame.features.descriptors,
+            orb_features::matching::TH_LOW,
+            Some(0.7),
+        );
+        let query: Vec<orb_features::Keypoint> = with_points
+            .iter()
+            .map(|&(i, _)| {
+                let f = &kf.features[i];
+                orb_features::Keypoint {
+                    x: f.x,
+                    y: f.y,
+                    octave: f.octave,
+                    angle_deg: f.angle_deg,
+                    response: 0.0,
+                    size: 0.0,
+                }
+            })
+            .collect();
+        let matches = orb_features::matching::filter_by_rotation(&raw, &query, &frame.features.keypoints);
+        let mut taken = vec![false; frame.len()];
+        let pairs: Vec<(usize, MapPointId)> = matches
+            .iter()
+            .filter(|m| !std::mem::replace(&mut taken[m.train], true))
+            .map(|m| (m.train, with_points[m.query].1))
+            .collect();
+        let observations: Vec<Observation> = pairs
+            .iter()
+            .filter_map(|&(i, p)| self.map.point(p).map(|mp| observation(frame, i, mp.position)))
+            .collect();
+        if observations.len() < 10 {
+            return (last_pose, Vec::new());
+        }
+        let estimate = optimize_pose(&frame.setup.rig.camera, frame.setup.rig.bf(), last_pose, &observations);
+        let inliers = pairs.into_iter().zip(estimate.inliers).filter(|(_, ok)| *ok).map(|(p, _)| p).collect();
+        (estimate.camera_from_world, inliers)
+    }
+
+    fn lost(&mut self, last_frame: Frame, last_matches: Vec<(usize, MapPointId)>) -> TrackResult {
+        // Keep the last good frame so that tracking can resume from it.
+        self.last = Some((last_frame, last_matches));
+        self.velocity = None;
+        self.state = TrackingState::Lost;
+        TrackResult { state: self.state, camera_from_world: None, tracked_points: 0, new_keyframe: false }
+    }
+}
