@@ -218,10 +218,21 @@ impl Tracker {
                 pairs.push((i, ids[k]));
             }
         }
-        let observations: Vec<Observation> = pairs
-            .iter()
-            .filter_map(|&(i, p)| self.map.point(p).map(|mp| observation(frame, i, mp.position)))
-            .collect();
+        self.optimize_matches(frame, pose, pairs)
+    }
+
+    /// Motion-only BA of `frame` from `pose` on `(keypoint, map point)` matches; returns the pose
+    /// and the inlier matches (none when fewer than 10 matches remain to start from).
+    fn optimize_matches(
+        &self,
+        frame: &Frame,
+        pose: Se3,
+        pairs: Vec<(usize, MapPointId)>,
+    ) -> (Se3, Vec<(usize, MapPointId)>) {
+        let (pairs, observations): (Vec<(usize, MapPointId)>, Vec<Observation>) = pairs
+            .into_iter()
+            .filter_map(|(i, p)| self.map.point(p).map(|mp| ((i, p), observation(frame, i, mp.position))))
+            .unzip();
         if observations.len() < 10 {
             return (pose, Vec::new());
         }
@@ -392,16 +403,7 @@ impl Tracker {
             .filter(|m| !std::mem::replace(&mut taken[m.train], true))
             .map(|m| (m.train, with_points[m.query].1))
             .collect();
-        let observations: Vec<Observation> = pairs
-            .iter()
-            .filter_map(|&(i, p)| self.map.point(p).map(|mp| observation(frame, i, mp.position)))
-            .collect();
-        if observations.len() < 10 {
-            return (last_pose, Vec::new());
-        }
-        let estimate = optimize_pose(&frame.setup.rig.camera, frame.setup.rig.bf(), last_pose, &observations);
-        let inliers = pairs.into_iter().zip(estimate.inliers).filter(|(_, ok)| *ok).map(|(p, _)| p).collect();
-        (estimate.camera_from_world, inliers)
+        self.optimize_matches(frame, last_pose, pairs)
     }
 
     fn lost(&mut self, last_frame: Frame, last_matches: Vec<(usize, MapPointId)>) -> TrackResult {

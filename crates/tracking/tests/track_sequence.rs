@@ -3,26 +3,19 @@
 //! that follows still breaks this tracker (no local mapping yet: see the tracker's module doc).
 #![allow(clippy::print_stderr)] // the test prints the figures it checks
 
-use geometry::{Pinhole, StereoRig, Trajectory};
+use geometry::Trajectory;
 use metrics::{AlignMode, Delta, EvalOptions, evaluate};
-use orb_features::{Features, ImageView, OrbExtractor, OrbParams};
+use orb_features::{OrbExtractor, OrbParams};
 use synth::{Scene, SynthConfig};
-use tracking::frame::{CameraSetup, Frame};
 use tracking::tracker::{Tracker, TrackerConfig, TrackingState};
+
+mod common;
 
 #[test]
 fn tracks_a_synthetic_stereo_sequence() {
     let frames = 36;
     let config = SynthConfig::kitti_like(frames, 4);
-    let k = config.intrinsics;
-    let setup = CameraSetup {
-        rig: StereoRig {
-            camera: Pinhole { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy },
-            baseline_m: config.baseline_m,
-        },
-        close_depth_m: 35.0 * config.baseline_m,
-        size: (k.width as usize, k.height as usize),
-    };
+    let setup = common::setup_of(&config);
     let truth = Trajectory::from_poses(config.trajectory.clone());
     let scene = Scene::new(config);
     let mut tracker = Tracker::new(TrackerConfig::default());
@@ -31,14 +24,7 @@ fn tracks_a_synthetic_stereo_sequence() {
     let mut estimates = Vec::new();
     let mut keyframes = 0;
     for index in 0..frames {
-        let rendered = scene.render_frame(index, true);
-        let (w, h) = setup.size;
-        let (mut lf, mut rf) = (Features::default(), Features::default());
-        left.extract(ImageView::packed(rendered.left.as_raw(), w, h).unwrap(), &mut lf).unwrap();
-        right
-            .extract(ImageView::packed(rendered.right.as_ref().unwrap().as_raw(), w, h).unwrap(), &mut rf)
-            .unwrap();
-        let result = tracker.track(Frame::stereo(index, index as f64 * 0.1, &left, lf, &right, &rf, setup));
+        let result = tracker.track(common::stereo_frame(&scene, index, setup, &mut left, &mut right));
         assert_eq!(result.state, TrackingState::Ok, "frame {index} lost");
         keyframes += usize::from(result.new_keyframe);
         estimates.push(result.camera_from_world.unwrap().inverse());

@@ -3,43 +3,25 @@
 #![allow(clippy::print_stderr)] // the test prints the figures it checks
 
 use bundle_adjust::pose::{Measurement, Observation, optimize_pose};
+use geometry::Se3;
 use geometry::nalgebra::{Translation3, UnitQuaternion, Vector2};
-use geometry::{Pinhole, Se3, StereoRig};
-use orb_features::{Features, ImageView, OrbExtractor, OrbParams};
+use orb_features::{OrbExtractor, OrbParams};
 use synth::{Scene, SynthConfig};
-use tracking::frame::{CameraSetup, Frame};
-use tracking::search::{ProjectedPoint, SearchParams, search_by_projection};
 
-fn stereo_frame(scene: &Scene, index: usize, setup: CameraSetup) -> Frame {
-    let rendered = scene.render_frame(index, true);
-    let (w, h) = setup.size;
-    let mut left = OrbExtractor::new(OrbParams::default()).unwrap();
-    let mut right = OrbExtractor::new(OrbParams::default()).unwrap();
-    let (mut lf, mut rf) = (Features::default(), Features::default());
-    left.extract(ImageView::packed(rendered.left.as_raw(), w, h).unwrap(), &mut lf).unwrap();
-    right
-        .extract(ImageView::packed(rendered.right.as_ref().unwrap().as_raw(), w, h).unwrap(), &mut rf)
-        .unwrap();
-    Frame::stereo(index, index as f64 * 0.1, &left, lf, &right, &rf, setup)
-}
+mod common;
+use tracking::search::{ProjectedPoint, SearchParams, search_by_projection};
 
 #[test]
 fn stereo_points_track_into_a_later_frame() {
     let config = SynthConfig::kitti_like(60, 2);
-    let k = config.intrinsics;
-    let setup = CameraSetup {
-        rig: StereoRig {
-            camera: Pinhole { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy },
-            baseline_m: config.baseline_m,
-        },
-        close_depth_m: 35.0 * config.baseline_m,
-        size: (k.width as usize, k.height as usize),
-    };
+    let setup = common::setup_of(&config);
     let poses: Vec<Se3> = config.trajectory.iter().map(|p| p.inverse()).collect();
     let scene = Scene::new(config);
     let (a, b) = (30, 32);
-    let first = stereo_frame(&scene, a, setup);
-    let second = stereo_frame(&scene, b, setup);
+    let (mut left, mut right) =
+        (OrbExtractor::new(OrbParams::default()).unwrap(), OrbExtractor::new(OrbParams::default()).unwrap());
+    let first = common::stereo_frame(&scene, a, setup, &mut left, &mut right);
+    let second = common::stereo_frame(&scene, b, setup, &mut left, &mut right);
     // Map points from the first frame's close stereo keypoints, in the world frame.
     let points: Vec<ProjectedPoint> = (0..first.len())
         .filter(|&i| first.is_close(i))
