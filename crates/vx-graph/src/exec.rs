@@ -282,7 +282,15 @@ fn execute(
     if !run.failed.load(Ordering::Acquire) {
         let start = profiler.now_ns();
         let ctx = Ctx { instance: &run.instance, node, graph: &run.graph };
-        let result = (node.kernel)(&ctx);
+        // A panicking kernel fails its run instead of killing the worker (and hanging the frame).
+        let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| (node.kernel)(&ctx)))
+            .unwrap_or_else(|panic| {
+                let what = panic
+                    .downcast_ref::<&str>()
+                    .map(|s| s.to_string())
+                    .or_else(|| panic.downcast_ref::<String>().cloned());
+                Err(format!("panicked: {}", what.unwrap_or_else(|| "(no message)".into())))
+            });
         profiler.record(
             task.node,
             &node.name,

@@ -87,12 +87,15 @@ impl<I, O> Pipeline<I, O> {
     fn start(&mut self, instance: Arc<Instance>, input: I) {
         let frame = self.next_frame;
         self.next_frame += 1;
-        if let Err(message) = (self.feed)(&instance, input) {
-            self.free.push(instance);
-            self.ready.push_back(Err(GraphError::NodeFailed { node: "input".into(), message }));
-            return;
-        }
-        let done = self.executor.submit(&self.graph, &instance, frame);
+        let done = match (self.feed)(&instance, input) {
+            Ok(()) => self.executor.submit(&self.graph, &instance, frame),
+            Err(message) => {
+                // The failure takes the frame's place in line, so outputs stay in input order.
+                let (tx, rx) = crossbeam_channel::bounded(1);
+                let _ = tx.send(Err(GraphError::NodeFailed { node: "input".into(), message }));
+                rx
+            }
+        };
         self.in_flight.push_back(InFlight { frame, instance, done });
     }
 

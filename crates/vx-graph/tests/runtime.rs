@@ -347,3 +347,69 @@ fn kernels_may_only_touch_declared_ports() {
     let e = executor.run(&graph, &Arc::new(graph.instance()), 0).unwrap_err();
     assert!(e.to_string().contains("node `sneaky` did not declare `z` as an output"), "{e}");
 }
+
+#[test]
+fn a_panicking_kernel_fails_its_frame_without_hanging() {
+    let mut g = GraphBuilder::new();
+    let x = g.input("x", || 0u32);
+    let y = g.data("y", || 0u32);
+    g.node("fragile")
+        .reads(x)
+        .writes(y)
+        .kernel(Target::Cpu, move |ctx| {
+            let v = *ctx.read(x)?;
+            assert!(v != 3, "three breaks me");
+            *ctx.write(y)? = v;
+            Ok(())
+        })
+        .add();
+    let graph = Arc::new(g.build(Target::Cpu).unwrap());
+    let executor = Executor::new(2, false, Arc::new(Profiler::new(false))).unwrap();
+    let mut p: Pipeline<u32, u32> = Pipeline::new(
+        graph,
+        executor,
+        2,
+        move |i, v| {
+            *i.write(x).ok_or("x")? = v;
+            Ok(())
+        },
+        move |i| Ok(*i.read(y).ok_or("y")?),
+    );
+    for v in 0..6 {
+        p.enqueue(v);
+    }
+    let out = p.finish();
+    assert_eq!(out.len(), 6);
+    let e = out[3].as_ref().unwrap_err().to_string();
+    assert!(e.contains("node `fragile` failed: panicked: three breaks me"), "{e}");
+    assert_eq!(out[5].as_ref().ok(), Some(&5), "later frames still run");
+}
+
+#[test]
+fn a_refused_input_keeps_its_place_in_the_output_order() {
+    let d = diamond(Target::Cpu, true);
+    let (input, output) = (d.input, d.output);
+    let executor = Executor::new(2, false, Arc::new(Profiler::new(false))).unwrap();
+    let mut p: Pipeline<i64, i64> = Pipeline::new(
+        Arc::clone(&d.graph),
+        executor,
+        3,
+        move |instance, v| {
+            if v == 2 {
+                return Err("two is not an input".into());
+            }
+            *instance.write(input).ok_or("input")? = v;
+            Ok(())
+        },
+        move |instance| Ok(*instance.read(output).ok_or("output")?),
+    );
+    for v in 0..5 {
+        p.enqueue(v);
+    }
+    let out = p.finish();
+    assert_eq!(out.len(), 5);
+    assert!(out[2].as_ref().unwrap_err().to_string().contains("two is not an input"));
+    for v in [0, 1, 3, 4] {
+        assert_eq!(out[v as usize].as_ref().ok(), Some(&((v + 1) * 2 * v)), "frame {v}");
+    }
+}
