@@ -23,8 +23,9 @@ pub struct Match {
     pub distance: u32,
 }
 
-/// The best and second-best distances of `query` against `candidates`, with the best index.
-fn best_two(
+/// The best and second-best distances of `query` against `candidates` (`(index, descriptor)`),
+/// with the best index: `(index, best, second)`, `second` being `u32::MAX` for one candidate.
+pub fn nearest_two(
     query: &Descriptor,
     candidates: impl Iterator<Item = (usize, Descriptor)>,
 ) -> Option<(usize, u32, u32)> {
@@ -59,7 +60,7 @@ pub fn match_brute_force(
         .iter()
         .enumerate()
         .filter_map(|(q, d)| {
-            let (t, best_d, second_d) = best_two(d, train.iter().copied().enumerate())?;
+            let (t, best_d, second_d) = nearest_two(d, train.iter().copied().enumerate())?;
             accept(best_d, second_d, max_distance, ratio).then_some(Match {
                 query: q,
                 train: t,
@@ -153,7 +154,8 @@ pub fn match_in_window(
         let Some(p) = *p else { continue };
         candidates.clear();
         grid.in_area(train, p, radius, levels.clone(), &mut candidates);
-        let Some((t, best_d, second_d)) = best_two(d, candidates.iter().map(|&i| (i, train_descriptors[i])))
+        let Some((t, best_d, second_d)) =
+            nearest_two(d, candidates.iter().map(|&i| (i, train_descriptors[i])))
         else {
             continue;
         };

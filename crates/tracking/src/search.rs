@@ -4,8 +4,7 @@
 
 use geometry::Se3;
 use geometry::nalgebra::Point3;
-use orb_features::distance;
-use orb_features::matching::{HISTO_LENGTH, TH_HIGH, rotation_bin, three_maxima};
+use orb_features::matching::{HISTO_LENGTH, TH_HIGH, nearest_two, rotation_bin, three_maxima};
 
 use crate::frame::Frame;
 
@@ -66,28 +65,19 @@ pub fn search_by_projection(
             levels,
             &mut candidates,
         );
-        let (mut best, mut best_idx, mut second) = (u32::MAX, None, u32::MAX);
-        for &i in &candidates {
-            if taken[i] {
-                continue;
-            }
+        let bf = frame.setup.rig.bf();
+        let eligible = candidates.iter().copied().filter(|&i| {
             // A stereo keypoint must also agree in the right image.
-            if let Some(m) = frame.stereo[i] {
-                let ur = uv.x - frame.setup.rig.bf() / p.z;
-                if (ur - f64::from(m.u_right)).abs() > f64::from(radius) {
-                    continue;
-                }
-            }
-            let d = distance(&point.descriptor, &frame.features.descriptors[i]);
-            if d < best {
-                second = best;
-                best = d;
-                best_idx = Some(i);
-            } else if d < second {
-                second = d;
-            }
-        }
-        let Some(i) = best_idx else { continue };
+            !taken[i]
+                && frame.stereo[i]
+                    .is_none_or(|m| (uv.x - bf / p.z - f64::from(m.u_right)).abs() <= f64::from(radius))
+        });
+        let Some((i, best, second)) =
+            nearest_two(&point.descriptor, eligible.map(|i| (i, frame.features.descriptors[i])))
+        else {
+            continue;
+        };
+        // ORB-SLAM2's projection searches reject only a best strictly above ratio × second.
         if best > TH_HIGH || ratio.is_some_and(|r| second != u32::MAX && best as f32 > r * second as f32) {
             continue;
         }
