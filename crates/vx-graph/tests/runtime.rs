@@ -56,11 +56,22 @@ fn diamond(target_b: Target, sleepy: bool) -> Diamond {
     Diamond { graph: Arc::new(g.build(Target::Gpu).unwrap()), input: x, output: c }
 }
 
-fn pipeline(d: &Diamond, workers: usize, depth: usize, profile: bool) -> Pipeline<i64, i64> {
-    let executor = Executor::new(workers, true, Arc::new(Profiler::new(profile))).unwrap();
-    let (input, output) = (d.input, d.output);
+/// A pipeline that writes each frame's value into `input` and reads `output` back.
+fn value_pipeline<I, O>(
+    graph: Arc<Graph>,
+    input: DataId<I>,
+    output: DataId<O>,
+    workers: usize,
+    depth: usize,
+    gpu: bool,
+) -> Pipeline<I, O>
+where
+    I: Send + Sync + 'static,
+    O: Copy + Send + Sync + 'static,
+{
+    let executor = Executor::new(workers, gpu, Arc::new(Profiler::new(false))).unwrap();
     Pipeline::new(
-        Arc::clone(&d.graph),
+        graph,
         executor,
         depth,
         move |instance, v| {
@@ -71,10 +82,14 @@ fn pipeline(d: &Diamond, workers: usize, depth: usize, profile: bool) -> Pipelin
     )
 }
 
+fn pipeline(d: &Diamond, workers: usize, depth: usize) -> Pipeline<i64, i64> {
+    value_pipeline(Arc::clone(&d.graph), d.input, d.output, workers, depth, true)
+}
+
 #[test]
 fn runs_a_diamond_and_returns_outputs_in_input_order() {
     let d = diamond(Target::Cpu, true);
-    let mut p = pipeline(&d, 2, 3, false);
+    let mut p = pipeline(&d, 2, 3);
     for v in 0..20 {
         p.enqueue(v);
         assert!(p.in_flight() <= 20);
@@ -115,18 +130,7 @@ fn slow_pipeline(
             Ok(())
         })
         .add();
-    let graph = Arc::new(g.build(Target::Cpu).unwrap());
-    let executor = Executor::new(workers, false, Arc::new(Profiler::new(false))).unwrap();
-    Pipeline::new(
-        graph,
-        executor,
-        depth,
-        move |i, v| {
-            *i.write(x).ok_or("x")? = v;
-            Ok(())
-        },
-        move |i| Ok(*i.read(y).ok_or("y")?),
-    )
+    value_pipeline(Arc::new(g.build(Target::Cpu).unwrap()), x, y, workers, depth, false)
 }
 
 #[test]
@@ -307,14 +311,14 @@ fn shutdown_with_frames_in_flight_loses_nothing_and_does_not_hang() {
     let start = Instant::now();
     let handle = std::thread::spawn(|| {
         let d = diamond(Target::Cpu, true);
-        let mut p = pipeline(&d, 2, 4, false);
+        let mut p = pipeline(&d, 2, 4);
         for v in 10..30 {
             p.enqueue(v);
         }
         // Dropping with frames in flight waits for them; finishing returns every one of them.
         let out = p.finish();
         assert_eq!(out.len(), 20);
-        let mut q = pipeline(&d, 2, 4, false);
+        let mut q = pipeline(&d, 2, 4);
         for v in 0..6 {
             q.enqueue(v);
         }
@@ -363,18 +367,7 @@ fn a_panicking_kernel_fails_its_frame_without_hanging() {
             Ok(())
         })
         .add();
-    let graph = Arc::new(g.build(Target::Cpu).unwrap());
-    let executor = Executor::new(2, false, Arc::new(Profiler::new(false))).unwrap();
-    let mut p: Pipeline<u32, u32> = Pipeline::new(
-        graph,
-        executor,
-        2,
-        move |i, v| {
-            *i.write(x).ok_or("x")? = v;
-            Ok(())
-        },
-        move |i| Ok(*i.read(y).ok_or("y")?),
-    );
+    let mut p = value_pipeline(Arc::new(g.build(Target::Cpu).unwrap()), x, y, 2, 2, false);
     for v in 0..6 {
         p.enqueue(v);
     }
