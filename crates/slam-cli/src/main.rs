@@ -10,7 +10,7 @@ use clap::{Parser, Subcommand};
 
 /// Data Flow ORB-SLAM: visual SLAM with a dataflow feature-extraction graph on CPU and GPU.
 #[derive(Parser)]
-#[command(name = "slam", version, about)]
+#[command(name = "slam", version)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
