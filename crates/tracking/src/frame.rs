@@ -1,6 +1,8 @@
 //! A frame ready for tracking: its features, their stereo or RGB-D depth, the camera, and a
 //! feature grid for area searches — ORB-SLAM2's `Frame`.
 
+use bundle_adjust::pose::{Measurement, Observation};
+use geometry::nalgebra::{Point3, Vector2};
 use geometry::{Pinhole, Se3, StereoRig};
 use orb_features::matching::FeatureGrid;
 use orb_features::{Features, OrbExtractor};
@@ -137,10 +139,23 @@ impl Frame {
     }
 
     /// Keypoint `i` back-projected with its depth, in the camera frame (metres).
-    pub fn unproject(&self, i: usize) -> Option<geometry::nalgebra::Point3<f64>> {
+    pub fn unproject(&self, i: usize) -> Option<Point3<f64>> {
         let m = self.stereo.get(i).copied().flatten()?;
         let kp = &self.features.keypoints[i];
         Some(self.camera().unproject(f64::from(kp.x), f64::from(kp.y), f64::from(m.depth_m)))
+    }
+
+    /// Keypoint `i` as an observation of a point at `position` (world, metres) for the
+    /// motion-only BA: stereo when it has a right column, with ORB-SLAM2's information `1 / scale²`.
+    pub fn observation(&self, i: usize, position: Point3<f64>) -> Observation {
+        let kp = &self.features.keypoints[i];
+        let uv = Vector2::new(f64::from(kp.x), f64::from(kp.y));
+        let measurement = match self.stereo[i] {
+            Some(m) => Measurement::Stereo { uv, u_right: f64::from(m.u_right) },
+            None => Measurement::Mono(uv),
+        };
+        let s = f64::from(self.scales[kp.octave as usize]);
+        Observation { point_in_world: position, measurement, information: 1.0 / (s * s) }
     }
 
     /// Whether keypoint `i` has a depth below the close threshold.

@@ -15,9 +15,8 @@
 
 use std::collections::BTreeSet;
 
-use bundle_adjust::pose::{Measurement, Observation, optimize_pose};
+use bundle_adjust::pose::{Observation, optimize_pose};
 use geometry::Se3;
-use geometry::nalgebra::Vector2;
 use map::{Feature, KeyFrame, KeyFrameId, Map, MapPointId};
 
 use crate::frame::Frame;
@@ -73,17 +72,6 @@ pub struct Tracker {
     last: Option<(Frame, Vec<(usize, MapPointId)>)>,
     velocity: Option<Se3>,
     reference: Option<KeyFrameId>,
-}
-
-fn observation(frame: &Frame, i: usize, position: geometry::nalgebra::Point3<f64>) -> Observation {
-    let kp = &frame.features.keypoints[i];
-    let uv = Vector2::new(f64::from(kp.x), f64::from(kp.y));
-    let measurement = match frame.stereo[i] {
-        Some(m) => Measurement::Stereo { uv, u_right: f64::from(m.u_right) },
-        None => Measurement::Mono(uv),
-    };
-    let s = f64::from(frame.scales[kp.octave as usize]);
-    Observation { point_in_world: position, measurement, information: 1.0 / (s * s) }
 }
 
 impl Tracker {
@@ -231,7 +219,7 @@ impl Tracker {
     ) -> (Se3, Vec<(usize, MapPointId)>) {
         let (pairs, observations): (Vec<(usize, MapPointId)>, Vec<Observation>) = pairs
             .into_iter()
-            .filter_map(|(i, p)| self.map.point(p).map(|mp| ((i, p), observation(frame, i, mp.position))))
+            .filter_map(|(i, p)| self.map.point(p).map(|mp| ((i, p), frame.observation(i, mp.position))))
             .unzip();
         if observations.len() < 10 {
             return (pose, Vec::new());

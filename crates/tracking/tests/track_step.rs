@@ -2,9 +2,9 @@
 //! later frame and fed to the motion-only BA from a perturbed pose, give back the true pose.
 #![allow(clippy::print_stderr)] // the test prints the figures it checks
 
-use bundle_adjust::pose::{Measurement, Observation, optimize_pose};
+use bundle_adjust::pose::{Observation, optimize_pose};
 use geometry::Se3;
-use geometry::nalgebra::{Translation3, UnitQuaternion, Vector2};
+use geometry::nalgebra::{Translation3, UnitQuaternion};
 use orb_features::{OrbExtractor, OrbParams};
 use synth::{Scene, SynthConfig};
 
@@ -46,19 +46,8 @@ fn stereo_points_track_into_a_later_frame() {
         "most points are found again two frames later"
     );
 
-    let observations: Vec<Observation> = matched
-        .iter()
-        .map(|&(p, i)| {
-            let kp = &second.features.keypoints[i];
-            let uv = Vector2::new(f64::from(kp.x), f64::from(kp.y));
-            let measurement = match second.stereo[i] {
-                Some(m) => Measurement::Stereo { uv, u_right: f64::from(m.u_right) },
-                None => Measurement::Mono(uv),
-            };
-            let s = f64::from(second.scales[kp.octave as usize]);
-            Observation { point_in_world: points[p].position, measurement, information: 1.0 / (s * s) }
-        })
-        .collect();
+    let observations: Vec<Observation> =
+        matched.iter().map(|&(p, i)| second.observation(i, points[p].position)).collect();
     let perturbed = Se3::from_parts(
         Translation3::new(0.15, -0.05, 0.3),
         UnitQuaternion::from_euler_angles(0.01, 0.02, -0.01),
