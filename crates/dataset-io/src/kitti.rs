@@ -77,7 +77,8 @@ impl KittiCalibration {
     }
 }
 
-fn read_times(path: &Path) -> Result<Vec<f64>> {
+/// Reads a KITTI `times.txt`: one timestamp (seconds) per line, never decreasing.
+pub fn read_timestamps(path: &Path) -> Result<Vec<f64>> {
     let content = read_to_string(path)?;
     let mut times = Vec::new();
     for line in data_lines(&content) {
@@ -118,7 +119,7 @@ fn ground_truth_path(root: &Path) -> Option<PathBuf> {
 pub(crate) fn open(root: &Path) -> Result<(Vec<FrameRecord>, Calibration, Option<Trajectory>)> {
     let calibration = KittiCalibration::read(&root.join("calib.txt"))?;
     let times_path = root.join("times.txt");
-    let times = read_times(&times_path)?;
+    let times = read_timestamps(&times_path)?;
     let left_dir = root.join("image_0");
     let entries = std::fs::read_dir(&left_dir).map_err(|e| Error::io(&left_dir, e))?;
     let mut last = None;

@@ -26,7 +26,7 @@ pub use atomic::write_atomically;
 pub use error::{Error, Result};
 pub use euroc::{EurocCalibration, EurocCamera, camera_trajectory};
 pub use images::{DepthImage, GrayImage, gray_from_rgb, image_size, load_depth, load_gray};
-pub use kitti::KittiCalibration;
+pub use kitti::{KittiCalibration, read_timestamps};
 pub use sequence::{Calibration, DatasetFormat, Frame, FrameRecord, Prefetch, Sequence};
 pub use settings::{CameraSettings, OrbSettings, RectificationSide, Settings};
 pub use trajectory_io::{TrajectoryFormat, detect_trajectory_format, read_trajectory, write_trajectory};

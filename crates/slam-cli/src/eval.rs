@@ -87,27 +87,6 @@ fn format_of(path: &Path, explicit: Option<FormatArg>) -> Result<TrajectoryForma
     })
 }
 
-/// Reads KITTI `times.txt`-style files: one timestamp per line.
-fn read_times(path: &Path) -> Result<Vec<f64>> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("{}", path.display()))?;
-    let mut times = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let first = line.split_whitespace().next().unwrap_or(line);
-        match first.parse::<f64>() {
-            Ok(t) if t.is_finite() => times.push(t),
-            _ => bail!("{}:{}: `{first}` is not a timestamp", path.display(), i + 1),
-        }
-    }
-    if times.is_empty() {
-        bail!("{}: no timestamps in the file", path.display());
-    }
-    Ok(times)
-}
-
 fn load(path: &Path, format: TrajectoryFormat, times: Option<&Path>) -> Result<Trajectory> {
     let trajectory = dataset_io::read_trajectory(path, format)?;
     match times {
@@ -116,7 +95,7 @@ fn load(path: &Path, format: TrajectoryFormat, times: Option<&Path>) -> Result<T
             if format != TrajectoryFormat::Kitti {
                 bail!("{}: timestamps can only be attached to a KITTI-format file", times_path.display());
             }
-            let times = read_times(times_path)?;
+            let times = dataset_io::read_timestamps(times_path)?;
             let n = trajectory.len();
             trajectory
                 .with_timestamps(times)
@@ -151,7 +130,7 @@ pub(crate) fn run(args: &EvalArgs) -> Result<()> {
         delta,
         pairs_from_reference: args.pairs_from_reference,
         max_difference_s: args.max_diff,
-        frame_times_s: args.times.as_deref().map(read_times).transpose()?,
+        frame_times_s: args.times.as_deref().map(dataset_io::read_timestamps).transpose()?,
     };
     let evaluation = metrics::evaluate(&reference, &estimate, &options)
         .with_context(|| format!("comparing {} with {}", args.est.display(), args.gt.display()))?;
