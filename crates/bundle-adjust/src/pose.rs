@@ -145,7 +145,8 @@ fn levenberg_marquardt(
                 continue;
             };
             let step = chol.solve(&(-g));
-            let candidate = se3_exp(&step) * pose;
+            let mut candidate = se3_exp(&step) * pose;
+            candidate.rotation.renormalize();
             let new_cost = cost(camera, bf, &candidate, obs, active, robust);
             let predicted = step.dot(&(lam * step - g));
             let rho = (current - new_cost) / predicted.max(1e-300);

@@ -24,7 +24,8 @@ const CYCLE: [(f64, f64); 16] = [
     (140.0, 0.0),
     (0.0, 0.0),
 ];
-const TURN_RADIUS_M: f64 = 11.0;
+/// Arc length of a right-angle turn, metres (its tightest radius is 2 L / (3 π) ≈ 8.5 m).
+const TURN_LENGTH_M: f64 = 20.0;
 const START: (f64, f64) = (0.0, 4.0);
 /// Metres per frame at 10 Hz on straights and in turns.
 const FAST_M_PER_FRAME: f64 = 1.25;
@@ -63,17 +64,32 @@ fn route(cycles: usize) -> Route {
             push_line(&mut points, b);
             continue;
         }
-        // A quarter circle fillet (all turns are right angles).
-        let entry = (b.0 - TURN_RADIUS_M * din.0, b.1 - TURN_RADIUS_M * din.1);
+        // A right-angle turn whose heading follows a smoothstep of the arc length, so the yaw
+        // rate ramps up and down as a driver steers (a circular fillet would start the yaw rate
+        // at full value in one frame, which no car does).
+        let sign = if din.0 * dout.1 - din.1 * dout.0 > 0.0 { 1.0 } else { -1.0 };
+        let steps = 80;
+        let ds = TURN_LENGTH_M / steps as f64;
+        let heading = |k: usize| {
+            let x = k as f64 / steps as f64;
+            let theta = sign * std::f64::consts::FRAC_PI_2 * x * x * (3.0 - 2.0 * x);
+            let (sin, cos) = theta.sin_cos();
+            (din.0 * cos - din.1 * sin, din.0 * sin + din.1 * cos)
+        };
+        // The turn starts where its symmetric curve ends as far past the corner as it began before.
+        let reach: f64 = (0..steps)
+            .map(|k| {
+                let (h0, h1) = (heading(k), heading(k + 1));
+                0.5 * ds * (h0.0 * din.0 + h0.1 * din.1 + h1.0 * din.0 + h1.1 * din.1)
+            })
+            .sum();
+        let entry = (b.0 - reach * din.0, b.1 - reach * din.1);
         push_line(&mut points, entry);
-        let centre = (entry.0 + TURN_RADIUS_M * dout.0, entry.1 + TURN_RADIUS_M * dout.1);
-        let start_angle = (entry.1 - centre.1).atan2(entry.0 - centre.0);
-        let sweep =
-            if din.0 * dout.1 - din.1 * dout.0 > 0.0 { 1.0 } else { -1.0 } * std::f64::consts::FRAC_PI_2;
-        let steps = 40;
-        for k in 1..=steps {
-            let angle = start_angle + sweep * k as f64 / steps as f64;
-            points.push((centre.0 + TURN_RADIUS_M * angle.cos(), centre.1 + TURN_RADIUS_M * angle.sin()));
+        let mut at = entry;
+        for k in 0..steps {
+            let (h0, h1) = (heading(k), heading(k + 1));
+            at = (at.0 + 0.5 * ds * (h0.0 + h1.0), at.1 + 0.5 * ds * (h0.1 + h1.1));
+            points.push(at);
         }
         turns.push(points.len() - steps / 2);
     }
@@ -93,17 +109,24 @@ fn route(cycles: usize) -> Route {
 }
 
 impl Route {
+    /// Position, unit tangent and distance to the nearest turn at arc length `s`. The tangent is
+    /// interpolated between the polyline's vertex tangents, so the heading has no steps.
     fn sample(&self, s: f64) -> ((f64, f64), (f64, f64), f64) {
         let i = self.arc.partition_point(|&a| a < s).clamp(1, self.points.len() - 1);
         let (a, b) = (self.points[i - 1], self.points[i]);
         let span = (self.arc[i] - self.arc[i - 1]).max(1e-12);
         let f = ((s - self.arc[i - 1]) / span).clamp(0.0, 1.0);
+        let (ta, tb) = (self.vertex_tangent(i - 1), self.vertex_tangent(i));
+        let t = (ta.0 + f * (tb.0 - ta.0), ta.1 + f * (tb.1 - ta.1));
+        let len = t.0.hypot(t.1).max(1e-12);
+        ((a.0 + f * (b.0 - a.0), a.1 + f * (b.1 - a.1)), (t.0 / len, t.1 / len), self.to_turn[i])
+    }
+
+    /// The unit tangent at vertex `i`: the direction from its predecessor to its successor.
+    fn vertex_tangent(&self, i: usize) -> (f64, f64) {
+        let (a, b) = (self.points[i.saturating_sub(1)], self.points[(i + 1).min(self.points.len() - 1)]);
         let len = (b.0 - a.0).hypot(b.1 - a.1).max(1e-12);
-        (
-            (a.0 + f * (b.0 - a.0), a.1 + f * (b.1 - a.1)),
-            ((b.0 - a.0) / len, (b.1 - a.1) / len),
-            self.to_turn[i],
-        )
+        ((b.0 - a.0) / len, (b.1 - a.1) / len)
     }
 }
 
@@ -156,5 +179,9 @@ mod tests {
         );
         // The camera stays level (y constant) and turns by right angles in the corners.
         assert!(poses.iter().all(|p| p.translation.vector.y.abs() < 1e-9));
+        // The yaw rate changes by at most 0.5° per frame² (no instant steering).
+        let yaw: Vec<f64> = poses.windows(2).map(|w| (w[0].inverse() * w[1]).rotation.angle()).collect();
+        let jerk = yaw.windows(2).map(|w| (w[1] - w[0]).abs().to_degrees()).fold(0.0, f64::max);
+        assert!(jerk < 0.5, "yaw rate step {jerk}° per frame");
     }
 }

@@ -117,8 +117,14 @@ fn depth_reprojects_between_frames_with_the_ground_truth_poses() {
                     continue;
                 }
                 tested += 1;
-                let measured = b.depth_m[v.round() as usize * w + u.round() as usize] as f64;
-                if (measured - p_b.z).abs() < 0.01 * p_b.z {
+                // The depth must lie within 1 % of the range spanned by the four pixels around the
+                // projection (on a slanted road far away, the nearest pixel alone is > 1 % off).
+                let (x0, y0) = (u.floor() as usize, v.floor() as usize);
+                let around = [(x0, y0), (x0 + 1, y0), (x0, y0 + 1), (x0 + 1, y0 + 1)]
+                    .map(|(xx, yy)| f64::from(b.depth_m[yy * w + xx]));
+                let (lo, hi) =
+                    around.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &d| (lo.min(d), hi.max(d)));
+                if lo > 0.0 && p_b.z > 0.99 * lo && p_b.z < 1.01 * hi {
                     consistent += 1;
                 }
             }

@@ -8,10 +8,10 @@
 //! The reference-keyframe fallback matches descriptors exhaustively (ratio 0.7, rotation check)
 //! instead of by bag-of-words, which arrives with the loop closing issue.
 //!
-//! Known limits of this first version (tests pin what works): without local mapping, keyframes
-//! are inserted almost every frame and the points of a keyframe keep the noise of its single
-//! stereo measurement; on the built-in route the tracker follows the straight street of the first
-//! 36 frames (ATE 0.09 %) and then drifts and is lost in the first turn.
+//! Known limits of this version (tests pin what works): without local mapping, keyframes are
+//! inserted almost every frame and the points of a keyframe keep the noise of its single stereo
+//! measurement; on the first 150 frames of the built-in route (two turns) the ATE is 0.1 % of the
+//! path.
 
 use std::collections::BTreeSet;
 
@@ -325,7 +325,11 @@ impl Tracker {
         pose = local_pose;
         inliers = local_inliers;
         frame.camera_from_world = Some(pose);
-        self.velocity = Some(pose * last_pose.inverse());
+        // Renormalized: the velocity feeds back into the next pose, so rounding in the quaternion
+        // norm would otherwise grow geometrically from frame to frame (≈ 2.4× per frame).
+        let mut velocity = pose * last_pose.inverse();
+        velocity.rotation.renormalize();
+        self.velocity = Some(velocity);
 
         // 4. Keyframe decision (ORB-SLAM2's stereo criteria; local mapping is always idle here).
         let tracked: BTreeSet<usize> = inliers.iter().map(|&(i, _)| i).collect();

@@ -1,6 +1,5 @@
 //! The tracker over a synthetic stereo sequence: every frame tracked, drift measured against the
-//! exact ground truth. The first 36 frames of the built-in route are a straight street; the turn
-//! that follows still breaks this tracker (no local mapping yet: see the tracker's module doc).
+//! exact ground truth. The first 150 frames of the built-in route take two right-angle turns.
 #![allow(clippy::print_stderr)] // the test prints the figures it checks
 
 use geometry::Trajectory;
@@ -13,7 +12,7 @@ mod common;
 
 #[test]
 fn tracks_a_synthetic_stereo_sequence() {
-    let frames = 36;
+    let frames = 150;
     let config = SynthConfig::kitti_like(frames, 4);
     let setup = common::setup_of(&config);
     let truth = Trajectory::from_poses(config.trajectory.clone());
@@ -41,5 +40,5 @@ fn tracks_a_synthetic_stereo_sequence() {
         e.rpe_translation.unwrap().rmse
     );
     assert!(keyframes >= 3);
-    assert!(ate_percent < 0.3, "ATE {ate_percent} % of the path");
+    assert!(ate_percent < 0.25, "ATE {ate_percent} % of the path");
 }
