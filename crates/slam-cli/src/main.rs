@@ -4,6 +4,7 @@
 mod eval;
 mod extract;
 mod progress;
+mod run_cmd;
 mod synth_cmd;
 
 use clap::{Parser, Subcommand};
@@ -22,6 +23,8 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Extract ORB features (ORB-SLAM2's extractor) from images into text files.
     Extract(extract::ExtractArgs),
+    /// Run SLAM on a dataset folder, or on the built-in synthetic sequence.
+    Run(run_cmd::RunArgs),
     /// Render a synthetic stereo, monocular or RGB-D sequence with exact ground truth.
     Synth(synth_cmd::SynthArgs),
 }
@@ -30,6 +33,7 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Eval(args) => eval::run(&args),
+        Command::Run(args) => run_cmd::run(&args),
         Command::Synth(args) => synth_cmd::run(&args),
         Command::Extract(args) => extract::run(&args),
     };

@@ -1,12 +1,17 @@
 //! Data Flow ORB-SLAM: the facade that composes the member crates.
 //!
 //! Each stage lives in its own crate and can be used alone; this crate re-exports them under one
-//! name and will own the `System` that wires the tracking, local mapping and loop closing threads.
-//! Today it offers the data, synthetic-sequence and evaluation layers.
+//! name and owns the [`system`] that runs a sequence through extraction and tracking, pipelined
+//! and in real time when asked.
 
+pub mod system;
+
+pub use bundle_adjust;
 pub use dataset_io;
 pub use geometry;
+pub use map;
 pub use metrics;
 pub use orb_features;
 pub use synth;
+pub use tracking;
 pub use vx_graph;

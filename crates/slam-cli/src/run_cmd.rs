@@ -1,0 +1,341 @@
+//! `slam run`: SLAM on a dataset folder, or on the built-in synthetic sequence.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use serde_json::{Value, json};
+use slam::dataset_io::{self, DatasetFormat, Sequence, Settings, TrajectoryFormat};
+use slam::geometry::Trajectory;
+use slam::metrics::{self, AlignMode, Delta, EvalOptions, Evaluation, plot};
+use slam::synth::{Layout, SynthConfig, builtin_trajectory, cached_sequence};
+use slam::system::{FrameReport, Mode, RunReport, SequenceSetup, SystemConfig, run_sequence};
+use slam::tracking::tracker::{TrackerConfig, TrackingState};
+
+use crate::progress::Progress;
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum FormatArg {
+    Kitti,
+    Euroc,
+    Tum,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum ModeArg {
+    Stereo,
+    Rgbd,
+}
+
+#[derive(Args, Debug)]
+pub(crate) struct RunArgs {
+    /// Dataset folder (KITTI `sequences/NN`, TUM RGB-D); without it, the built-in synthetic
+    /// sequence (rendered once into --cache).
+    #[arg(long)]
+    dataset: Option<PathBuf>,
+    /// Layout of --dataset (default: detected).
+    #[arg(long, value_enum)]
+    format: Option<FormatArg>,
+    /// Sensor.
+    #[arg(long, value_enum, default_value = "stereo")]
+    mode: ModeArg,
+    /// ORB-SLAM2 settings file (default: `settings.yaml` in the dataset folder, if any).
+    #[arg(long)]
+    settings: Option<PathBuf>,
+    /// Extract frame N+1 while frame N is tracked (the default).
+    #[arg(long, overrides_with = "no_pipeline")]
+    pipeline: bool,
+    /// Extract and track one frame after the other.
+    #[arg(long)]
+    no_pipeline: bool,
+    /// Feed frames at the camera rate and drop those that arrive while the system is busy.
+    #[arg(long)]
+    realtime: bool,
+    /// Camera rate for --realtime, Hz (default: from the timestamps).
+    #[arg(long, requires = "realtime")]
+    rate: Option<f64>,
+    /// Process only the first N frames (for the built-in sequence: render N frames).
+    #[arg(long)]
+    frames: Option<usize>,
+    /// Where the built-in sequence is rendered and kept between runs.
+    #[arg(long)]
+    cache: Option<PathBuf>,
+    /// Output folder.
+    #[arg(long, default_value = "out/run")]
+    out: PathBuf,
+}
+
+/// The built-in sequence: the synthetic route of `slam synth`, seed 1.
+const BUILTIN_FRAMES: usize = 800;
+
+fn open_dataset(args: &RunArgs) -> Result<(Arc<Sequence>, Option<PathBuf>)> {
+    let (root, format) = match &args.dataset {
+        Some(root) => {
+            let format = match args.format {
+                Some(FormatArg::Kitti) => DatasetFormat::Kitti,
+                Some(FormatArg::Euroc) => DatasetFormat::Euroc,
+                Some(FormatArg::Tum) => DatasetFormat::Tum,
+                None => Sequence::detect_format(root)?,
+            };
+            (root.clone(), format)
+        }
+        None => {
+            let frames = args.frames.unwrap_or(BUILTIN_FRAMES);
+            if frames == 0 {
+                bail!("--frames must be at least 1");
+            }
+            let mut config = SynthConfig::kitti_like(0, 1);
+            config.trajectory = builtin_trajectory(frames);
+            let (layout, format) = match args.mode {
+                ModeArg::Stereo => (Layout::KittiStereo, DatasetFormat::Kitti),
+                ModeArg::Rgbd => (Layout::TumRgbd, DatasetFormat::Tum),
+            };
+            let cache =
+                args.cache.clone().unwrap_or_else(|| std::env::temp_dir().join("dataflow-orb-slam-synth"));
+            let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+            let progress = Progress::new("rendering the built-in sequence", frames);
+            let (dir, rendered) = cached_sequence(&cache, &config, layout, threads, &|d| progress.update(d))
+                .with_context(|| format!("rendering the built-in sequence into {}", cache.display()))?;
+            if !rendered {
+                eprintln!("built-in sequence: {} (cached)", dir.display());
+            }
+            (dir, format)
+        }
+    };
+    let settings = args.settings.clone().or_else(|| {
+        let inside = root.join("settings.yaml");
+        inside.is_file().then_some(inside)
+    });
+    let sequence = Sequence::open(&root, format).with_context(|| format!("opening {}", root.display()))?;
+    Ok((Arc::new(sequence), settings))
+}
+
+/// The median spacing of the timestamps as a rate, or 10 Hz (KITTI) when they say nothing.
+fn rate_of(sequence: &Sequence) -> f64 {
+    let mut steps: Vec<f64> = sequence
+        .frames()
+        .windows(2)
+        .map(|w| w[1].timestamp_s - w[0].timestamp_s)
+        .filter(|d| *d > 0.0)
+        .collect();
+    steps.sort_by(f64::total_cmp);
+    steps.get(steps.len() / 2).map_or(10.0, |d| 1.0 / d)
+}
+
+pub(crate) fn run(args: &RunArgs) -> Result<()> {
+    let (sequence, settings_path) = open_dataset(args)?;
+    let settings = settings_path.as_deref().map(Settings::read).transpose()?;
+    let mode = match args.mode {
+        ModeArg::Stereo => Mode::Stereo,
+        ModeArg::Rgbd => Mode::Rgbd,
+    };
+    let setup = SequenceSetup::new(&sequence, settings.as_ref(), mode)
+        .with_context(|| format!("setting up {}", sequence.root().display()))?;
+    let rate = match args.rate {
+        Some(r) if !(r > 0.0 && r.is_finite()) => bail!("--rate must be positive, got {r}"),
+        Some(r) => r,
+        None => rate_of(&sequence),
+    };
+    let config = SystemConfig {
+        mode,
+        orb: setup.orb,
+        tracker: TrackerConfig::default(),
+        pipeline: !args.no_pipeline,
+        realtime_rate_hz: args.realtime.then_some(rate),
+        max_frames: args.frames,
+    };
+    let total = args.frames.map_or(sequence.len(), |n| n.min(sequence.len()));
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let progress = Progress::new("tracking", total);
+    let mut done = 0;
+    let mut on_frame = |report: &FrameReport| {
+        done += 1;
+        for warning in &report.warnings {
+            eprintln!("warning: {warning}");
+        }
+        progress.update(done);
+    };
+    let report = run_sequence(Arc::clone(&sequence), setup, &config, &mut on_frame)?;
+
+    let estimate = report.trajectory();
+    dataset_io::write_trajectory(
+        &args.out.join("trajectory_kitti.txt"),
+        &report.every_frame_trajectory(),
+        TrajectoryFormat::Kitti,
+    )?;
+    dataset_io::write_trajectory(&args.out.join("trajectory_tum.txt"), &estimate, TrajectoryFormat::Tum)?;
+    let evaluation = sequence.ground_truth().and_then(|gt| evaluate(gt, &estimate, &sequence));
+    let summary = summary_json(args, &sequence, &config, &report, evaluation.as_ref());
+    let text = serde_json::to_string_pretty(&summary)?;
+    dataset_io::write_atomically(&args.out.join("summary.json"), format!("{text}\n").as_bytes())?;
+    let plot_path = args.out.join("trajectory.svg");
+    write_plot(&plot_path, sequence.ground_truth(), &estimate, evaluation.as_ref())?;
+    print!("{}", table(&report, evaluation.as_ref()));
+    println!(
+        "wrote {}/{{trajectory_kitti.txt, trajectory_tum.txt, summary.json, trajectory.svg}}",
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// ATE (SE(3)-aligned) and RPE per 100 m of the tracked frames; `None` when nothing can be paired.
+fn evaluate(ground_truth: &Trajectory, estimate: &Trajectory, sequence: &Sequence) -> Option<Evaluation> {
+    // KITTI ground truth has no timestamps of its own: it takes the frames'.
+    let reference = if ground_truth.timestamps_s().is_some() {
+        ground_truth.clone()
+    } else {
+        let times: Vec<f64> = sequence.frames().iter().map(|f| f.timestamp_s).collect();
+        ground_truth.clone().with_timestamps(times).ok()?
+    };
+    if estimate.len() < 2 {
+        return None;
+    }
+    let options = EvalOptions {
+        align: AlignMode::Se3,
+        delta: Delta::Metres(100.0),
+        frame_times_s: Some(sequence.frames().iter().map(|f| f.timestamp_s).collect()),
+        ..EvalOptions::default()
+    };
+    metrics::evaluate(&reference, estimate, &options).ok()
+}
+
+fn median(values: &mut [f64]) -> f64 {
+    values.sort_by(f64::total_cmp);
+    if values.is_empty() { 0.0 } else { values[values.len() / 2] }
+}
+
+fn mean(values: &[f64]) -> f64 {
+    if values.is_empty() { 0.0 } else { values.iter().sum::<f64>() / values.len() as f64 }
+}
+
+/// Per-frame figures of the processed frames.
+struct Timings {
+    extract_ms: Vec<f64>,
+    track_ms: Vec<f64>,
+    fps: Vec<f64>,
+}
+
+fn timings(report: &RunReport) -> Timings {
+    let processed: Vec<&FrameReport> = report.frames.iter().filter(|f| !f.dropped).collect();
+    Timings {
+        extract_ms: processed.iter().map(|f| f.extract_ms).collect(),
+        track_ms: processed.iter().map(|f| f.track_ms).collect(),
+        fps: processed.iter().map(|f| 1e3 / (f.extract_ms + f.track_ms).max(1e-6)).collect(),
+    }
+}
+
+fn summary_json(
+    args: &RunArgs,
+    sequence: &Sequence,
+    config: &SystemConfig,
+    report: &RunReport,
+    evaluation: Option<&Evaluation>,
+) -> Value {
+    let mut t = timings(report);
+    let lost = report.frames.iter().filter(|f| !f.dropped && f.state == TrackingState::Lost).count();
+    let dropped = report.frames.len() - report.processed();
+    json!({
+        "dataset": args.dataset.as_ref().map_or_else(
+            || format!("built-in synthetic ({})", sequence.root().display()),
+            |d| d.display().to_string(),
+        ),
+        "mode": format!("{:?}", config.mode).to_lowercase(),
+        "pipeline": config.pipeline,
+        "realtime_rate_hz": config.realtime_rate_hz,
+        "frames": report.frames.len(),
+        "processed": report.processed(),
+        "tracked": report.tracked(),
+        "dropped": dropped,
+        "lost": lost,
+        "keyframes": report.keyframes,
+        "map_points": report.map_points,
+        "wall_s": report.wall_s,
+        "fps_mean": report.processed() as f64 / report.wall_s.max(1e-9),
+        "fps_median_per_frame": median(&mut t.fps),
+        "stage_ms": {
+            "extract_mean": mean(&t.extract_ms), "extract_median": median(&mut t.extract_ms),
+            "track_mean": mean(&t.track_ms), "track_median": median(&mut t.track_ms),
+        },
+        "evaluation": evaluation.map(|e| json!({
+            "alignment": "SE(3)",
+            "path_length_m": e.path_length_m,
+            "ate_rmse_m": e.ape_translation.rmse,
+            "ate_percent_of_path": 100.0 * e.ape_translation.rmse / e.path_length_m.max(1e-9),
+            "ate_rotation_rmse_deg": e.ape_rotation_deg.rmse,
+            "rpe_100m_rmse_m": e.rpe_translation.map(|s| s.rmse),
+            "rpe_100m_percent": e.rpe_translation.map(|s| s.rmse),
+            "rpe_100m_rotation_rmse_deg": e.rpe_rotation_deg.map(|s| s.rmse),
+            "rpe_100m_pairs": e.rpe_translation.map_or(0, |s| s.count),
+            "coverage_percent": 100.0 * e.coverage,
+        })),
+    })
+}
+
+fn write_plot(
+    path: &Path,
+    ground_truth: Option<&Trajectory>,
+    estimate: &Trajectory,
+    evaluation: Option<&Evaluation>,
+) -> Result<()> {
+    let svg = match (evaluation, ground_truth) {
+        (Some(e), _) => plot::top_view_svg(
+            &format!("slam run — ATE {:.3} m over {:.0} m", e.ape_translation.rmse, e.path_length_m),
+            &[
+                plot::Series {
+                    label: "ground truth",
+                    trajectory: &e.reference,
+                    colour: "#666666",
+                    dashed: true,
+                },
+                plot::Series {
+                    label: "estimate (SE(3)-aligned)",
+                    trajectory: &e.aligned_estimate,
+                    colour: "#1f77b4",
+                    dashed: false,
+                },
+            ],
+        ),
+        _ => plot::top_view_svg(
+            "slam run — estimate",
+            &[plot::Series { label: "estimate", trajectory: estimate, colour: "#1f77b4", dashed: false }],
+        ),
+    };
+    Ok(dataset_io::write_atomically(path, svg.as_bytes())?)
+}
+
+fn table(report: &RunReport, evaluation: Option<&Evaluation>) -> String {
+    let mut t = timings(report);
+    let lost = report.frames.iter().filter(|f| !f.dropped && f.state == TrackingState::Lost).count();
+    let mut out = format!(
+        "frames {}   tracked {}   dropped {}   lost {}   keyframes {}   map points {}\n",
+        report.frames.len(),
+        report.tracked(),
+        report.frames.len() - report.processed(),
+        lost,
+        report.keyframes,
+        report.map_points
+    );
+    out += &format!(
+        "speed  {:.1} frames/s over {:.1} s   per frame: extract {:.1} ms, track {:.1} ms (medians)\n",
+        report.processed() as f64 / report.wall_s.max(1e-9),
+        report.wall_s,
+        median(&mut t.extract_ms),
+        median(&mut t.track_ms)
+    );
+    if let Some(e) = evaluation {
+        out += &format!(
+            "ATE    {:.3} m ({:.3} % of {:.0} m, SE(3)-aligned)   rotation {:.3}°\n",
+            e.ape_translation.rmse,
+            100.0 * e.ape_translation.rmse / e.path_length_m.max(1e-9),
+            e.path_length_m,
+            e.ape_rotation_deg.rmse
+        );
+        match e.rpe_translation {
+            Some(s) => out += &format!("RPE    {:.3} m per 100 m ({} pairs)\n", s.rmse, s.count),
+            None => out += "RPE    path shorter than 100 m\n",
+        }
+        out += &format!("coverage {:.2} % of frames\n", 100.0 * e.coverage);
+    }
+    out
+}

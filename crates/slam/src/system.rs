@@ -1,0 +1,454 @@
+//! The running system: frames from a [`Sequence`] go through ORB extraction (left and right on
+//! two threads) and tracking; with pipelining, frame N+1 is extracted on its own thread while
+//! frame N is tracked. In real-time mode frames arrive at the camera rate and a frame that arrives
+//! while the system is still busy is dropped when a newer one is there (the newest frame wins).
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use dataset_io::{Calibration, DatasetFormat, Sequence, Settings};
+use geometry::{Pinhole, Se3, StereoRig, Trajectory};
+use orb_features::{ExtractError, Features, ImageView, OrbExtractor, OrbParams};
+use tracking::frame::{CameraSetup, Frame};
+use tracking::tracker::{Tracker, TrackerConfig, TrackingState};
+
+/// Which sensor the run uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// Rectified stereo pairs.
+    Stereo,
+    /// A gray image and a registered depth image.
+    Rgbd,
+}
+
+/// How the system runs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SystemConfig {
+    /// Sensor.
+    pub mode: Mode,
+    /// ORB extractor parameters.
+    pub orb: OrbParams,
+    /// Tracker thresholds.
+    pub tracker: TrackerConfig,
+    /// Extract frame N+1 while frame N is tracked.
+    pub pipeline: bool,
+    /// Feed frames at this rate (Hz) and drop the ones that arrive while the system is busy;
+    /// `None` processes every frame as fast as possible.
+    pub realtime_rate_hz: Option<f64>,
+    /// Process only the first this many frames of the sequence.
+    pub max_frames: Option<usize>,
+}
+
+/// Why a run could not start or stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum SystemError {
+    /// Reading the dataset failed.
+    #[error(transparent)]
+    Dataset(#[from] dataset_io::Error),
+    /// The extractor refused its parameters or an image.
+    #[error(transparent)]
+    Extract(#[from] ExtractError),
+    /// The configuration does not fit the dataset.
+    #[error("{0}")]
+    Config(String),
+    /// A worker thread panicked.
+    #[error("the {0} thread stopped unexpectedly")]
+    Thread(&'static str),
+}
+
+/// The camera, ORB parameters and depth scale of a sequence, from its own calibration and an
+/// optional ORB-SLAM2 settings file (which wins where both speak).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SequenceSetup {
+    /// Camera, close-depth threshold and image size.
+    pub camera: CameraSetup,
+    /// Extractor parameters (ORB-SLAM2's KITTI values unless the settings say otherwise).
+    pub orb: OrbParams,
+    /// Depth image units per metre (TUM: 5000), for RGB-D.
+    pub depth_per_metre: Option<f64>,
+}
+
+/// ORB-SLAM2's `ThDepth` for KITTI: points closer than 35 baselines are "close".
+pub const DEFAULT_TH_DEPTH: f64 = 35.0;
+
+impl SequenceSetup {
+    /// Works out the setup of `sequence` for `mode`.
+    pub fn new(sequence: &Sequence, settings: Option<&Settings>, mode: Mode) -> Result<Self, SystemError> {
+        let (width, height) = sequence.image_size();
+        let from_settings = settings.map(|s| {
+            let c = &s.camera;
+            (Pinhole { fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy }, s.bf.map(|bf| bf / c.fx))
+        });
+        let (camera, baseline_m) = match (sequence.calibration(), from_settings) {
+            (_, Some((camera, Some(baseline)))) => (camera, baseline),
+            (Calibration::Kitti(k), _) => {
+                let (fx, fy, cx, cy) = k.intrinsics();
+                (Pinhole { fx, fy, cx, cy }, k.baseline_m())
+            }
+            (_, Some((_, None))) => {
+                return Err(SystemError::Config(format!(
+                    "the settings file has no Camera.bf, needed for {mode:?} with a {:?} dataset",
+                    sequence.format()
+                )));
+            }
+            (_, None) => {
+                return Err(SystemError::Config(format!(
+                    "a {:?} dataset needs --settings with the camera (Camera.fx/fy/cx/cy, Camera.bf)",
+                    sequence.format()
+                )));
+            }
+        };
+        if sequence.format() == DatasetFormat::Euroc {
+            return Err(SystemError::Config(
+                "EuRoC cameras are not rectified; stereo rectification is not implemented yet".into(),
+            ));
+        }
+        if mode == Mode::Stereo && sequence.frames().iter().all(|f| f.right.is_none()) {
+            return Err(SystemError::Config(format!(
+                "{}: the dataset has no right images, stereo mode needs them",
+                sequence.root().display()
+            )));
+        }
+        let depth_per_metre = settings.and_then(|s| s.depth_map_factor);
+        if mode == Mode::Rgbd && depth_per_metre.is_none() {
+            return Err(SystemError::Config("RGB-D mode needs DepthMapFactor in the settings file".into()));
+        }
+        let th_depth = settings.and_then(|s| s.th_depth).unwrap_or(DEFAULT_TH_DEPTH);
+        let orb = settings.map_or_else(OrbParams::default, |s| OrbParams {
+            n_features: s.orb.n_features,
+            scale_factor: s.orb.scale_factor as f32,
+            n_levels: s.orb.n_levels,
+            ini_th_fast: s.orb.ini_th_fast,
+            min_th_fast: s.orb.min_th_fast,
+        });
+        Ok(Self {
+            camera: CameraSetup {
+                rig: StereoRig { camera, baseline_m },
+                close_depth_m: th_depth * baseline_m,
+                size: (width as usize, height as usize),
+            },
+            orb,
+            depth_per_metre,
+        })
+    }
+}
+
+/// What happened to one input frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameReport {
+    /// Sequence index.
+    pub index: usize,
+    /// Capture time, seconds.
+    pub timestamp_s: f64,
+    /// Dropped in real-time mode (never processed).
+    pub dropped: bool,
+    /// Tracking state after it (`NotInitialized` for a dropped frame before the map exists).
+    pub state: TrackingState,
+    /// Its pose when tracked, `camera_from_world` (world = the first keyframe's camera).
+    pub camera_from_world: Option<Se3>,
+    /// Map points it tracked.
+    pub tracked_points: usize,
+    /// Whether it became a keyframe.
+    pub new_keyframe: bool,
+    /// ORB extraction of both images and stereo matching (or the depth lookup), milliseconds.
+    pub extract_ms: f64,
+    /// Tracking, milliseconds.
+    pub track_ms: f64,
+    /// Problems with its input that the run went on from (a missing right image, say).
+    pub warnings: Vec<String>,
+}
+
+/// The result of a whole run.
+#[derive(Clone, Debug)]
+pub struct RunReport {
+    /// One report per input frame, in order.
+    pub frames: Vec<FrameReport>,
+    /// Keyframes in the map at the end.
+    pub keyframes: usize,
+    /// Map points at the end.
+    pub map_points: usize,
+    /// Wall time of the run, seconds.
+    pub wall_s: f64,
+}
+
+impl RunReport {
+    /// The estimated trajectory, `world_from_camera` with timestamps, of the tracked frames.
+    pub fn trajectory(&self) -> Trajectory {
+        let (stamps, poses): (Vec<f64>, Vec<Se3>) = self
+            .frames
+            .iter()
+            .filter_map(|f| f.camera_from_world.map(|p| (f.timestamp_s, p.inverse())))
+            .unzip();
+        Trajectory::from_stamped(stamps, poses).unwrap_or_else(|_| Trajectory::from_poses(Vec::new()))
+    }
+
+    /// One pose per input frame, for the KITTI format: a frame without an estimate repeats the
+    /// last one (the identity before the first), as ORB-SLAM2's KITTI writer does for lost frames.
+    pub fn every_frame_trajectory(&self) -> Trajectory {
+        let mut last = Se3::identity();
+        let poses = self
+            .frames
+            .iter()
+            .map(|f| {
+                if let Some(p) = f.camera_from_world {
+                    last = p.inverse();
+                }
+                last
+            })
+            .collect();
+        Trajectory::from_poses(poses)
+    }
+
+    /// Frames processed (not dropped).
+    pub fn processed(&self) -> usize {
+        self.frames.iter().filter(|f| !f.dropped).count()
+    }
+
+    /// Frames with a pose.
+    pub fn tracked(&self) -> usize {
+        self.frames.iter().filter(|f| f.camera_from_world.is_some()).count()
+    }
+}
+
+/// A decoded frame turned into a tracking frame, with the time its extraction took.
+struct Extracted {
+    frame: Frame,
+    extract_ms: f64,
+    warnings: Vec<String>,
+}
+
+/// Left and right extractors, run on two threads for a stereo pair.
+struct Extraction {
+    left: OrbExtractor,
+    right: OrbExtractor,
+    setup: SequenceSetup,
+    mode: Mode,
+}
+
+impl Extraction {
+    fn new(setup: SequenceSetup, mode: Mode) -> Result<Self, SystemError> {
+        Ok(Self { left: OrbExtractor::new(setup.orb)?, right: OrbExtractor::new(setup.orb)?, setup, mode })
+    }
+
+    fn extract(&mut self, input: dataset_io::Frame) -> Result<Extracted, SystemError> {
+        let start = Instant::now();
+        let camera = self.setup.camera;
+        let (w, h) = camera.size;
+        let mut warnings: Vec<String> = input.warnings.iter().map(ToString::to_string).collect();
+        let size_of = |image: &dataset_io::GrayImage| (image.width() as usize, image.height() as usize);
+        if size_of(&input.left) != (w, h) {
+            return Err(SystemError::Config(format!(
+                "frame {}: left image is {}×{}, the sequence's is {w}×{h}",
+                input.index,
+                input.left.width(),
+                input.left.height()
+            )));
+        }
+        let mut left_features = Features::default();
+        let right = match (self.mode, &input.right) {
+            (Mode::Stereo, Some(right)) if size_of(right) == (w, h) => Some(right),
+            (Mode::Stereo, Some(right)) => {
+                warnings.push(format!(
+                    "frame {}: right image is {}×{}, not {w}×{h}; tracked from the left image alone",
+                    input.index,
+                    right.width(),
+                    right.height()
+                ));
+                None
+            }
+            (Mode::Stereo, None) => {
+                warnings.push(format!(
+                    "frame {}: no right image; tracked from the left image alone",
+                    input.index
+                ));
+                None
+            }
+            (Mode::Rgbd, _) => None,
+        };
+        let frame = if let Some(right_image) = right {
+            let mut right_features = Features::default();
+            let (left, right) = (&mut self.left, &mut self.right);
+            let (l, r) = std::thread::scope(|scope| {
+                let worker =
+                    scope.spawn(|| right.extract(view(right_image.as_raw(), w, h)?, &mut right_features));
+                let l = left.extract(view(input.left.as_raw(), w, h)?, &mut left_features);
+                Ok::<_, ExtractError>((l, worker.join()))
+            })?;
+            l?;
+            r.map_err(|_| SystemError::Thread("right extraction"))??;
+            Frame::stereo(
+                input.index,
+                input.timestamp_s,
+                &self.left,
+                left_features,
+                &self.right,
+                &right_features,
+                camera,
+            )
+        } else {
+            self.left.extract(view(input.left.as_raw(), w, h)?, &mut left_features)?;
+            match (self.mode, &input.depth, self.setup.depth_per_metre) {
+                (Mode::Rgbd, Some(depth), Some(per_metre)) if size_of_depth(depth) == (w, h) => {
+                    let metres: Vec<f32> =
+                        depth.as_raw().iter().map(|&d| (f64::from(d) / per_metre) as f32).collect();
+                    Frame::rgbd(input.index, input.timestamp_s, &self.left, left_features, &metres, camera)
+                }
+                (Mode::Rgbd, _, _) => {
+                    warnings.push(format!(
+                        "frame {}: no usable depth image; tracked from the gray image alone",
+                        input.index
+                    ));
+                    Frame::monocular(input.index, input.timestamp_s, &self.left, left_features, camera)
+                }
+                (Mode::Stereo, _, _) => {
+                    Frame::monocular(input.index, input.timestamp_s, &self.left, left_features, camera)
+                }
+            }
+        };
+        Ok(Extracted { frame, extract_ms: start.elapsed().as_secs_f64() * 1e3, warnings })
+    }
+}
+
+fn view(data: &[u8], width: usize, height: usize) -> Result<ImageView<'_>, ExtractError> {
+    Ok(ImageView::packed(data, width, height)?)
+}
+
+fn size_of_depth(depth: &dataset_io::DepthImage) -> (usize, usize) {
+    (depth.width() as usize, depth.height() as usize)
+}
+
+/// Frames as a camera delivers them: every one in order, or in real time with drops.
+struct Camera {
+    frames: dataset_io::Prefetch,
+    /// Index and timestamp of every frame, to report the dropped ones.
+    records: Vec<(usize, f64)>,
+    next: usize,
+    rate_hz: Option<f64>,
+    start: Instant,
+}
+
+impl Camera {
+    /// The next frame to process and the indices dropped before it.
+    fn next(&mut self) -> Option<(Result<dataset_io::Frame, dataset_io::Error>, Vec<usize>)> {
+        let mut dropped = Vec::new();
+        let Some(rate) = self.rate_hz else {
+            self.next += 1;
+            return self.frames.next().map(|f| (f, dropped));
+        };
+        let arrival = |i: usize| Duration::from_secs_f64(i as f64 / rate);
+        loop {
+            let frame = self.frames.next()?;
+            let index = self.next;
+            self.next += 1;
+            let now = self.start.elapsed();
+            if now < arrival(index) {
+                std::thread::sleep(arrival(index) - now);
+                return Some((frame, dropped));
+            }
+            // Already here: keep it only if the next one has not arrived yet.
+            if self.next >= self.records.len() || self.start.elapsed() < arrival(self.next) {
+                return Some((frame, dropped));
+            }
+            dropped.push(index);
+        }
+    }
+}
+
+/// Runs the whole sequence and reports every frame to `on_frame` as it is done.
+pub fn run_sequence(
+    sequence: Arc<Sequence>,
+    setup: SequenceSetup,
+    config: &SystemConfig,
+    on_frame: &mut dyn FnMut(&FrameReport),
+) -> Result<RunReport, SystemError> {
+    let start = Instant::now();
+    let count = config.max_frames.map_or(sequence.len(), |n| n.min(sequence.len()));
+    let records: Vec<(usize, f64)> =
+        sequence.frames()[..count].iter().map(|f| (f.index, f.timestamp_s)).collect();
+    let mut camera = Camera {
+        frames: sequence.prefetch(0..count, 4)?,
+        records: records.clone(),
+        next: 0,
+        rate_hz: config.realtime_rate_hz,
+        start,
+    };
+    let mut extraction = Extraction::new(setup, config.mode)?;
+    let mut tracker = Tracker::new(config.tracker);
+    let mut reports = Vec::with_capacity(records.len());
+    let mut finish = |tracker: &mut Tracker, extracted: Extracted, dropped: Vec<usize>| {
+        for index in dropped {
+            let (_, timestamp_s) = records[index];
+            let report = dropped_report(index, timestamp_s, tracker.state());
+            on_frame(&report);
+            reports.push(report);
+        }
+        let report = track(tracker, extracted);
+        on_frame(&report);
+        reports.push(report);
+    };
+    if config.pipeline {
+        let (sender, receiver) =
+            crossbeam_channel::bounded::<Result<(Extracted, Vec<usize>), SystemError>>(1);
+        std::thread::scope(|scope| -> Result<(), SystemError> {
+            let producer = scope.spawn(move || {
+                while let Some((frame, dropped)) = camera.next() {
+                    let item = frame.map_err(SystemError::from).and_then(|f| extraction.extract(f));
+                    let failed = item.is_err();
+                    if sender.send(item.map(|e| (e, dropped))).is_err() || failed {
+                        break;
+                    }
+                }
+            });
+            for item in &receiver {
+                let (extracted, dropped) = item?;
+                finish(&mut tracker, extracted, dropped);
+            }
+            producer.join().map_err(|_| SystemError::Thread("extraction"))
+        })?;
+    } else {
+        while let Some((frame, dropped)) = camera.next() {
+            let extracted = extraction.extract(frame?)?;
+            finish(&mut tracker, extracted, dropped);
+        }
+    }
+    Ok(RunReport {
+        frames: reports,
+        keyframes: tracker.map().keyframe_count(),
+        map_points: tracker.map().point_count(),
+        wall_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+fn dropped_report(index: usize, timestamp_s: f64, state: TrackingState) -> FrameReport {
+    FrameReport {
+        index,
+        timestamp_s,
+        dropped: true,
+        state,
+        camera_from_world: None,
+        tracked_points: 0,
+        new_keyframe: false,
+        extract_ms: 0.0,
+        track_ms: 0.0,
+        warnings: Vec::new(),
+    }
+}
+
+fn track(tracker: &mut Tracker, extracted: Extracted) -> FrameReport {
+    let Extracted { frame, extract_ms, warnings } = extracted;
+    let (index, timestamp_s) = (frame.index, frame.timestamp_s);
+    let start = Instant::now();
+    let result = tracker.track(frame);
+    FrameReport {
+        index,
+        timestamp_s,
+        dropped: false,
+        state: result.state,
+        camera_from_world: result.camera_from_world,
+        tracked_points: result.tracked_points,
+        new_keyframe: result.new_keyframe,
+        extract_ms,
+        track_ms: start.elapsed().as_secs_f64() * 1e3,
+        warnings,
+    }
+}
