@@ -117,6 +117,10 @@ pub struct MapPoint {
     pub descriptor: [u8; 32],
     /// The keyframe that created it.
     pub reference: KeyFrameId,
+    /// Frames whose view it fell in when tracked (ORB-SLAM2's `mnVisible`).
+    pub visible: u32,
+    /// Frames that matched it (ORB-SLAM2's `mnFound`).
+    pub found: u32,
     observations: BTreeMap<KeyFrameId, usize>,
 }
 
@@ -179,7 +183,10 @@ impl Map {
         }
         let id = self.next_point;
         self.next_point += 1;
-        self.points.insert(id, MapPoint { position, descriptor, reference, observations: BTreeMap::new() });
+        self.points.insert(
+            id,
+            MapPoint { position, descriptor, reference, visible: 1, found: 1, observations: BTreeMap::new() },
+        );
         Ok(id)
     }
 
@@ -203,9 +210,79 @@ impl Map {
             old.observations.remove(&keyframe);
         }
         if let Some(mp) = self.points.get_mut(&point) {
-            mp.observations.insert(keyframe, index);
+            // A point is seen once per keyframe: an earlier keypoint of this keyframe lets go.
+            if let Some(before) = mp.observations.insert(keyframe, index)
+                && before != index
+                && let Some(kf) = self.keyframes.get_mut(&keyframe)
+            {
+                kf.points[before] = None;
+            }
         }
         Ok(())
+    }
+
+    /// Removes the observation of `point` by `keyframe` (an outlier after bundle adjustment); a
+    /// point left without observations is erased.
+    pub fn erase_observation(&mut self, point: MapPointId, keyframe: KeyFrameId) -> Result<(), MapError> {
+        let mp = self.points.get_mut(&point).ok_or(MapError::UnknownPoint(point))?;
+        if let Some(index) = mp.observations.remove(&keyframe)
+            && let Some(kf) = self.keyframes.get_mut(&keyframe)
+        {
+            kf.points[index] = None;
+        }
+        if mp.observations.is_empty() {
+            self.points.remove(&point);
+        }
+        Ok(())
+    }
+
+    /// Merges `from` into `into` (two points found to be the same): `into` takes every observation
+    /// of `from` by a keyframe it is not seen by yet, and `from` is erased.
+    pub fn replace_point(&mut self, from: MapPointId, into: MapPointId) -> Result<(), MapError> {
+        if from == into {
+            return Ok(());
+        }
+        if !self.points.contains_key(&into) {
+            return Err(MapError::UnknownPoint(into));
+        }
+        let old = self.points.remove(&from).ok_or(MapError::UnknownPoint(from))?;
+        for (kf, index) in old.observations {
+            let already = self.points.get(&into).is_some_and(|p| p.observations.contains_key(&kf));
+            if let Some(k) = self.keyframes.get_mut(&kf) {
+                k.points[index] = if already { None } else { Some(into) };
+            }
+            if !already && let Some(p) = self.points.get_mut(&into) {
+                p.observations.insert(kf, index);
+            }
+        }
+        if let Some(p) = self.points.get_mut(&into) {
+            p.visible += old.visible;
+            p.found += old.found;
+        }
+        Ok(())
+    }
+
+    /// ORB-SLAM2's observation count of a point: a stereo observation counts twice.
+    pub fn weighted_observations(&self, point: MapPointId) -> usize {
+        self.points.get(&point).map_or(0, |mp| {
+            mp.observations
+                .iter()
+                .map(|(kf, &i)| {
+                    self.keyframes
+                        .get(kf)
+                        .and_then(|k| k.features.get(i))
+                        .map_or(0, |f| 1 + usize::from(f.stereo.is_some()))
+                })
+                .sum()
+        })
+    }
+
+    /// Counts a tracked frame that had `point` in view (`found`: and matched it).
+    pub fn count_sighting(&mut self, point: MapPointId, found: bool) {
+        if let Some(p) = self.points.get_mut(&point) {
+            p.visible += 1;
+            p.found += u32::from(found);
+        }
     }
 
     /// Removes a point and every observation of it.
@@ -344,6 +421,11 @@ impl Map {
     /// Number of map points.
     pub fn point_count(&self) -> usize {
         self.points.len()
+    }
+
+    /// Every map point id, in creation order.
+    pub fn point_ids(&self) -> impl Iterator<Item = MapPointId> + '_ {
+        self.points.keys().copied()
     }
 
     /// Every keyframe id, in creation order.

@@ -8,6 +8,7 @@ use clap::{Args, ValueEnum};
 use serde_json::{Value, json};
 use slam::dataset_io::{self, DatasetFormat, Sequence, Settings, TrajectoryFormat};
 use slam::geometry::Trajectory;
+use slam::mapping::MappingConfig;
 use slam::metrics::{self, AlignMode, Delta, EvalOptions, Evaluation, plot};
 use slam::synth::{Layout, SynthConfig, builtin_trajectory, cached_sequence};
 use slam::system::{FrameReport, Mode, RunReport, SequenceSetup, SystemConfig, run_sequence};
@@ -49,6 +50,9 @@ pub(crate) struct RunArgs {
     /// Extract and track one frame after the other.
     #[arg(long)]
     no_pipeline: bool,
+    /// Track without local mapping (to measure what it brings).
+    #[arg(long)]
+    no_mapping: bool,
     /// Feed frames at the camera rate and drop those that arrive while the system is busy.
     #[arg(long)]
     realtime: bool,
@@ -141,6 +145,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
         mode,
         orb: setup.orb,
         tracker: TrackerConfig::default(),
+        mapping: (!args.no_mapping).then(MappingConfig::default),
         pipeline: !args.no_pipeline,
         realtime_rate_hz: args.realtime.then_some(rate),
         max_frames: args.frames,
@@ -169,11 +174,12 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
     let summary = summary_json(args, &sequence, &config, &report, evaluation.as_ref());
     let text = serde_json::to_string_pretty(&summary)?;
     dataset_io::write_atomically(&args.out.join("summary.json"), format!("{text}\n").as_bytes())?;
+    dataset_io::write_atomically(&args.out.join("frames.csv"), frames_csv(&report).as_bytes())?;
     let plot_path = args.out.join("trajectory.svg");
     write_plot(&plot_path, sequence.ground_truth(), &estimate, evaluation.as_ref())?;
     print!("{}", table(&report, evaluation.as_ref()));
     println!(
-        "wrote {}/{{trajectory_kitti.txt, trajectory_tum.txt, summary.json, trajectory.svg}}",
+        "wrote {}/{{trajectory_kitti.txt, trajectory_tum.txt, summary.json, frames.csv, trajectory.svg}}",
         args.out.display()
     );
     Ok(())
@@ -200,6 +206,31 @@ fn evaluate(ground_truth: &Trajectory, estimate: &Trajectory, sequence: &Sequenc
     metrics::evaluate(&reference, estimate, &options).ok()
 }
 
+/// One line per input frame: what happened to it and how long it took.
+fn frames_csv(report: &RunReport) -> String {
+    let mut out =
+        String::from("index,timestamp_s,state,tracked_points,keyframe,extract_ms,track_ms,mapping_ms\n");
+    for f in &report.frames {
+        let state = match (f.dropped, f.state) {
+            (true, _) => "dropped",
+            (false, TrackingState::Ok) => "ok",
+            (false, TrackingState::Lost) => "lost",
+            (false, TrackingState::NotInitialized) => "not_initialized",
+        };
+        out += &format!(
+            "{},{:.6},{state},{},{},{:.3},{:.3},{:.3}\n",
+            f.index,
+            f.timestamp_s,
+            f.tracked_points,
+            u8::from(f.new_keyframe),
+            f.extract_ms,
+            f.track_ms,
+            f.mapping.map_or(0.0, |m| m.total_ms)
+        );
+    }
+    out
+}
+
 fn median(values: &mut [f64]) -> f64 {
     values.sort_by(f64::total_cmp);
     if values.is_empty() { 0.0 } else { values[values.len() / 2] }
@@ -213,6 +244,8 @@ fn mean(values: &[f64]) -> f64 {
 struct Timings {
     extract_ms: Vec<f64>,
     track_ms: Vec<f64>,
+    /// Local mapping of the frames that made a keyframe.
+    mapping_ms: Vec<f64>,
     fps: Vec<f64>,
 }
 
@@ -221,7 +254,11 @@ fn timings(report: &RunReport) -> Timings {
     Timings {
         extract_ms: processed.iter().map(|f| f.extract_ms).collect(),
         track_ms: processed.iter().map(|f| f.track_ms).collect(),
-        fps: processed.iter().map(|f| 1e3 / (f.extract_ms + f.track_ms).max(1e-6)).collect(),
+        mapping_ms: processed.iter().filter_map(|f| f.mapping.map(|m| m.total_ms)).collect(),
+        fps: processed
+            .iter()
+            .map(|f| 1e3 / (f.extract_ms + f.track_ms + f.mapping.map_or(0.0, |m| m.total_ms)).max(1e-6))
+            .collect(),
     }
 }
 
@@ -256,6 +293,8 @@ fn summary_json(
         "stage_ms": {
             "extract_mean": mean(&t.extract_ms), "extract_median": median(&mut t.extract_ms),
             "track_mean": mean(&t.track_ms), "track_median": median(&mut t.track_ms),
+            "mapping_per_keyframe_mean": mean(&t.mapping_ms),
+            "mapping_per_keyframe_median": median(&mut t.mapping_ms),
         },
         "evaluation": evaluation.map(|e| json!({
             "alignment": "SE(3)",
@@ -317,11 +356,12 @@ fn table(report: &RunReport, evaluation: Option<&Evaluation>) -> String {
         report.map_points
     );
     out += &format!(
-        "speed  {:.1} frames/s over {:.1} s   per frame: extract {:.1} ms, track {:.1} ms (medians)\n",
+        "speed  {:.1} frames/s over {:.1} s   extract {:.1} ms, track {:.1} ms a frame, mapping {:.1} ms a keyframe (medians)\n",
         report.processed() as f64 / report.wall_s.max(1e-9),
         report.wall_s,
         median(&mut t.extract_ms),
-        median(&mut t.track_ms)
+        median(&mut t.track_ms),
+        median(&mut t.mapping_ms)
     );
     if let Some(e) = evaluation {
         out += &format!(

@@ -10,6 +10,7 @@ pub use bundle_adjust;
 pub use dataset_io;
 pub use geometry;
 pub use map;
+pub use mapping;
 pub use metrics;
 pub use orb_features;
 pub use synth;

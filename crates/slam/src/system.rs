@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 
 use dataset_io::{Calibration, DatasetFormat, Sequence, Settings};
 use geometry::{Pinhole, Se3, StereoRig, Trajectory};
+use mapping::{LocalMapper, MapperCamera, MappingConfig, MappingReport};
 use orb_features::{ExtractError, Features, ImageView, OrbExtractor, OrbParams};
 use tracking::frame::{CameraSetup, Frame};
 use tracking::tracker::{Tracker, TrackerConfig, TrackingState};
@@ -30,6 +31,9 @@ pub struct SystemConfig {
     pub orb: OrbParams,
     /// Tracker thresholds.
     pub tracker: TrackerConfig,
+    /// Local mapping thresholds; `None` runs tracking alone (visual odometry against its own
+    /// keyframes, to measure what local mapping brings).
+    pub mapping: Option<MappingConfig>,
     /// Extract frame N+1 while frame N is tracked.
     pub pipeline: bool,
     /// Feed frames at this rate (Hz) and drop the ones that arrive while the system is busy;
@@ -154,6 +158,8 @@ pub struct FrameReport {
     pub extract_ms: f64,
     /// Tracking, milliseconds.
     pub track_ms: f64,
+    /// Local mapping of the keyframe it made, when it made one.
+    pub mapping: Option<MappingReport>,
     /// Problems with its input that the run went on from (a missing right image, say).
     pub warnings: Vec<String>,
 }
@@ -374,6 +380,20 @@ pub fn run_sequence(
     };
     let mut extraction = Extraction::new(setup, config.mode)?;
     let mut tracker = Tracker::new(config.tracker);
+    let scales: Vec<f32> = (0..setup.orb.n_levels).map(|l| setup.orb.scale_factor.powi(l as i32)).collect();
+    let mut mapper = config.mapping.map(|c| {
+        let rig = setup.camera.rig;
+        LocalMapper::new(
+            MapperCamera {
+                camera: rig.camera,
+                bf: rig.bf(),
+                close_depth_m: setup.camera.close_depth_m,
+                scales,
+                size: setup.camera.size,
+            },
+            c,
+        )
+    });
     let mut reports = Vec::with_capacity(records.len());
     let mut finish = |tracker: &mut Tracker, extracted: Extracted, dropped: Vec<usize>| {
         for index in dropped {
@@ -382,7 +402,13 @@ pub fn run_sequence(
             on_frame(&report);
             reports.push(report);
         }
-        let report = track(tracker, extracted);
+        let mut report = track(tracker, extracted);
+        // Local mapping in lock-step: the keyframe is mapped before the next frame is tracked.
+        if report.new_keyframe
+            && let (Some(mapper), Some(kf)) = (mapper.as_mut(), tracker.reference_keyframe())
+        {
+            report.mapping = Some(mapper.process(tracker.map_mut(), kf));
+        }
         on_frame(&report);
         reports.push(report);
     };
@@ -430,6 +456,7 @@ fn dropped_report(index: usize, timestamp_s: f64, state: TrackingState) -> Frame
         new_keyframe: false,
         extract_ms: 0.0,
         track_ms: 0.0,
+        mapping: None,
         warnings: Vec::new(),
     }
 }
@@ -449,6 +476,7 @@ fn track(tracker: &mut Tracker, extracted: Extracted) -> FrameReport {
         new_keyframe: result.new_keyframe,
         extract_ms,
         track_ms: start.elapsed().as_secs_f64() * 1e3,
+        mapping: None,
         warnings,
     }
 }

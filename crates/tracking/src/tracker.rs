@@ -72,6 +72,9 @@ pub struct Tracker {
     last: Option<(Frame, Vec<(usize, MapPointId)>)>,
     velocity: Option<Se3>,
     reference: Option<KeyFrameId>,
+    /// The last frame's pose relative to its reference keyframe, `last_from_reference`: local
+    /// mapping may move the keyframe, and the last frame moves with it.
+    last_relative: Option<(KeyFrameId, Se3)>,
 }
 
 impl Tracker {
@@ -84,12 +87,24 @@ impl Tracker {
             last: None,
             velocity: None,
             reference: None,
+            last_relative: None,
         }
     }
 
     /// The map built so far.
     pub fn map(&self) -> &Map {
         &self.map
+    }
+
+    /// The map, for local mapping to refine between frames.
+    pub fn map_mut(&mut self) -> &mut Map {
+        &mut self.map
+    }
+
+    /// The reference keyframe: the newest keyframe after an insertion, else the one sharing most
+    /// points with the last tracked frame.
+    pub fn reference_keyframe(&self) -> Option<KeyFrameId> {
+        self.reference
     }
 
     /// The state after the last frame.
@@ -257,7 +272,7 @@ impl Tracker {
                 new_keyframe: true,
             };
         }
-        let Some((last_frame, last_matches)) = self.last.take() else {
+        let Some((mut last_frame, last_matches)) = self.last.take() else {
             self.state = TrackingState::Lost;
             return TrackResult {
                 state: self.state,
@@ -266,6 +281,13 @@ impl Tracker {
                 new_keyframe: false,
             };
         };
+        if let Some((kf, relative)) = self.last_relative
+            && let Some(reference) = self.map.keyframe(kf)
+        {
+            let mut pose = relative * reference.camera_from_world;
+            pose.rotation.renormalize();
+            last_frame.camera_from_world = Some(pose);
+        }
         let last_pose = last_frame.camera_from_world.unwrap_or_else(Se3::identity);
 
         // 1. Motion model: the last frame's tracked points, in a window of 7 (then 14) × scale.
@@ -325,6 +347,8 @@ impl Tracker {
         pose = local_pose;
         inliers = local_inliers;
         frame.camera_from_world = Some(pose);
+        self.count_sightings(&frame, &pose, &ids, &inliers);
+        self.reference = self.best_keyframe(&inliers).or(self.reference);
         // Renormalized: the velocity feeds back into the next pose, so rounding in the quaternion
         // norm would otherwise grow geometrically from frame to frame (≈ 2.4× per frame).
         let mut velocity = pose * last_pose.inverse();
@@ -340,13 +364,11 @@ impl Tracker {
             }
         }
         let need_close = tracked_close < 100 && untracked_close > 70;
-        // ORB-SLAM2 counts reference points seen by ≥ 3 keyframes (2 early on); those extra
-        // observations come from local mapping's fusion, absent here, so every observed point counts.
-        let min_obs = 1;
+        // ORB-SLAM2 counts the reference keyframe's points with ≥ 3 observations (2 while the map
+        // has at most two keyframes), a stereo observation counting twice.
+        let min_obs = if self.map.keyframe_count() <= 2 { 2 } else { 3 };
         let reference_matches = self.reference.and_then(|r| self.map.keyframe(r)).map_or(0, |kf| {
-            kf.points()
-                .filter(|(_, p)| self.map.point(*p).is_some_and(|mp| mp.observations().len() >= min_obs))
-                .count()
+            kf.points().filter(|(_, p)| self.map.weighted_observations(*p) >= min_obs).count()
         });
         let ratio = if self.map.keyframe_count() < 2 { 0.4 } else { 0.75 };
         let n = inliers.len() as f64;
@@ -357,9 +379,52 @@ impl Tracker {
             self.insert_keyframe(&frame, pose, &inliers, false);
         }
         let tracked_points = inliers.len();
+        self.last_relative = self
+            .reference
+            .and_then(|r| self.map.keyframe(r).map(|kf| (r, pose * kf.camera_from_world.inverse())));
         self.last = Some((frame, inliers));
         self.state = TrackingState::Ok;
         TrackResult { state: self.state, camera_from_world: Some(pose), tracked_points, new_keyframe }
+    }
+
+    /// ORB-SLAM2's visible / found counters: every local point in view of the tracked frame was
+    /// visible, the inliers were found.
+    fn count_sightings(
+        &mut self,
+        frame: &Frame,
+        pose: &Se3,
+        local: &[MapPointId],
+        inliers: &[(usize, MapPointId)],
+    ) {
+        let found: BTreeSet<MapPointId> = inliers.iter().map(|&(_, p)| p).collect();
+        let (w, h) = (frame.setup.size.0 as f64, frame.setup.size.1 as f64);
+        for &p in local {
+            if found.contains(&p) {
+                continue;
+            }
+            let in_view = self.map.point(p).and_then(|mp| {
+                frame.camera().project(&(pose * mp.position)).filter(|_| (pose * mp.position).z > 0.0)
+            });
+            if in_view.is_some_and(|uv| uv.x >= 0.0 && uv.y >= 0.0 && uv.x < w && uv.y < h) {
+                self.map.count_sighting(p, false);
+            }
+        }
+        for p in found {
+            self.map.count_sighting(p, true);
+        }
+    }
+
+    /// The keyframe that observes most of the matched points.
+    fn best_keyframe(&self, inliers: &[(usize, MapPointId)]) -> Option<KeyFrameId> {
+        let mut counts: std::collections::BTreeMap<KeyFrameId, usize> = std::collections::BTreeMap::new();
+        for &(_, p) in inliers {
+            if let Some(mp) = self.map.point(p) {
+                for &k in mp.observations().keys() {
+                    *counts.entry(k).or_default() += 1;
+                }
+            }
+        }
+        counts.into_iter().max_by_key(|&(k, c)| (c, std::cmp::Reverse(k))).map(|(k, _)| k)
     }
 
     fn track_reference_keyframe(&self, frame: &Frame, last_pose: Se3) -> (Se3, Vec<(usize, MapPointId)>) {

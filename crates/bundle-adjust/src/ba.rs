@@ -1,0 +1,445 @@
+//! Full bundle adjustment: camera poses and 3-D points refined together by Levenberg–Marquardt
+//! with the Schur complement (points eliminated per point, the reduced camera system solved by
+//! Cholesky), Huber-robust as ORB-SLAM2's local BA.
+//!
+//! The reduced system is dense: with the 10–30 free keyframes of a local window it is at most a
+//! few hundred unknowns, which a dense factorization solves in well under a millisecond. Global BA
+//! over hundreds of keyframes wants a sparse factorization of the same system.
+
+use geometry::nalgebra::{DMatrix, DVector, Matrix3, Matrix3x6, Matrix6x3, Point3, Vector3, Vector6};
+use geometry::{Pinhole, Se3, se3_exp, skew};
+
+use crate::pose::{CHI2_MONO, CHI2_STEREO, Measurement};
+
+/// One measurement of point `point` from pose `pose`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BaObservation {
+    /// Index into [`Problem::poses`].
+    pub pose: usize,
+    /// Index into [`Problem::points`].
+    pub point: usize,
+    /// What was measured.
+    pub measurement: Measurement,
+    /// Inverse variance, 1/px² (ORB-SLAM2: `1 / scale²` of the keypoint level).
+    pub information: f64,
+}
+
+/// A bundle-adjustment problem; [`solve`] refines `poses` and `points` in place.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Problem {
+    /// Camera poses, `camera_from_world`.
+    pub poses: Vec<Se3>,
+    /// Per pose: held fixed (the neighbours that anchor a local window).
+    pub fixed: Vec<bool>,
+    /// Points, world frame, metres.
+    pub points: Vec<Point3<f64>>,
+    /// Measurements.
+    pub observations: Vec<BaObservation>,
+    /// Per observation: whether it takes part (outliers are switched off between rounds).
+    pub active: Vec<bool>,
+}
+
+/// How a solve went.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Summary {
+    /// Robust cost before, Σ ρ(information · |r|²).
+    pub initial_cost: f64,
+    /// Robust cost after.
+    pub final_cost: f64,
+    /// Iterations that lowered the cost.
+    pub accepted: usize,
+}
+
+/// Residual `measurement − prediction` (2 or 3 rows) and its Jacobians with respect to a left
+/// perturbation `(ω, υ)` of the pose and to the world point; `None` behind the camera.
+pub(crate) struct Linearized {
+    pub(crate) residual: Vector3<f64>,
+    pub(crate) rows: usize,
+    pub(crate) d_pose: Matrix3x6<f64>,
+    pub(crate) d_point: Matrix3<f64>,
+}
+
+/// Linearizes one measurement of `point_in_world` seen from `camera_from_world`.
+pub(crate) fn linearize(
+    camera: &Pinhole,
+    bf: f64,
+    camera_from_world: &Se3,
+    point_in_world: &Point3<f64>,
+    measurement: &Measurement,
+) -> Option<Linearized> {
+    let p = camera_from_world * point_in_world;
+    if p.z <= 1e-6 {
+        return None;
+    }
+    let uv = camera.project(&p)?;
+    let j_proj = camera.projection_jacobian(&p);
+    // ∂p/∂δ for p = exp(δ)·T·X: [−[p]ₓ | I]; ∂p/∂X = R.
+    let mut dp = Matrix3x6::zeros();
+    dp.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-skew(&p.coords)));
+    dp.fixed_view_mut::<3, 3>(0, 3).copy_from(&Matrix3::identity());
+    let rotation = camera_from_world.rotation.to_rotation_matrix().into_inner();
+    // Rows of ∂(prediction)/∂p: u, v and, for stereo, u_r = u − bf / z.
+    let mut d_pred = Matrix3::zeros();
+    d_pred.fixed_view_mut::<2, 3>(0, 0).copy_from(&j_proj);
+    let (residual, rows) = match *measurement {
+        Measurement::Mono(obs) => (Vector3::new(obs.x - uv.x, obs.y - uv.y, 0.0), 2),
+        Measurement::Stereo { uv: obs, u_right } => {
+            let ur = uv.x - bf / p.z;
+            let mut row = j_proj.row(0).clone_owned();
+            row[2] += bf / (p.z * p.z);
+            d_pred.set_row(2, &row);
+            (Vector3::new(obs.x - uv.x, obs.y - uv.y, u_right - ur), 3)
+        }
+    };
+    // The residual is measurement − prediction: its Jacobians are the negated prediction's.
+    Some(Linearized { residual, rows, d_pose: -(d_pred * dp), d_point: -(d_pred * rotation) })
+}
+
+/// χ² at 95 % for the measurement's degrees of freedom.
+pub(crate) fn threshold(measurement: &Measurement) -> f64 {
+    match measurement {
+        Measurement::Mono(_) => CHI2_MONO,
+        Measurement::Stereo { .. } => CHI2_STEREO,
+    }
+}
+
+/// Huber-robust cost of a squared weighted error `e2` with threshold `delta2`, and its weight.
+fn huber(e2: f64, delta2: f64, robust: bool) -> (f64, f64) {
+    if robust && e2 > delta2 {
+        (2.0 * (delta2 * e2).sqrt() - delta2, (delta2 / e2).sqrt())
+    } else {
+        (e2, 1.0)
+    }
+}
+
+impl Problem {
+    /// χ² (`information · |r|²`) of observation `i` at the current estimate; infinite behind the
+    /// camera.
+    pub fn chi2(&self, camera: &Pinhole, bf: f64, i: usize) -> f64 {
+        let o = &self.observations[i];
+        linearize(camera, bf, &self.poses[o.pose], &self.points[o.point], &o.measurement)
+            .map_or(f64::INFINITY, |l| o.information * l.residual.norm_squared())
+    }
+
+    /// Whether observation `i` is within its χ² threshold (and in front of the camera).
+    pub fn is_inlier(&self, camera: &Pinhole, bf: f64, i: usize) -> bool {
+        self.chi2(camera, bf, i) <= threshold(&self.observations[i].measurement)
+    }
+
+    fn cost(&self, camera: &Pinhole, bf: f64, robust: bool) -> f64 {
+        (0..self.observations.len())
+            .filter(|&i| self.active.get(i).copied().unwrap_or(true))
+            .map(|i| huber(self.chi2(camera, bf, i), threshold(&self.observations[i].measurement), robust).0)
+            .sum()
+    }
+}
+
+/// Runs up to `iterations` Levenberg–Marquardt iterations on `problem` (Huber-robust when
+/// `robust`), moving its free poses and its points.
+pub fn solve(problem: &mut Problem, camera: &Pinhole, bf: f64, iterations: usize, robust: bool) -> Summary {
+    if problem.active.len() != problem.observations.len() {
+        problem.active = vec![true; problem.observations.len()];
+    }
+    if problem.fixed.len() != problem.poses.len() {
+        problem.fixed.resize(problem.poses.len(), false);
+    }
+    // Free poses get consecutive blocks of the reduced system.
+    let mut block = vec![None; problem.poses.len()];
+    let mut free = 0;
+    for (b, fixed) in block.iter_mut().zip(&problem.fixed) {
+        if !fixed {
+            *b = Some(free);
+            free += 1;
+        }
+    }
+    let mut by_point: Vec<Vec<usize>> = vec![Vec::new(); problem.points.len()];
+    for (i, o) in problem.observations.iter().enumerate() {
+        if problem.active[i] {
+            by_point[o.point].push(i);
+        }
+    }
+    let initial_cost = problem.cost(camera, bf, robust);
+    let mut current = initial_cost;
+    let mut lambda: Option<f64> = None;
+    let mut nu = 2.0;
+    let mut accepted = 0;
+    let n = 6 * free;
+    for _ in 0..iterations {
+        // Normal equations: pose blocks A (dense), point blocks C_j, couplings B_ij, gradients.
+        let mut a = DMatrix::<f64>::zeros(n, n);
+        let mut gp = DVector::<f64>::zeros(n);
+        let mut c = vec![Matrix3::<f64>::zeros(); problem.points.len()];
+        let mut gl = vec![Vector3::<f64>::zeros(); problem.points.len()];
+        let mut b_blocks: Vec<Option<Matrix6x3<f64>>> = vec![None; problem.observations.len()];
+        for (i, o) in problem.observations.iter().enumerate() {
+            if !problem.active[i] {
+                continue;
+            }
+            let Some(l) =
+                linearize(camera, bf, &problem.poses[o.pose], &problem.points[o.point], &o.measurement)
+            else {
+                continue;
+            };
+            let rows = l.rows;
+            let e2 = o.information * l.residual.rows(0, rows).norm_squared();
+            let (_, w) = huber(e2, threshold(&o.measurement), robust);
+            let weight = o.information * w;
+            let jp = l.d_pose.rows(0, rows);
+            let jl = l.d_point.rows(0, rows);
+            let r = l.residual.rows(0, rows);
+            c[o.point] += weight * jl.transpose() * jl;
+            gl[o.point] += weight * jl.transpose() * r;
+            if let Some(bi) = block[o.pose] {
+                let hpp = weight * jp.transpose() * jp;
+                let mut view = a.view_mut((6 * bi, 6 * bi), (6, 6));
+                view += hpp;
+                let g = weight * jp.transpose() * r;
+                let mut gview = gp.rows_mut(6 * bi, 6);
+                gview += g;
+                b_blocks[i] = Some(weight * jp.transpose() * jl);
+            }
+        }
+        let lambda_now = *lambda.get_or_insert_with(|| {
+            let max_a = (0..n).map(|i| a[(i, i)]).fold(0.0, f64::max);
+            let max_c = c.iter().flat_map(|m| [m[(0, 0)], m[(1, 1)], m[(2, 2)]]).fold(0.0, f64::max);
+            1e-5 * max_a.max(max_c).max(1e-12)
+        });
+        let mut lam = lambda_now;
+        let mut improved = false;
+        for _ in 0..10 {
+            let Some((dp, dl)) = step(&a, &gp, &c, &gl, &b_blocks, &by_point, problem, &block, lam) else {
+                lam *= nu;
+                nu *= 2.0;
+                continue;
+            };
+            let mut candidate = problem.clone();
+            for (pose, b) in candidate.poses.iter_mut().zip(&block) {
+                if let Some(b) = b {
+                    let twist = Vector6::from_iterator(dp.rows(6 * b, 6).iter().copied());
+                    *pose = se3_exp(&twist) * *pose;
+                    pose.rotation.renormalize();
+                }
+            }
+            for (point, d) in candidate.points.iter_mut().zip(&dl) {
+                *point += d;
+            }
+            let new_cost = candidate.cost(camera, bf, robust);
+            if new_cost < current {
+                *problem = candidate;
+                current = new_cost;
+                lam = (lam / 3.0).max(1e-12);
+                nu = 2.0;
+                improved = true;
+                accepted += 1;
+                break;
+            }
+            lam *= nu;
+            nu *= 2.0;
+        }
+        lambda = Some(lam);
+        if !improved || (initial_cost - current).abs() < 1e-12 * initial_cost.max(1.0) && accepted > 0 {
+            break;
+        }
+    }
+    Summary { initial_cost, final_cost: current, accepted }
+}
+
+/// Solves the damped normal equations by the Schur complement; returns the pose step (6 per
+/// free pose) and the point steps.
+#[expect(clippy::too_many_arguments, reason = "the blocks of one linear system")]
+fn step(
+    a: &DMatrix<f64>,
+    gp: &DVector<f64>,
+    c: &[Matrix3<f64>],
+    gl: &[Vector3<f64>],
+    b_blocks: &[Option<Matrix6x3<f64>>],
+    by_point: &[Vec<usize>],
+    problem: &Problem,
+    block: &[Option<usize>],
+    lambda: f64,
+) -> Option<(DVector<f64>, Vec<Vector3<f64>>)> {
+    let n = a.nrows();
+    let mut s = a.clone();
+    for i in 0..n {
+        s[(i, i)] += lambda;
+    }
+    let mut rhs = -gp.clone();
+    let mut c_inv = vec![Matrix3::<f64>::zeros(); c.len()];
+    for (j, cj) in c.iter().enumerate() {
+        let damped = cj + Matrix3::identity() * lambda;
+        let Some(inv) = damped.try_inverse() else { continue };
+        c_inv[j] = inv;
+        // S −= B_i C⁻¹ B_kᵀ for every pair of free observations of point j; rhs += B_i C⁻¹ g_l.
+        let obs: Vec<(usize, Matrix6x3<f64>)> = by_point[j]
+            .iter()
+            .filter_map(|&i| Some((block[problem.observations[i].pose]?, b_blocks[i]?)))
+            .collect();
+        for &(bi, ref bmat) in &obs {
+            let bc = bmat * inv;
+            let mut r = rhs.rows_mut(6 * bi, 6);
+            r += bc * gl[j];
+            for &(bk, ref bkmat) in &obs {
+                let mut view = s.view_mut((6 * bi, 6 * bk), (6, 6));
+                view -= bc * bkmat.transpose();
+            }
+        }
+    }
+    let dp = if n > 0 { s.cholesky()?.solve(&rhs) } else { DVector::zeros(0) };
+    // Back-substitution: δl_j = C⁻¹ (−g_l − Σ B_iᵀ δp_i).
+    let dl = (0..c.len())
+        .map(|j| {
+            let mut v = -gl[j];
+            for &i in &by_point[j] {
+                if let (Some(bi), Some(bmat)) = (block[problem.observations[i].pose], b_blocks[i]) {
+                    v -= bmat.transpose() * dp.rows(6 * bi, 6);
+                }
+            }
+            c_inv[j] * v
+        })
+        .collect();
+    Some((dp, dl))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use geometry::nalgebra::{Translation3, UnitQuaternion, Vector2};
+
+    fn camera() -> Pinhole {
+        Pinhole { fx: 718.856, fy: 718.856, cx: 607.19, cy: 185.22 }
+    }
+
+    /// A stereo rig driving forward past a cloud of points: six poses, 300 points.
+    fn scene(noise: f64) -> (Problem, Vec<Se3>, Vec<Point3<f64>>) {
+        let bf = 386.1;
+        let cam = camera();
+        let truth_poses: Vec<Se3> = (0..6)
+            .map(|k| {
+                let world_from_camera = Se3::from_parts(
+                    Translation3::new(0.1 * k as f64, 0.0, 1.0 * k as f64),
+                    UnitQuaternion::from_euler_angles(0.0, 0.02 * k as f64, 0.0),
+                );
+                world_from_camera.inverse()
+            })
+            .collect();
+        let mut seed = 12345u64;
+        let mut rand = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        let truth_points: Vec<Point3<f64>> = (0..300)
+            .map(|_| Point3::new(30.0 * rand(), 6.0 * rand(), 15.0 + 30.0 * (rand() + 0.5)))
+            .collect();
+        let mut observations = Vec::new();
+        for (k, pose) in truth_poses.iter().enumerate() {
+            for (j, x) in truth_points.iter().enumerate() {
+                let p = pose * x;
+                let Some(uv) = cam.project(&p) else { continue };
+                if !(0.0..1241.0).contains(&uv.x) || !(0.0..376.0).contains(&uv.y) {
+                    continue;
+                }
+                let measurement = if j % 3 == 0 {
+                    Measurement::Mono(Vector2::new(uv.x + noise * rand(), uv.y + noise * rand()))
+                } else {
+                    Measurement::Stereo {
+                        uv: Vector2::new(uv.x + noise * rand(), uv.y + noise * rand()),
+                        u_right: uv.x - bf / p.z + noise * rand(),
+                    }
+                };
+                observations.push(BaObservation { pose: k, point: j, measurement, information: 1.0 });
+            }
+        }
+        let problem = Problem {
+            poses: truth_poses.clone(),
+            fixed: (0..6).map(|k| k == 0).collect(),
+            points: truth_points.clone(),
+            active: vec![true; observations.len()],
+            observations,
+        };
+        (problem, truth_poses, truth_points)
+    }
+
+    #[test]
+    fn jacobians_match_finite_differences() {
+        let (problem, ..) = scene(0.0);
+        let cam = camera();
+        for o in problem.observations.iter().step_by(97).take(6) {
+            let pose = problem.poses[o.pose];
+            let x = problem.points[o.point];
+            let l = linearize(&cam, 386.1, &pose, &x, &o.measurement).unwrap();
+            let h = 1e-6;
+            for k in 0..6 {
+                let mut d = Vector6::zeros();
+                d[k] = h;
+                let l2 = linearize(&cam, 386.1, &(se3_exp(&d) * pose), &x, &o.measurement).unwrap();
+                let numeric = (l2.residual - l.residual) / h;
+                for r in 0..l.rows {
+                    assert!((numeric[r] - l.d_pose[(r, k)]).abs() < 1e-3 * (1.0 + numeric[r].abs()));
+                }
+            }
+            for k in 0..3 {
+                let mut x2 = x;
+                x2[k] += h;
+                let l2 = linearize(&cam, 386.1, &pose, &x2, &o.measurement).unwrap();
+                let numeric = (l2.residual - l.residual) / h;
+                for r in 0..l.rows {
+                    assert!((numeric[r] - l.d_point[(r, k)]).abs() < 1e-3 * (1.0 + numeric[r].abs()));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn recovers_poses_and_points_from_a_perturbed_start() {
+        let (mut problem, truth_poses, truth_points) = scene(0.0);
+        let cam = camera();
+        // Perturb every free pose by ~0.5° and 10 cm, every point by ~20 cm.
+        for (k, pose) in problem.poses.iter_mut().enumerate().skip(1) {
+            let d = Vector6::new(0.008, -0.006, 0.004, 0.1, -0.05, 0.08 * k as f64 / 5.0);
+            *pose = se3_exp(&d) * *pose;
+        }
+        for (j, p) in problem.points.iter_mut().enumerate() {
+            let s = if j % 2 == 0 { 1.0 } else { -1.0 };
+            *p += Vector3::new(0.2 * s, -0.1 * s, 0.3 * s);
+        }
+        let summary = solve(&mut problem, &cam, 386.1, 30, false);
+        assert!(summary.final_cost < 1e-6 * summary.initial_cost, "{summary:?}");
+        for (est, truth) in problem.poses.iter().zip(&truth_poses) {
+            let e = est * truth.inverse();
+            assert!(e.translation.vector.norm() < 1e-4 && e.rotation.angle() < 1e-6, "{e:?}");
+        }
+        // Points without a stereo measurement or a second view are not determined: skip them.
+        let mut views = vec![(0, false); problem.points.len()];
+        for o in &problem.observations {
+            views[o.point].0 += 1;
+            views[o.point].1 |= matches!(o.measurement, Measurement::Stereo { .. });
+        }
+        let seen: Vec<usize> = (0..views.len()).filter(|&j| views[j].1 || views[j].0 >= 2).collect();
+        let worst = seen.iter().map(|&j| (problem.points[j] - truth_points[j]).norm()).fold(0.0, f64::max);
+        assert!(seen.len() > 200);
+        assert!(worst < 1e-3, "worst point error {worst} m");
+    }
+
+    #[test]
+    fn noisy_measurements_end_at_the_noise_floor() {
+        let (mut problem, ..) = scene(1.0);
+        let cam = camera();
+        let start = problem.cost(&cam, 386.1, true);
+        let summary = solve(&mut problem, &cam, 386.1, 10, true);
+        // Uniform noise of ±0.5 px: E r² = 1/12 per row at the truth; the optimum lies a little below.
+        assert!(summary.final_cost <= start);
+        let rows: usize = problem
+            .observations
+            .iter()
+            .map(|o| if threshold(&o.measurement) == CHI2_MONO { 2 } else { 3 })
+            .sum();
+        let expected = rows as f64 / 12.0;
+        assert!(
+            summary.final_cost < expected && summary.final_cost > 0.7 * expected,
+            "cost {} for {rows} rows (truth ≈ {expected})",
+            summary.final_cost
+        );
+        let inliers = (0..problem.observations.len()).filter(|&i| problem.is_inlier(&cam, 386.1, i)).count();
+        assert_eq!(inliers, problem.observations.len());
+    }
+}
