@@ -1,5 +1,6 @@
 //! `slam run`: SLAM on a dataset folder, or on the built-in synthetic sequence.
 
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -157,7 +158,8 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
     let mut on_frame = |report: &FrameReport| {
         done += 1;
         for warning in &report.warnings {
-            eprintln!("warning: {warning}");
+            // A closed stderr must not stop the run.
+            let _ = writeln!(std::io::stderr(), "warning: {warning}");
         }
         progress.update(done);
     };
@@ -208,8 +210,9 @@ fn evaluate(ground_truth: &Trajectory, estimate: &Trajectory, sequence: &Sequenc
 
 /// One line per input frame: what happened to it and how long it took.
 fn frames_csv(report: &RunReport) -> String {
-    let mut out =
-        String::from("index,timestamp_s,state,tracked_points,keyframe,extract_ms,track_ms,mapping_ms\n");
+    let mut out = String::from(
+        "index,timestamp_s,state,tracked_points,keyframe,extract_ms,track_ms,mapping_ms,local_ba_ms,culled_keyframes\n",
+    );
     for f in &report.frames {
         let state = match (f.dropped, f.state) {
             (true, _) => "dropped",
@@ -218,14 +221,16 @@ fn frames_csv(report: &RunReport) -> String {
             (false, TrackingState::NotInitialized) => "not_initialized",
         };
         out += &format!(
-            "{},{:.6},{state},{},{},{:.3},{:.3},{:.3}\n",
+            "{},{:.6},{state},{},{},{:.3},{:.3},{:.3},{:.3},{}\n",
             f.index,
             f.timestamp_s,
             f.tracked_points,
             u8::from(f.new_keyframe),
             f.extract_ms,
             f.track_ms,
-            f.mapping.map_or(0.0, |m| m.total_ms)
+            f.mapping.map_or(0.0, |m| m.total_ms),
+            f.mapping.map_or(0.0, |m| m.ba_ms),
+            f.mapping.map_or(0, |m| m.culled_keyframes)
         );
     }
     out

@@ -263,10 +263,9 @@ impl Extraction {
                 None
             }
             (Mode::Stereo, None) => {
-                warnings.push(format!(
-                    "frame {}: no right image; tracked from the left image alone",
-                    input.index
-                ));
+                // The reader said why (a missing or unreadable file); add what happens next.
+                let why = warnings.pop().unwrap_or_else(|| format!("frame {}: no right image", input.index));
+                warnings.push(format!("{why}; tracked from the left image alone"));
                 None
             }
             (Mode::Rgbd, _) => None,
@@ -413,9 +412,11 @@ pub fn run_sequence(
         reports.push(report);
     };
     if config.pipeline {
-        let (sender, receiver) =
-            crossbeam_channel::bounded::<Result<(Extracted, Vec<usize>), SystemError>>(1);
         std::thread::scope(|scope| -> Result<(), SystemError> {
+            // The channel lives inside the scope: if tracking returns early or panics, the
+            // receiver goes first and the producer, blocked on a full channel, wakes and exits.
+            let (sender, receiver) =
+                crossbeam_channel::bounded::<Result<(Extracted, Vec<usize>), SystemError>>(1);
             let producer = scope.spawn(move || {
                 while let Some((frame, dropped)) = camera.next() {
                     let item = frame.map_err(SystemError::from).and_then(|f| extraction.extract(f));
@@ -425,7 +426,7 @@ pub fn run_sequence(
                     }
                 }
             });
-            for item in &receiver {
+            for item in receiver {
                 let (extracted, dropped) = item?;
                 finish(&mut tracker, extracted, dropped);
             }

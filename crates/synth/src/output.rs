@@ -14,7 +14,7 @@ use crate::rng::hash;
 use crate::{Scene, SynthConfig};
 
 /// Bumped whenever the generator's output changes, so that caches are rebuilt.
-const GENERATOR_VERSION: u32 = 2;
+const GENERATOR_VERSION: u32 = 3;
 const COMPLETE_MARKER: &str = ".synth-complete";
 
 /// Which folder layout to write.
@@ -24,7 +24,7 @@ pub enum Layout {
     KittiStereo,
     /// The same without `image_1`.
     KittiMono,
-    /// TUM RGB-D: `rgb/`, `depth/` (16-bit, 5000 per metre), `rgb.txt`, `depth.txt`,
+    /// TUM RGB-D: `rgb/`, `depth/` (16-bit millimetres), `rgb.txt`, `depth.txt`,
     /// `groundtruth.txt`.
     TumRgbd,
 }
@@ -48,8 +48,10 @@ pub enum SynthError {
     Invalid(String),
 }
 
-/// TUM's depth scale: a depth image value of 5000 is one metre.
-pub const DEPTH_PER_METRE: f32 = 5000.0;
+/// Depth image units per metre: millimetres, as many RGB-D cameras write them, so that 16 bits
+/// reach 65 m of a street scene (TUM's Kinect scale, 5000 per metre, stops at 13 m, where the
+/// street has barely begun). `settings.yaml` says it as `DepthMapFactor`, which readers follow.
+pub const DEPTH_PER_METRE: f32 = 1000.0;
 
 fn png_bytes(
     path: &Path,
@@ -74,7 +76,7 @@ fn write_depth(path: &Path, width: u32, height: u32, depth_m: &[f32]) -> Result<
     let mut bytes = Vec::with_capacity(depth_m.len() * 2);
     for &z in depth_m {
         let v = z * DEPTH_PER_METRE;
-        // Beyond 13.1 m a 16-bit TUM depth cannot say it: 0 means "no depth", as on a Kinect.
+        // Beyond 65.5 m a 16-bit depth cannot say it: 0 means "no depth", as on a real sensor.
         let value: u16 = if z > 0.0 && v < 65535.0 { v.round() as u16 } else { 0 };
         bytes.extend_from_slice(&value.to_ne_bytes());
     }

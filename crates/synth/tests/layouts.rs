@@ -50,7 +50,7 @@ fn tum_layout_has_metric_depth() {
     }
     assert!(checked > 100);
     let settings = dataset_io::Settings::read(&dir.path().join("settings.yaml")).unwrap();
-    assert_eq!(settings.depth_map_factor, Some(5000.0));
+    assert_eq!(settings.depth_map_factor, Some(f64::from(DEPTH_PER_METRE)));
 }
 
 #[test]

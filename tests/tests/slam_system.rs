@@ -1,0 +1,185 @@
+//! The whole system (extraction, tracking, local mapping in lock-step) on synthetic sequences with
+//! exact ground truth, and on the real KITTI frames of the shared data.
+#![allow(clippy::print_stderr)] // the tests print the figures they check
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use dataset_io::{DatasetFormat, Sequence, Settings, TrajectoryFormat};
+use metrics::{AlignMode, Delta, EvalOptions, Evaluation, evaluate};
+use slam::mapping::MappingConfig;
+use slam::synth::{Layout, SynthConfig, builtin_trajectory, cached_sequence};
+use slam::system::{Mode, RunReport, SequenceSetup, SystemConfig, run_sequence};
+use slam::tracking::tracker::TrackerConfig;
+
+/// Renders (once, cached under the target folder) a synthetic sequence along `poses`.
+fn synthetic(poses: Vec<geometry::Se3>, layout: Layout) -> PathBuf {
+    let mut config = SynthConfig::kitti_like(0, 1);
+    config.trajectory = poses;
+    let cache = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("synth-cache");
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    cached_sequence(&cache, &config, layout, threads, &|_| {}).expect("render the sequence").0
+}
+
+fn config(mode: Mode, setup: &SequenceSetup, pipeline: bool, max_frames: Option<usize>) -> SystemConfig {
+    SystemConfig {
+        mode,
+        orb: setup.orb,
+        tracker: TrackerConfig::default(),
+        mapping: Some(MappingConfig::default()),
+        pipeline,
+        realtime_rate_hz: None,
+        max_frames,
+    }
+}
+
+fn run(
+    dir: &std::path::Path,
+    format: DatasetFormat,
+    mode: Mode,
+    pipeline: bool,
+    max_frames: Option<usize>,
+) -> (Arc<Sequence>, RunReport) {
+    let sequence = Arc::new(Sequence::open(dir, format).expect("open the sequence"));
+    let settings = Settings::read(&dir.join("settings.yaml")).ok();
+    let setup = SequenceSetup::new(&sequence, settings.as_ref(), mode).expect("setup");
+    let report =
+        run_sequence(Arc::clone(&sequence), setup, &config(mode, &setup, pipeline, max_frames), &mut |_| {})
+            .expect("run");
+    (sequence, report)
+}
+
+/// ATE (SE(3)), RPE per 100 m and coverage of a run against the sequence's ground truth.
+fn score(sequence: &Sequence, report: &RunReport) -> Evaluation {
+    let times: Vec<f64> = sequence.frames().iter().map(|f| f.timestamp_s).collect();
+    let truth = sequence.ground_truth().expect("ground truth").clone();
+    let truth =
+        if truth.timestamps_s().is_some() { truth } else { truth.with_timestamps(times.clone()).unwrap() };
+    let options = EvalOptions {
+        align: AlignMode::Se3,
+        delta: Delta::Metres(100.0),
+        frame_times_s: Some(times),
+        ..EvalOptions::default()
+    };
+    evaluate(&truth, &report.trajectory(), &options).expect("evaluate")
+}
+
+fn check_accuracy(
+    name: &str,
+    sequence: &Sequence,
+    report: &RunReport,
+    max_ate_percent: f64,
+    max_rpe_percent: f64,
+) {
+    let e = score(sequence, report);
+    let ate_percent = 100.0 * e.ape_translation.rmse / e.path_length_m;
+    let rpe = e.rpe_translation.expect("a path over 100 m");
+    eprintln!(
+        "{name}: {} frames, {} keyframes, {} points; coverage {:.2} %, path {:.0} m, ATE {:.3} m ({ate_percent:.3} %), RPE {:.3} m / 100 m ({} pairs)",
+        report.frames.len(),
+        report.keyframes,
+        report.map_points,
+        100.0 * e.coverage,
+        e.path_length_m,
+        e.ape_translation.rmse,
+        rpe.rmse,
+        rpe.count
+    );
+    assert_eq!(report.tracked(), report.frames.len(), "{name}: every frame tracked");
+    assert!(e.coverage > 0.9999, "{name}: coverage {}", e.coverage);
+    assert!(ate_percent <= max_ate_percent, "{name}: ATE {ate_percent} % of the path");
+    // RPE over 100 m in metres is a percentage of the distance.
+    assert!(rpe.rmse <= max_rpe_percent, "{name}: RPE {} m per 100 m", rpe.rmse);
+}
+
+/// The bounds are ATE ≤ 0.5 % and RPE ≤ 1 %; the pins below are tighter, near what the
+/// system does today (ATE 0.03 %, RPE 0.11 % on the built-in route), to catch regressions.
+#[test]
+fn stereo_on_the_builtin_sequence() {
+    let dir = synthetic(builtin_trajectory(800), Layout::KittiStereo);
+    let (sequence, report) = run(&dir, DatasetFormat::Kitti, Mode::Stereo, true, None);
+    check_accuracy("built-in stereo", &sequence, &report, 0.1, 0.3);
+}
+
+#[test]
+fn stereo_on_a_replay_of_kitti_06() {
+    let Some(poses) = test_data::shared_data("kitti/poses/06.txt") else { return };
+    let poses = dataset_io::read_trajectory(&poses, TrajectoryFormat::Kitti).expect("KITTI 06 poses");
+    let dir = synthetic(poses.poses().to_vec(), Layout::KittiStereo);
+    let (sequence, report) = run(&dir, DatasetFormat::Kitti, Mode::Stereo, true, None);
+    check_accuracy("KITTI 06 replay", &sequence, &report, 0.2, 0.5);
+}
+
+#[test]
+fn rgbd_on_the_builtin_sequence() {
+    let dir = synthetic(builtin_trajectory(300), Layout::TumRgbd);
+    let (sequence, report) = run(&dir, DatasetFormat::Tum, Mode::Rgbd, true, None);
+    check_accuracy("built-in RGB-D", &sequence, &report, 0.1, 0.3);
+}
+
+/// Lock-step mapping and a deterministic extractor: pipelined or not, the trajectory is the same
+/// to the last bit.
+#[test]
+fn runs_are_deterministic_with_and_without_pipelining() {
+    let dir = synthetic(builtin_trajectory(800), Layout::KittiStereo);
+    let (_, a) = run(&dir, DatasetFormat::Kitti, Mode::Stereo, true, Some(120));
+    let (_, b) = run(&dir, DatasetFormat::Kitti, Mode::Stereo, false, Some(120));
+    let poses = |r: &RunReport| -> Vec<[f64; 7]> {
+        r.frames
+            .iter()
+            .filter_map(|f| f.camera_from_world)
+            .map(|p| {
+                let (t, q) = (p.translation.vector, p.rotation.quaternion().coords);
+                [t.x, t.y, t.z, q.x, q.y, q.z, q.w]
+            })
+            .collect()
+    };
+    assert_eq!(poses(&a).len(), 120);
+    assert_eq!(poses(&a), poses(&b));
+}
+
+/// KITTI 00 in the shared data: frame 0 is a stereo pair, frames 1–5 have the left image only.
+/// The map of frame 0 localizes the five monocular frames.
+///
+/// The reference is ORB-SLAM2's own stereo estimate of these frames (`trajectories/KITTI_00_ORB.txt`,
+/// which had both images of every frame): KITTI's ground truth says the car moved 0.86 m a frame
+/// here, ORB-SLAM2 with stereo says 0.67 m, and the images agree with ORB-SLAM2 (the stereo depths
+/// match a dense SAD search to 0.1 px), so the ground truth of these first frames is off by about
+/// 22 % in scale. Against it the test only prints the error.
+#[test]
+fn kitti_00_left_frames_localize_against_the_first_stereo_map() {
+    let (Some(dir), Some(orb)) =
+        (test_data::shared_data("kitti/00"), test_data::shared_data("trajectories/KITTI_00_ORB.txt"))
+    else {
+        return;
+    };
+    let orb = dataset_io::read_trajectory(&orb, TrajectoryFormat::Kitti).expect("ORB-SLAM2 estimate");
+    let sequence = Arc::new(Sequence::open(&dir, DatasetFormat::Kitti).expect("open KITTI 00"));
+    let setup = SequenceSetup::new(&sequence, None, Mode::Stereo).expect("setup");
+    let mut warnings = 0;
+    let report =
+        run_sequence(Arc::clone(&sequence), setup, &config(Mode::Stereo, &setup, true, Some(6)), &mut |f| {
+            warnings += f.warnings.len()
+        })
+        .expect("run");
+    assert_eq!(warnings, 5, "frames 1-5 have no right image and say so");
+    let truth = sequence.ground_truth().expect("poses");
+    for f in &report.frames[1..] {
+        let estimate =
+            f.camera_from_world.unwrap_or_else(|| panic!("frame {} not tracked", f.index)).inverse();
+        let against = |reference: geometry::Se3| {
+            let error = estimate.inverse() * reference;
+            let travelled = reference.translation.vector.norm();
+            (travelled, error.translation.vector.norm(), error.rotation.angle().to_degrees())
+        };
+        let (travelled, dt, dr) = against(orb.poses()[0].inverse() * orb.poses()[f.index]);
+        let (gt_travelled, gt_dt, gt_dr) = against(truth.poses()[0].inverse() * truth.poses()[f.index]);
+        eprintln!(
+            "frame {}: vs ORB-SLAM2 stereo {dt:.4} m of {travelled:.3} m ({:.2} %), {dr:.4}°; vs KITTI ground truth {gt_dt:.3} m of {gt_travelled:.3} m, {gt_dr:.3}°",
+            f.index,
+            100.0 * dt / travelled
+        );
+        assert!(dt <= 0.02 * travelled, "frame {}: {dt} m of {travelled} m", f.index);
+        assert!(dr <= 0.2, "frame {}: {dr}°", f.index);
+    }
+}
