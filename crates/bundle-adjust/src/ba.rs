@@ -6,7 +6,9 @@
 //! few hundred unknowns, which a dense factorization solves in well under a millisecond. Global BA
 //! over hundreds of keyframes wants a sparse factorization of the same system.
 
-use geometry::nalgebra::{DMatrix, DVector, Matrix3, Matrix3x6, Matrix6x3, Point3, Vector3, Vector6};
+use geometry::nalgebra::{
+    DMatrix, DVector, Matrix3, Matrix3x6, Matrix6, Matrix6x3, Point3, Vector3, Vector6,
+};
 use geometry::{Pinhole, Se3, se3_exp, skew};
 
 use crate::pose::{CHI2_MONO, CHI2_STEREO, Measurement};
@@ -53,8 +55,8 @@ pub struct Summary {
 /// Residual `measurement − prediction` (2 or 3 rows) and its Jacobians with respect to a left
 /// perturbation `(ω, υ)` of the pose and to the world point; `None` behind the camera.
 pub(crate) struct Linearized {
+    /// Zero in the third row for a monocular measurement (so are the Jacobians' third rows).
     pub(crate) residual: Vector3<f64>,
-    pub(crate) rows: usize,
     pub(crate) d_pose: Matrix3x6<f64>,
     pub(crate) d_point: Matrix3<f64>,
 }
@@ -81,18 +83,39 @@ pub(crate) fn linearize(
     // Rows of ∂(prediction)/∂p: u, v and, for stereo, u_r = u − bf / z.
     let mut d_pred = Matrix3::zeros();
     d_pred.fixed_view_mut::<2, 3>(0, 0).copy_from(&j_proj);
-    let (residual, rows) = match *measurement {
-        Measurement::Mono(obs) => (Vector3::new(obs.x - uv.x, obs.y - uv.y, 0.0), 2),
+    let residual = match *measurement {
+        Measurement::Mono(obs) => Vector3::new(obs.x - uv.x, obs.y - uv.y, 0.0),
         Measurement::Stereo { uv: obs, u_right } => {
             let ur = uv.x - bf / p.z;
             let mut row = j_proj.row(0).clone_owned();
             row[2] += bf / (p.z * p.z);
             d_pred.set_row(2, &row);
-            (Vector3::new(obs.x - uv.x, obs.y - uv.y, u_right - ur), 3)
+            Vector3::new(obs.x - uv.x, obs.y - uv.y, u_right - ur)
         }
     };
     // The residual is measurement − prediction: its Jacobians are the negated prediction's.
-    Some(Linearized { residual, rows, d_pose: -(d_pred * dp), d_point: -(d_pred * rotation) })
+    Some(Linearized { residual, d_pose: -(d_pred * dp), d_point: -(d_pred * rotation) })
+}
+
+/// The residual `measurement − prediction` alone (for cost evaluations); `None` behind the camera.
+pub(crate) fn residual(
+    camera: &Pinhole,
+    bf: f64,
+    camera_from_world: &Se3,
+    point_in_world: &Point3<f64>,
+    measurement: &Measurement,
+) -> Option<Vector3<f64>> {
+    let p = camera_from_world * point_in_world;
+    if p.z <= 1e-6 {
+        return None;
+    }
+    let uv = camera.project(&p)?;
+    Some(match *measurement {
+        Measurement::Mono(obs) => Vector3::new(obs.x - uv.x, obs.y - uv.y, 0.0),
+        Measurement::Stereo { uv: obs, u_right } => {
+            Vector3::new(obs.x - uv.x, obs.y - uv.y, u_right - (uv.x - bf / p.z))
+        }
+    })
 }
 
 /// χ² at 95 % for the measurement's degrees of freedom.
@@ -117,8 +140,8 @@ impl Problem {
     /// camera.
     pub fn chi2(&self, camera: &Pinhole, bf: f64, i: usize) -> f64 {
         let o = &self.observations[i];
-        linearize(camera, bf, &self.poses[o.pose], &self.points[o.point], &o.measurement)
-            .map_or(f64::INFINITY, |l| o.information * l.residual.norm_squared())
+        residual(camera, bf, &self.poses[o.pose], &self.points[o.point], &o.measurement)
+            .map_or(f64::INFINITY, |r| o.information * r.norm_squared())
     }
 
     /// Whether observation `i` is within its χ² threshold (and in front of the camera).
@@ -127,9 +150,20 @@ impl Problem {
     }
 
     fn cost(&self, camera: &Pinhole, bf: f64, robust: bool) -> f64 {
-        (0..self.observations.len())
-            .filter(|&i| self.active.get(i).copied().unwrap_or(true))
-            .map(|i| huber(self.chi2(camera, bf, i), threshold(&self.observations[i].measurement), robust).0)
+        self.cost_at(&self.poses, &self.points, camera, bf, robust)
+    }
+
+    /// The robust cost with `poses` and `points` in place of the problem's own.
+    fn cost_at(&self, poses: &[Se3], points: &[Point3<f64>], camera: &Pinhole, bf: f64, robust: bool) -> f64 {
+        self.observations
+            .iter()
+            .zip(&self.active)
+            .filter(|(_, active)| **active)
+            .map(|(o, _)| {
+                let e2 = residual(camera, bf, &poses[o.pose], &points[o.point], &o.measurement)
+                    .map_or(f64::INFINITY, |r| o.information * r.norm_squared());
+                huber(e2, threshold(&o.measurement), robust).0
+            })
             .sum()
     }
 }
@@ -164,7 +198,9 @@ pub fn solve(problem: &mut Problem, camera: &Pinhole, bf: f64, iterations: usize
     let mut nu = 2.0;
     let mut accepted = 0;
     let n = 6 * free;
+    let (mut candidate_poses, mut candidate_points) = (Vec::new(), Vec::new());
     for _ in 0..iterations {
+        let before = current;
         // Normal equations: pose blocks A (dense), point blocks C_j, couplings B_ij, gradients.
         let mut a = DMatrix::<f64>::zeros(n, n);
         let mut gp = DVector::<f64>::zeros(n);
@@ -180,13 +216,12 @@ pub fn solve(problem: &mut Problem, camera: &Pinhole, bf: f64, iterations: usize
             else {
                 continue;
             };
-            let rows = l.rows;
-            let e2 = o.information * l.residual.rows(0, rows).norm_squared();
+            // A monocular measurement's third row is zero in the residual and both Jacobians, so
+            // the fixed-size 3-row products serve both kinds.
+            let e2 = o.information * l.residual.norm_squared();
             let (_, w) = huber(e2, threshold(&o.measurement), robust);
             let weight = o.information * w;
-            let jp = l.d_pose.rows(0, rows);
-            let jl = l.d_point.rows(0, rows);
-            let r = l.residual.rows(0, rows);
+            let (jp, jl, r) = (&l.d_pose, &l.d_point, &l.residual);
             c[o.point] += weight * jl.transpose() * jl;
             gl[o.point] += weight * jl.transpose() * r;
             if let Some(bi) = block[o.pose] {
@@ -212,20 +247,22 @@ pub fn solve(problem: &mut Problem, camera: &Pinhole, bf: f64, iterations: usize
                 nu *= 2.0;
                 continue;
             };
-            let mut candidate = problem.clone();
-            for (pose, b) in candidate.poses.iter_mut().zip(&block) {
+            candidate_poses.clone_from(&problem.poses);
+            candidate_points.clone_from(&problem.points);
+            for (pose, b) in candidate_poses.iter_mut().zip(&block) {
                 if let Some(b) = b {
                     let twist = Vector6::from_iterator(dp.rows(6 * b, 6).iter().copied());
                     *pose = se3_exp(&twist) * *pose;
                     pose.rotation.renormalize();
                 }
             }
-            for (point, d) in candidate.points.iter_mut().zip(&dl) {
+            for (point, d) in candidate_points.iter_mut().zip(&dl) {
                 *point += d;
             }
-            let new_cost = candidate.cost(camera, bf, robust);
+            let new_cost = problem.cost_at(&candidate_poses, &candidate_points, camera, bf, robust);
             if new_cost < current {
-                *problem = candidate;
+                std::mem::swap(&mut problem.poses, &mut candidate_poses);
+                std::mem::swap(&mut problem.points, &mut candidate_points);
                 current = new_cost;
                 lam = (lam / 3.0).max(1e-12);
                 nu = 2.0;
@@ -237,7 +274,8 @@ pub fn solve(problem: &mut Problem, camera: &Pinhole, bf: f64, iterations: usize
             nu *= 2.0;
         }
         lambda = Some(lam);
-        if !improved || (initial_cost - current).abs() < 1e-12 * initial_cost.max(1.0) && accepted > 0 {
+        // Converged: the last step changed the cost by less than a millionth.
+        if !improved || before - current < 1e-6 * before {
             break;
         }
     }
@@ -259,28 +297,47 @@ fn step(
     lambda: f64,
 ) -> Option<(DVector<f64>, Vec<Vector3<f64>>)> {
     let n = a.nrows();
-    let mut s = a.clone();
-    for i in 0..n {
-        s[(i, i)] += lambda;
-    }
+    let free = n / 6;
+    // The Schur complement accumulates in 6×6 blocks (upper triangle), copied into S at the end.
+    let mut blocks = vec![Matrix6::<f64>::zeros(); free * free];
     let mut rhs = -gp.clone();
     let mut c_inv = vec![Matrix3::<f64>::zeros(); c.len()];
+    let mut obs: Vec<(usize, Matrix6x3<f64>)> = Vec::new();
     for (j, cj) in c.iter().enumerate() {
         let damped = cj + Matrix3::identity() * lambda;
         let Some(inv) = damped.try_inverse() else { continue };
         c_inv[j] = inv;
         // S −= B_i C⁻¹ B_kᵀ for every pair of free observations of point j; rhs += B_i C⁻¹ g_l.
-        let obs: Vec<(usize, Matrix6x3<f64>)> = by_point[j]
-            .iter()
-            .filter_map(|&i| Some((block[problem.observations[i].pose]?, b_blocks[i]?)))
-            .collect();
-        for &(bi, ref bmat) in &obs {
+        obs.clear();
+        obs.extend(
+            by_point[j].iter().filter_map(|&i| Some((block[problem.observations[i].pose]?, b_blocks[i]?))),
+        );
+        for (x, &(bi, ref bmat)) in obs.iter().enumerate() {
             let bc = bmat * inv;
             let mut r = rhs.rows_mut(6 * bi, 6);
             r += bc * gl[j];
-            for &(bk, ref bkmat) in &obs {
-                let mut view = s.view_mut((6 * bi, 6 * bk), (6, 6));
-                view -= bc * bkmat.transpose();
+            for &(bk, ref bkmat) in &obs[x..] {
+                let product = bc * bkmat.transpose();
+                if bi <= bk {
+                    blocks[bi * free + bk] -= product;
+                } else {
+                    blocks[bk * free + bi] -= product.transpose();
+                }
+            }
+        }
+    }
+    let mut s = a.clone();
+    for i in 0..n {
+        s[(i, i)] += lambda;
+    }
+    for bi in 0..free {
+        for bk in bi..free {
+            let block = &blocks[bi * free + bk];
+            let mut upper = s.view_mut((6 * bi, 6 * bk), (6, 6));
+            upper += block;
+            if bk != bi {
+                let mut lower = s.view_mut((6 * bk, 6 * bi), (6, 6));
+                lower += block.transpose();
             }
         }
     }
@@ -373,7 +430,7 @@ mod tests {
                 d[k] = h;
                 let l2 = linearize(&cam, 386.1, &(se3_exp(&d) * pose), &x, &o.measurement).unwrap();
                 let numeric = (l2.residual - l.residual) / h;
-                for r in 0..l.rows {
+                for r in 0..3 {
                     assert!((numeric[r] - l.d_pose[(r, k)]).abs() < 1e-3 * (1.0 + numeric[r].abs()));
                 }
             }
@@ -382,7 +439,7 @@ mod tests {
                 x2[k] += h;
                 let l2 = linearize(&cam, 386.1, &pose, &x2, &o.measurement).unwrap();
                 let numeric = (l2.residual - l.residual) / h;
-                for r in 0..l.rows {
+                for r in 0..3 {
                     assert!((numeric[r] - l.d_point[(r, k)]).abs() < 1e-3 * (1.0 + numeric[r].abs()));
                 }
             }

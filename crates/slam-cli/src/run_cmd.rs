@@ -211,7 +211,7 @@ fn evaluate(ground_truth: &Trajectory, estimate: &Trajectory, sequence: &Sequenc
 /// One line per input frame: what happened to it and how long it took.
 fn frames_csv(report: &RunReport) -> String {
     let mut out = String::from(
-        "index,timestamp_s,state,tracked_points,keyframe,extract_ms,track_ms,mapping_ms,local_ba_ms,culled_keyframes\n",
+        "index,timestamp_s,state,tracked_points,keyframe,extract_ms,track_ms,mapping_ms,local_ba_ms,ba_keyframes,ba_points,culled_keyframes\n",
     );
     for f in &report.frames {
         let state = match (f.dropped, f.state) {
@@ -221,7 +221,7 @@ fn frames_csv(report: &RunReport) -> String {
             (false, TrackingState::NotInitialized) => "not_initialized",
         };
         out += &format!(
-            "{},{:.6},{state},{},{},{:.3},{:.3},{:.3},{:.3},{}\n",
+            "{},{:.6},{state},{},{},{:.3},{:.3},{:.3},{:.3},{},{},{}\n",
             f.index,
             f.timestamp_s,
             f.tracked_points,
@@ -230,6 +230,8 @@ fn frames_csv(report: &RunReport) -> String {
             f.track_ms,
             f.mapping.map_or(0.0, |m| m.total_ms),
             f.mapping.map_or(0.0, |m| m.ba_ms),
+            f.mapping.map_or(0, |m| m.ba_keyframes),
+            f.mapping.map_or(0, |m| m.ba_points),
             f.mapping.map_or(0, |m| m.culled_keyframes)
         );
     }
