@@ -21,10 +21,9 @@ fn synthetic(poses: Vec<geometry::Se3>, layout: Layout) -> PathBuf {
     cached_sequence(&cache, &config, layout, threads, &|_| {}).expect("render the sequence").0
 }
 
-fn config(mode: Mode, setup: &SequenceSetup, pipeline: bool, max_frames: Option<usize>) -> SystemConfig {
+fn config(mode: Mode, pipeline: bool, max_frames: Option<usize>) -> SystemConfig {
     SystemConfig {
         mode,
-        orb: setup.orb,
         tracker: TrackerConfig::default(),
         mapping: Some(MappingConfig::default()),
         pipeline,
@@ -43,9 +42,8 @@ fn run(
     let sequence = Arc::new(Sequence::open(dir, format).expect("open the sequence"));
     let settings = Settings::read(&dir.join("settings.yaml")).ok();
     let setup = SequenceSetup::new(&sequence, settings.as_ref(), mode).expect("setup");
-    let report =
-        run_sequence(Arc::clone(&sequence), setup, &config(mode, &setup, pipeline, max_frames), &mut |_| {})
-            .expect("run");
+    let report = run_sequence(Arc::clone(&sequence), setup, &config(mode, pipeline, max_frames), &mut |_| {})
+        .expect("run");
     (sequence, report)
 }
 
@@ -157,11 +155,10 @@ fn kitti_00_left_frames_localize_against_the_first_stereo_map() {
     let sequence = Arc::new(Sequence::open(&dir, DatasetFormat::Kitti).expect("open KITTI 00"));
     let setup = SequenceSetup::new(&sequence, None, Mode::Stereo).expect("setup");
     let mut warnings = 0;
-    let report =
-        run_sequence(Arc::clone(&sequence), setup, &config(Mode::Stereo, &setup, true, Some(6)), &mut |f| {
-            warnings += f.warnings.len()
-        })
-        .expect("run");
+    let report = run_sequence(Arc::clone(&sequence), setup, &config(Mode::Stereo, true, Some(6)), &mut |f| {
+        warnings += f.warnings.len()
+    })
+    .expect("run");
     assert_eq!(warnings, 5, "frames 1-5 have no right image and say so");
     let truth = sequence.ground_truth().expect("poses");
     for f in &report.frames[1..] {
@@ -182,4 +179,37 @@ fn kitti_00_left_frames_localize_against_the_first_stereo_map() {
         assert!(dt <= 0.02 * travelled, "frame {}: {dt} m of {travelled} m", f.index);
         assert!(dr <= 0.2, "frame {}: {dr}°", f.index);
     }
+}
+
+/// EuRoC V1_01 (the first 20 frames, the drone still on the ground): the unrectified
+/// radial-tangential pair is rectified from its `sensor.yaml` files, every frame is tracked, and
+/// the camera stays where the ground truth says it is (it moves less than 3 mm).
+#[test]
+fn euroc_clip_is_rectified_and_tracked_without_drift() {
+    let Some(dir) = test_data::shared_data("euroc/V1_01_easy_head") else { return };
+    let sequence = Arc::new(Sequence::open(&dir, DatasetFormat::Euroc).expect("open the EuRoC clip"));
+    let setup = SequenceSetup::new(&sequence, None, Mode::Stereo).expect("setup");
+    assert!(setup.rectification.is_some());
+    let report = run_sequence(Arc::clone(&sequence), setup, &config(Mode::Stereo, true, None), &mut |_| {})
+        .expect("run");
+    assert_eq!(report.tracked(), report.frames.len(), "every frame tracked");
+    let dataset_io::Calibration::Euroc(calibration) = sequence.calibration() else { panic!("EuRoC") };
+    let body = dataset_io::read_trajectory(&dir.join("groundtruth_body_tum.txt"), TrajectoryFormat::Tum)
+        .expect("ground truth");
+    let truth = dataset_io::camera_trajectory(&body, &calibration.left.body_from_camera);
+    let estimate = report.trajectory();
+    let start = truth.poses()[0];
+    let mut worst = 0.0f64;
+    for (t, pose) in estimate.timestamps_s().unwrap_or(&[]).iter().zip(estimate.poses()) {
+        // The ground-truth pose nearest in time, relative to the first.
+        let stamps = truth.timestamps_s().expect("stamped");
+        let k = (0..stamps.len())
+            .min_by(|&a, &b| (stamps[a] - t).abs().total_cmp(&(stamps[b] - t).abs()))
+            .unwrap();
+        let moved_truth = (start.inverse() * truth.poses()[k]).translation.vector;
+        let moved = pose.translation.vector;
+        worst = worst.max((moved - moved_truth).norm());
+    }
+    eprintln!("EuRoC clip: {} frames tracked, worst position error {:.4} m", report.tracked(), worst);
+    assert!(worst < 0.01, "drift {worst} m");
 }

@@ -3,19 +3,22 @@
 //! Transforms are nalgebra types in `f64`, named for what they map: a `world_from_camera` pose takes
 //! a `point_in_camera` to a `point_in_world`. Positions are in metres, times in seconds.
 //!
-//! Camera models ([`Pinhole`], [`StereoRig`]) and the SE(3) exponential ([`se3_exp`], [`se3_log`],
-//! twists `(ω, υ)` with left perturbations as g2o) are here; triangulation and PnP arrive with the
-//! SLAM issue.
+//! Camera models ([`Pinhole`], [`StereoRig`], radial-tangential [`RadTan`] distortion and
+//! [`StereoRectification`] of a calibrated pair) and the SE(3) exponential ([`se3_exp`],
+//! [`se3_log`], twists `(ω, υ)` with left perturbations as g2o) are here; triangulation and PnP
+//! are still to come.
 
 mod align;
 mod camera;
 mod lie;
+mod rectify;
 mod rotation;
 mod trajectory;
 
 pub use align::{AlignError, Alignment, umeyama};
 pub use camera::{Pinhole, StereoRig};
 pub use lie::{se3_exp, se3_log, skew};
+pub use rectify::{CalibratedCamera, RadTan, RemapTable, StereoRectification};
 pub use rotation::{rotation_angle_rad, rotation_from_matrix};
 pub use trajectory::{Trajectory, TrajectoryError};
 

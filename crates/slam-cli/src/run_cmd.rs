@@ -144,7 +144,6 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
     };
     let config = SystemConfig {
         mode,
-        orb: setup.orb,
         tracker: TrackerConfig::default(),
         mapping: (!args.no_mapping).then(MappingConfig::default),
         pipeline: !args.no_pipeline,

@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use dataset_io::{Calibration, DatasetFormat, Sequence, Settings};
-use geometry::{Pinhole, Se3, StereoRig, Trajectory};
+use geometry::{CalibratedCamera, Pinhole, RadTan, Se3, StereoRectification, StereoRig, Trajectory};
 use mapping::{LocalMapper, MapperCamera, MappingConfig, MappingReport};
 use orb_features::{ExtractError, Features, ImageView, OrbExtractor, OrbParams};
 use tracking::frame::{CameraSetup, Frame};
@@ -27,8 +27,6 @@ pub enum Mode {
 pub struct SystemConfig {
     /// Sensor.
     pub mode: Mode,
-    /// ORB extractor parameters.
-    pub orb: OrbParams,
     /// Tracker thresholds.
     pub tracker: TrackerConfig,
     /// Local mapping thresholds; `None` runs tracking alone (visual odometry against its own
@@ -62,14 +60,18 @@ pub enum SystemError {
 
 /// The camera, ORB parameters and depth scale of a sequence, from its own calibration and an
 /// optional ORB-SLAM2 settings file (which wins where both speak).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct SequenceSetup {
-    /// Camera, close-depth threshold and image size.
+    /// Camera, close-depth threshold and image size (of the rectified images, when rectified).
     pub camera: CameraSetup,
-    /// Extractor parameters (ORB-SLAM2's KITTI values unless the settings say otherwise).
+    /// Extractor parameters (ORB-SLAM2's values for the dataset's kind unless the settings say
+    /// otherwise: 2000 features for KITTI, 1200 for EuRoC, 1000 for TUM).
     pub orb: OrbParams,
     /// Depth image units per metre (TUM: 5000), for RGB-D.
     pub depth_per_metre: Option<f64>,
+    /// Maps that rectify an unrectified stereo pair (EuRoC) before extraction; poses are reported
+    /// for the raw left camera all the same.
+    pub rectification: Option<Arc<StereoRectification>>,
 }
 
 /// ORB-SLAM2's `ThDepth` for KITTI: points closer than 35 baselines are "close".
@@ -83,7 +85,34 @@ impl SequenceSetup {
             let c = &s.camera;
             (Pinhole { fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy }, s.bf.map(|bf| bf / c.fx))
         });
+        let mut rectification = None;
         let (camera, baseline_m) = match (sequence.calibration(), from_settings) {
+            (Calibration::Euroc(euroc), _) => {
+                let Some(right) = &euroc.right else {
+                    return Err(SystemError::Config(format!(
+                        "{}: the EuRoC recording has no cam1, stereo needs it",
+                        sequence.root().display()
+                    )));
+                };
+                let calibrated = |c: &dataset_io::EurocCamera| {
+                    let [fx, fy, cx, cy] = c.intrinsics;
+                    let [k1, k2, p1, p2] = c.distortion;
+                    CalibratedCamera {
+                        pinhole: Pinhole { fx, fy, cx, cy },
+                        distortion: RadTan { k1, k2, p1, p2 },
+                    }
+                };
+                let right_from_left = right.body_from_camera.inverse() * euroc.left.body_from_camera;
+                let r = StereoRectification::new(
+                    &calibrated(&euroc.left),
+                    &calibrated(right),
+                    &right_from_left,
+                    (width as usize, height as usize),
+                );
+                let rig = r.rig;
+                rectification = Some(Arc::new(r));
+                (rig.camera, rig.baseline_m)
+            }
             (_, Some((camera, Some(baseline)))) => (camera, baseline),
             (Calibration::Kitti(k), _) => {
                 let (fx, fy, cx, cy) = k.intrinsics();
@@ -102,11 +131,6 @@ impl SequenceSetup {
                 )));
             }
         };
-        if sequence.format() == DatasetFormat::Euroc {
-            return Err(SystemError::Config(
-                "EuRoC cameras are not rectified; stereo rectification is not implemented yet".into(),
-            ));
-        }
         if mode == Mode::Stereo && sequence.frames().iter().all(|f| f.right.is_none()) {
             return Err(SystemError::Config(format!(
                 "{}: the dataset has no right images, stereo mode needs them",
@@ -118,13 +142,21 @@ impl SequenceSetup {
             return Err(SystemError::Config("RGB-D mode needs DepthMapFactor in the settings file".into()));
         }
         let th_depth = settings.and_then(|s| s.th_depth).unwrap_or(DEFAULT_TH_DEPTH);
-        let orb = settings.map_or_else(OrbParams::default, |s| OrbParams {
-            n_features: s.orb.n_features,
-            scale_factor: s.orb.scale_factor as f32,
-            n_levels: s.orb.n_levels,
-            ini_th_fast: s.orb.ini_th_fast,
-            min_th_fast: s.orb.min_th_fast,
-        });
+        let default_features = match sequence.format() {
+            DatasetFormat::Kitti => 2000,
+            DatasetFormat::Euroc => 1200,
+            DatasetFormat::Tum => 1000,
+        };
+        let orb = settings.map_or_else(
+            || OrbParams { n_features: default_features, ..OrbParams::default() },
+            |s| OrbParams {
+                n_features: s.orb.n_features,
+                scale_factor: s.orb.scale_factor as f32,
+                n_levels: s.orb.n_levels,
+                ini_th_fast: s.orb.ini_th_fast,
+                min_th_fast: s.orb.min_th_fast,
+            },
+        );
         Ok(Self {
             camera: CameraSetup {
                 rig: StereoRig { camera, baseline_m },
@@ -133,6 +165,7 @@ impl SequenceSetup {
             },
             orb,
             depth_per_metre,
+            rectification,
         })
     }
 }
@@ -249,6 +282,24 @@ impl Extraction {
                 input.left.width(),
                 input.left.height()
             )));
+        }
+        let mut input = input;
+        if let Some(rectification) = &self.setup.rectification {
+            let rectify = |table: &geometry::RemapTable, image: &dataset_io::GrayImage| {
+                let mut out = Vec::new();
+                table.remap(image.as_raw(), &mut out);
+                dataset_io::GrayImage::from_raw(w as u32, h as u32, out).ok_or_else(|| {
+                    SystemError::Config(format!("frame {}: rectification failed", input.index))
+                })
+            };
+            input.left = rectify(&rectification.left, &input.left)?;
+            if let Some(right) = input.right.take() {
+                input.right = Some(if size_of(&right) == (w, h) {
+                    rectify(&rectification.right, &right)?
+                } else {
+                    right
+                });
+            }
         }
         let mut left_features = Features::default();
         let right = match (self.mode, &input.right) {
@@ -377,7 +428,7 @@ pub fn run_sequence(
         rate_hz: config.realtime_rate_hz,
         start,
     };
-    let mut extraction = Extraction::new(setup, config.mode)?;
+    let mut extraction = Extraction::new(setup.clone(), config.mode)?;
     let mut tracker = Tracker::new(config.tracker);
     let scales: Vec<f32> = (0..setup.orb.n_levels).map(|l| setup.orb.scale_factor.powi(l as i32)).collect();
     let mut mapper = config.mapping.map(|c| {
@@ -393,6 +444,12 @@ pub fn run_sequence(
             c,
         )
     });
+    let raw_from_rectified = setup.rectification.as_ref().map(|r| {
+        Se3::from_parts(
+            geometry::nalgebra::Translation3::identity(),
+            geometry::nalgebra::UnitQuaternion::from_rotation_matrix(&r.rectified_from_left.inverse()),
+        )
+    });
     let mut reports = Vec::with_capacity(records.len());
     let mut finish = |tracker: &mut Tracker, extracted: Extracted, dropped: Vec<usize>| {
         for index in dropped {
@@ -402,6 +459,10 @@ pub fn run_sequence(
             reports.push(report);
         }
         let mut report = track(tracker, extracted);
+        // Poses of the rectified camera are reported for the raw left camera.
+        if let Some(raw_from_rectified) = raw_from_rectified {
+            report.camera_from_world = report.camera_from_world.map(|p| raw_from_rectified * p);
+        }
         // Local mapping in lock-step: the keyframe is mapped before the next frame is tracked.
         if report.new_keyframe
             && let (Some(mapper), Some(kf)) = (mapper.as_mut(), tracker.reference_keyframe())
