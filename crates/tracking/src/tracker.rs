@@ -16,7 +16,7 @@
 use std::collections::BTreeSet;
 
 use bundle_adjust::pose::{Observation, optimize_pose};
-use geometry::Se3;
+use geometry::{Se3, se3_exp, se3_log};
 use map::{Feature, KeyFrame, KeyFrameId, Map, MapPointId};
 
 use crate::frame::Frame;
@@ -70,7 +70,9 @@ pub struct Tracker {
     state: TrackingState,
     /// The last tracked frame's `(keypoint, map point)` inlier matches, with its pose.
     last: Option<(Frame, Vec<(usize, MapPointId)>)>,
-    velocity: Option<Se3>,
+    /// Motion between the last two tracked frames, `current_from_previous`, with the time it
+    /// took (seconds).
+    velocity: Option<(Se3, f64)>,
     reference: Option<KeyFrameId>,
     /// The last frame's pose relative to its reference keyframe, `last_from_reference`: local
     /// mapping may move the keyframe, and the last frame moves with it.
@@ -293,8 +295,15 @@ impl Tracker {
         // 1. Motion model: the last frame's tracked points, in a window of 7 (then 14) × scale.
         let mut inliers = Vec::new();
         let mut pose = last_pose;
-        if let Some(velocity) = self.velocity {
-            let predicted = velocity * last_pose;
+        if let Some((velocity, dt)) = self.velocity {
+            // Constant velocity in time, not per frame: when frames were dropped in between, the
+            // motion is extrapolated over the real gap (ORB-SLAM2 assumes one frame).
+            let gap = frame.timestamp_s - last_frame.timestamp_s;
+            let factor = if dt > 0.0 && gap > 0.0 { gap / dt } else { 1.0 };
+            let mut motion =
+                if (factor - 1.0).abs() < 1e-6 { velocity } else { se3_exp(&(se3_log(&velocity) * factor)) };
+            motion.rotation.renormalize();
+            let predicted = motion * last_pose;
             let (points, ids) = self.projected(last_matches.iter().map(|&(i, p)| {
                 let kp = &last_frame.features.keypoints[i];
                 (p, kp.octave, kp.angle_deg)
@@ -353,7 +362,7 @@ impl Tracker {
         // norm would otherwise grow geometrically from frame to frame (≈ 2.4× per frame).
         let mut velocity = pose * last_pose.inverse();
         velocity.rotation.renormalize();
-        self.velocity = Some(velocity);
+        self.velocity = Some((velocity, frame.timestamp_s - last_frame.timestamp_s));
 
         // 4. Keyframe decision (ORB-SLAM2's stereo criteria; local mapping is always idle here).
         let tracked: BTreeSet<usize> = inliers.iter().map(|&(i, _)| i).collect();
@@ -464,7 +473,8 @@ impl Tracker {
     }
 
     fn lost(&mut self, last_frame: Frame, last_matches: Vec<(usize, MapPointId)>) -> TrackResult {
-        // Keep the last good frame so that tracking can resume from it.
+        // Keep the last good frame so that tracking can resume from it; its velocity goes (kept,
+        // it resumed wrongly after long gaps in real-time runs at 20–30 Hz).
         self.last = Some((last_frame, last_matches));
         self.velocity = None;
         self.state = TrackingState::Lost;
