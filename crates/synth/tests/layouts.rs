@@ -42,10 +42,11 @@ fn tum_layout_has_metric_depth() {
     for (i, &z) in truth.iter().enumerate().step_by(97) {
         let stored = depth.get_pixel((i % width) as u32, (i / width) as u32).0[0];
         if z > 0.0 && z * DEPTH_PER_METRE < 65535.0 {
-            assert!((f32::from(stored) / DEPTH_PER_METRE - z).abs() <= 0.5 / DEPTH_PER_METRE + 1e-6);
+            // Half a unit of rounding, plus f32 precision at tens of metres.
+            assert!((f32::from(stored) / DEPTH_PER_METRE - z).abs() <= 0.5 / DEPTH_PER_METRE + 1e-6 * z);
             checked += 1;
         } else {
-            assert_eq!(stored, 0, "beyond 13.1 m or sky has no depth");
+            assert_eq!(stored, 0, "beyond 65.5 m or sky has no depth");
         }
     }
     assert!(checked > 100);

@@ -1,0 +1,71 @@
+//! Tracking and local mapping driven by hand, without `slam::system`: a user's own loop over
+//! synthetic stereo frames rendered in memory, printing the pose error against the exact ground
+//! truth every 20 frames. Swap any stage here — another extractor, a different keyframe policy,
+//! local BA off — and the rest still runs.
+//!
+//! `cargo run --release -p slam --example track_and_map -- [FRAMES]`
+#![allow(clippy::print_stdout)] // an example prints what it does
+
+use slam::geometry::{Pinhole, StereoRig};
+use slam::mapping::{LocalMapper, MapperCamera, MappingConfig};
+use slam::orb_features::{Features, ImageView, OrbExtractor, OrbParams};
+use slam::synth::{Scene, SynthConfig, builtin_trajectory};
+use slam::tracking::frame::{CameraSetup, Frame};
+use slam::tracking::tracker::{Tracker, TrackerConfig};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let frames: usize = std::env::args().nth(1).map_or(Ok(120), |a| a.parse())?;
+    let mut config = SynthConfig::kitti_like(0, 1);
+    config.trajectory = builtin_trajectory(frames);
+    let k = config.intrinsics;
+    let setup = CameraSetup {
+        rig: StereoRig {
+            camera: Pinhole { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy },
+            baseline_m: config.baseline_m,
+        },
+        close_depth_m: 40.0 * config.baseline_m,
+        size: (k.width as usize, k.height as usize),
+    };
+    let truth = config.trajectory.clone();
+    let scene = Scene::new(config);
+    let params = OrbParams::default();
+    let (mut left, mut right) = (OrbExtractor::new(params)?, OrbExtractor::new(params)?);
+    let mut tracker = Tracker::new(TrackerConfig::default());
+    let scales: Vec<f32> = (0..params.n_levels).map(|l| params.scale_factor.powi(l as i32)).collect();
+    let mut mapper = LocalMapper::new(
+        MapperCamera {
+            camera: setup.rig.camera,
+            bf: setup.rig.bf(),
+            close_depth_m: setup.close_depth_m,
+            scales,
+            size: setup.size,
+        },
+        MappingConfig::default(),
+    );
+    let (w, h) = setup.size;
+    for index in 0..frames {
+        let rendered = scene.render_frame(index, true);
+        let right_image = rendered.right.as_ref().ok_or("stereo rendering")?;
+        let (mut lf, mut rf) = (Features::default(), Features::default());
+        left.extract(ImageView::packed(rendered.left.as_raw(), w, h)?, &mut lf)?;
+        right.extract(ImageView::packed(right_image.as_raw(), w, h)?, &mut rf)?;
+        let frame = Frame::stereo(index, index as f64 * 0.1, &left, lf, &right, &rf, setup);
+        let result = tracker.track(frame);
+        if result.new_keyframe
+            && let Some(keyframe) = tracker.reference_keyframe()
+        {
+            mapper.process(tracker.map_mut(), keyframe);
+        }
+        if index % 20 == 0 || index + 1 == frames {
+            let error = result.camera_from_world.map(|p| (truth[index] * p).translation.vector.norm());
+            println!(
+                "frame {index:4}: {:?}, {} points tracked, {} keyframes, error {}",
+                result.state,
+                result.tracked_points,
+                tracker.map().keyframe_count(),
+                error.map_or_else(|| "-".into(), |e| format!("{e:.3} m"))
+            );
+        }
+    }
+    Ok(())
+}
