@@ -43,7 +43,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         MappingConfig::default(),
     );
     let (w, h) = setup.size;
-    for index in 0..frames {
+    for (index, world_from_camera) in truth.iter().enumerate() {
         let rendered = scene.render_frame(index, true);
         let right_image = rendered.right.as_ref().ok_or("stereo rendering")?;
         let (mut lf, mut rf) = (Features::default(), Features::default());
@@ -57,7 +57,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             mapper.process(tracker.map_mut(), keyframe);
         }
         if index % 20 == 0 || index + 1 == frames {
-            let error = result.camera_from_world.map(|p| (truth[index] * p).translation.vector.norm());
+            let error = result.camera_from_world.map(|p| (world_from_camera * p).translation.vector.norm());
             println!(
                 "frame {index:4}: {:?}, {} points tracked, {} keyframes, error {}",
                 result.state,
