@@ -213,3 +213,30 @@ fn euroc_clip_is_rectified_and_tracked_without_drift() {
     eprintln!("EuRoC clip: {} frames tracked, worst position error {:.4} m", report.tracked(), worst);
     assert!(worst < 0.01, "drift {worst} m");
 }
+
+/// A broken left image skips its frame with a warning; a missing right image leaves its frame to
+/// the left image alone; either way the run goes on and tracks the rest.
+#[test]
+fn broken_and_missing_images_do_not_stop_the_run() {
+    let source = synthetic(builtin_trajectory(60), Layout::KittiStereo);
+    let dir = tempfile::tempdir().expect("temporary folder");
+    for sub in ["image_0", "image_1"] {
+        std::fs::create_dir_all(dir.path().join(sub)).expect("folder");
+        for entry in std::fs::read_dir(source.join(sub)).expect("images") {
+            let path = entry.expect("entry").path();
+            std::fs::copy(&path, dir.path().join(sub).join(path.file_name().expect("name"))).expect("copy");
+        }
+    }
+    for file in ["calib.txt", "times.txt", "poses.txt", "settings.yaml"] {
+        std::fs::copy(source.join(file), dir.path().join(file)).expect("copy");
+    }
+    std::fs::write(dir.path().join("image_0/000020.png"), b"not a png").expect("corrupt");
+    std::fs::remove_file(dir.path().join("image_1/000025.png")).expect("remove");
+    let (_, report) = run(dir.path(), DatasetFormat::Kitti, Mode::Stereo, true, None);
+    let warned: Vec<usize> =
+        report.frames.iter().filter(|f| !f.warnings.is_empty()).map(|f| f.index).collect();
+    assert_eq!(warned, vec![20, 25]);
+    assert!(report.frames[20].dropped && report.frames[20].warnings[0].contains("000020.png"));
+    assert!(report.frames[25].camera_from_world.is_some(), "tracked from the left image");
+    assert_eq!(report.tracked(), 59);
+}

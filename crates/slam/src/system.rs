@@ -177,7 +177,7 @@ pub struct FrameReport {
     pub index: usize,
     /// Capture time, seconds.
     pub timestamp_s: f64,
-    /// Dropped in real-time mode (never processed).
+    /// Never processed: dropped in real-time mode, or unusable (its warning says why).
     pub dropped: bool,
     /// Tracking state after it (`NotInitialized` for a dropped frame before the map exists).
     pub state: TrackingState,
@@ -267,6 +267,14 @@ struct Extraction {
 impl Extraction {
     fn new(setup: SequenceSetup, mode: Mode) -> Result<Self, SystemError> {
         Ok(Self { left: OrbExtractor::new(setup.orb)?, right: OrbExtractor::new(setup.orb)?, setup, mode })
+    }
+
+    /// Extracts a decoded frame; a frame that cannot be read or used becomes `Unusable`.
+    fn outcome(&mut self, index: usize, frame: Result<dataset_io::Frame, dataset_io::Error>) -> Outcome {
+        match frame.map_err(SystemError::from).and_then(|f| self.extract(f)) {
+            Ok(extracted) => Outcome::Frame(extracted),
+            Err(error) => Outcome::Unusable(index, error.to_string()),
+        }
     }
 
     fn extract(&mut self, input: dataset_io::Frame) -> Result<Extracted, SystemError> {
@@ -384,12 +392,14 @@ struct Camera {
 }
 
 impl Camera {
-    /// The next frame to process and the indices dropped before it.
-    fn next(&mut self) -> Option<(Result<dataset_io::Frame, dataset_io::Error>, Vec<usize>)> {
+    /// The next frame to process (its position in the sequence and its decoded images) and the
+    /// positions dropped before it.
+    fn next(&mut self) -> Option<(usize, Result<dataset_io::Frame, dataset_io::Error>, Vec<usize>)> {
         let mut dropped = Vec::new();
         let Some(rate) = self.rate_hz else {
+            let index = self.next;
             self.next += 1;
-            return self.frames.next().map(|f| (f, dropped));
+            return self.frames.next().map(|f| (index, f, dropped));
         };
         let arrival = |i: usize| Duration::from_secs_f64(i as f64 / rate);
         loop {
@@ -399,15 +409,23 @@ impl Camera {
             let now = self.start.elapsed();
             if now < arrival(index) {
                 std::thread::sleep(arrival(index) - now);
-                return Some((frame, dropped));
+                return Some((index, frame, dropped));
             }
             // Already here: keep it only if the next one has not arrived yet.
             if self.next >= self.records.len() || self.start.elapsed() < arrival(self.next) {
-                return Some((frame, dropped));
+                return Some((index, frame, dropped));
             }
             dropped.push(index);
         }
     }
+}
+
+/// What the extraction stage hands to tracking for one camera frame.
+enum Outcome {
+    /// A frame ready to track.
+    Frame(Extracted),
+    /// A frame that cannot be used (unreadable left image, wrong size): reported, then skipped.
+    Unusable(usize, String),
 }
 
 /// Runs the whole sequence and reports every frame to `on_frame` as it is done.
@@ -451,13 +469,24 @@ pub fn run_sequence(
         )
     });
     let mut reports = Vec::with_capacity(records.len());
-    let mut finish = |tracker: &mut Tracker, extracted: Extracted, dropped: Vec<usize>| {
+    let mut finish = |tracker: &mut Tracker, outcome: Outcome, dropped: Vec<usize>| {
         for index in dropped {
             let (_, timestamp_s) = records[index];
             let report = dropped_report(index, timestamp_s, tracker.state());
             on_frame(&report);
             reports.push(report);
         }
+        let extracted = match outcome {
+            Outcome::Frame(extracted) => extracted,
+            Outcome::Unusable(index, warning) => {
+                let (_, timestamp_s) = records[index];
+                let mut report = dropped_report(index, timestamp_s, tracker.state());
+                report.warnings.push(format!("{warning}; frame {index} skipped"));
+                on_frame(&report);
+                reports.push(report);
+                return;
+            }
+        };
         let mut report = track(tracker, extracted);
         // Poses of the rectified camera are reported for the raw left camera.
         if let Some(raw_from_rectified) = raw_from_rectified {
@@ -476,27 +505,23 @@ pub fn run_sequence(
         std::thread::scope(|scope| -> Result<(), SystemError> {
             // The channel lives inside the scope: if tracking returns early or panics, the
             // receiver goes first and the producer, blocked on a full channel, wakes and exits.
-            let (sender, receiver) =
-                crossbeam_channel::bounded::<Result<(Extracted, Vec<usize>), SystemError>>(1);
+            let (sender, receiver) = crossbeam_channel::bounded::<(Outcome, Vec<usize>)>(1);
             let producer = scope.spawn(move || {
-                while let Some((frame, dropped)) = camera.next() {
-                    let item = frame.map_err(SystemError::from).and_then(|f| extraction.extract(f));
-                    let failed = item.is_err();
-                    if sender.send(item.map(|e| (e, dropped))).is_err() || failed {
+                while let Some((index, frame, dropped)) = camera.next() {
+                    if sender.send((extraction.outcome(index, frame), dropped)).is_err() {
                         break;
                     }
                 }
             });
-            for item in receiver {
-                let (extracted, dropped) = item?;
-                finish(&mut tracker, extracted, dropped);
+            for (outcome, dropped) in receiver {
+                finish(&mut tracker, outcome, dropped);
             }
             producer.join().map_err(|_| SystemError::Thread("extraction"))
         })?;
     } else {
-        while let Some((frame, dropped)) = camera.next() {
-            let extracted = extraction.extract(frame?)?;
-            finish(&mut tracker, extracted, dropped);
+        while let Some((index, frame, dropped)) = camera.next() {
+            let outcome = extraction.outcome(index, frame);
+            finish(&mut tracker, outcome, dropped);
         }
     }
     Ok(RunReport {
