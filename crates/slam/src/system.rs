@@ -272,7 +272,7 @@ impl Extraction {
     /// Extracts a decoded frame; a frame that cannot be read or used becomes `Unusable`.
     fn outcome(&mut self, index: usize, frame: Result<dataset_io::Frame, dataset_io::Error>) -> Outcome {
         match frame.map_err(SystemError::from).and_then(|f| self.extract(f)) {
-            Ok(extracted) => Outcome::Frame(extracted),
+            Ok(extracted) => Outcome::Frame(Box::new(extracted)),
             Err(error) => Outcome::Unusable(index, error.to_string()),
         }
     }
@@ -423,7 +423,7 @@ impl Camera {
 /// What the extraction stage hands to tracking for one camera frame.
 enum Outcome {
     /// A frame ready to track.
-    Frame(Extracted),
+    Frame(Box<Extracted>),
     /// A frame that cannot be used (unreadable left image, wrong size): reported, then skipped.
     Unusable(usize, String),
 }
@@ -477,7 +477,7 @@ pub fn run_sequence(
             reports.push(report);
         }
         let extracted = match outcome {
-            Outcome::Frame(extracted) => extracted,
+            Outcome::Frame(extracted) => *extracted,
             Outcome::Unusable(index, warning) => {
                 let (_, timestamp_s) = records[index];
                 let mut report = dropped_report(index, timestamp_s, tracker.state());
