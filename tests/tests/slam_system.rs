@@ -29,6 +29,7 @@ fn config(mode: Mode, pipeline: bool, max_frames: Option<usize>) -> SystemConfig
         pipeline,
         realtime_rate_hz: None,
         max_frames,
+        mapping_thread: false,
     }
 }
 
@@ -239,4 +240,25 @@ fn broken_and_missing_images_do_not_stop_the_run() {
     assert!(report.frames[20].dropped && report.frames[20].warnings[0].contains("000020.png"));
     assert!(report.frames[25].camera_from_world.is_some(), "tracked from the left image");
     assert_eq!(report.tracked(), 59);
+}
+
+/// Local mapping on its own thread (ORB-SLAM2's layout): not bit-reproducible, but as accurate,
+/// and the run ends (the mapping thread drains its queue and stops; a hang fails the test).
+#[test]
+fn mapping_on_its_own_thread() {
+    let dir = synthetic(builtin_trajectory(300), Layout::KittiStereo);
+    let (done, finished) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let sequence = Arc::new(Sequence::open(&dir, DatasetFormat::Kitti).expect("open"));
+        let settings = Settings::read(&dir.join("settings.yaml")).ok();
+        let setup = SequenceSetup::new(&sequence, settings.as_ref(), Mode::Stereo).expect("setup");
+        let config = SystemConfig { mapping_thread: true, ..config(Mode::Stereo, true, None) };
+        let report = run_sequence(Arc::clone(&sequence), setup, &config, &mut |_| {}).expect("run");
+        let _ = done.send((sequence, report));
+    });
+    let (sequence, report) =
+        finished.recv_timeout(std::time::Duration::from_secs(600)).expect("the run ends within 10 minutes");
+    assert!(!report.background_mapping.is_empty(), "keyframes were mapped on the thread");
+    assert!(report.frames.iter().all(|f| f.mapping.is_none()));
+    check_accuracy("built-in stereo, mapping thread, 300 frames", &sequence, &report, 0.2, 0.5);
 }

@@ -21,7 +21,7 @@ use bundle_adjust::ba::{BaObservation, Problem, solve};
 use bundle_adjust::pose::Measurement;
 use geometry::Pinhole;
 use geometry::nalgebra::{Point3, Vector2};
-use map::{Feature, KeyFrameId, Map, MapPointId};
+use map::{Feature, KeyFrameId, Map, MapPointId, SharedMap};
 
 /// Descriptor distance for accepting a match (ORB-SLAM2's `TH_LOW`).
 pub const TH_LOW: u32 = 50;
@@ -92,6 +92,19 @@ pub struct MappingReport {
     pub total_ms: f64,
     /// Of which local BA, milliseconds.
     pub ba_ms: f64,
+}
+
+/// A local BA problem and what its rows and columns are in the map.
+struct LocalWindow {
+    problem: Problem,
+    /// The keyframe of each pose.
+    keyframes: Vec<KeyFrameId>,
+    /// The map point of each point.
+    points: Vec<MapPointId>,
+    /// `(point, keyframe)` of each observation.
+    observed: Vec<(MapPointId, KeyFrameId)>,
+    /// Per observation, after optimization: within its χ² threshold.
+    inliers: Vec<bool>,
 }
 
 /// Local mapping state carried from keyframe to keyframe.
@@ -171,6 +184,49 @@ impl LocalMapper {
         if map.keyframe(keyframe).is_none() {
             return report;
         }
+        self.prepare(map, keyframe, &mut report);
+        if self.config.local_ba && map.keyframe_count() > 2 {
+            let ba_start = Instant::now();
+            (report.ba_keyframes, report.ba_points, report.ba_outliers) = self.local_ba(map, keyframe);
+            report.ba_ms = ba_start.elapsed().as_secs_f64() * 1e3;
+        }
+        report.culled_keyframes = self.cull_keyframes(map, keyframe);
+        report.total_ms = start.elapsed().as_secs_f64() * 1e3;
+        report
+    }
+
+    /// [`LocalMapper::process`] on a map shared with a tracking thread: the write lock is held
+    /// for the map edits, not for the bundle adjustment, which works on a copy of its window and
+    /// writes the result back.
+    pub fn process_shared(&mut self, map: &SharedMap, keyframe: KeyFrameId) -> MappingReport {
+        let start = Instant::now();
+        let mut report = MappingReport::default();
+        let window = {
+            let mut m = map.write();
+            if m.keyframe(keyframe).is_none() {
+                return report;
+            }
+            self.prepare(&mut m, keyframe, &mut report);
+            if self.config.local_ba && m.keyframe_count() > 2 {
+                self.local_window(&m, keyframe)
+            } else {
+                None
+            }
+        };
+        if let Some(mut window) = window {
+            let ba_start = Instant::now();
+            self.optimize(&mut window);
+            let mut m = map.write();
+            (report.ba_keyframes, report.ba_points, report.ba_outliers) = Self::apply(&mut m, &window);
+            report.ba_ms = ba_start.elapsed().as_secs_f64() * 1e3;
+        }
+        report.culled_keyframes = self.cull_keyframes(&mut map.write(), keyframe);
+        report.total_ms = start.elapsed().as_secs_f64() * 1e3;
+        report
+    }
+
+    /// The map edits before local BA: connections, point culling, new points, fusion.
+    fn prepare(&mut self, map: &mut Map, keyframe: KeyFrameId, report: &mut MappingReport) {
         let _ = map.update_connections(keyframe);
         report.culled_points = self.cull_points(map, keyframe);
         if let Some(kf) = map.keyframe(keyframe) {
@@ -182,17 +238,6 @@ impl LocalMapper {
         }
         report.created_points = self.create_points(map, keyframe);
         report.fused = self.fuse(map, keyframe);
-        if self.config.local_ba && map.keyframe_count() > 2 {
-            let ba_start = Instant::now();
-            let (kfs, points, outliers) = self.local_ba(map, keyframe);
-            report.ba_keyframes = kfs;
-            report.ba_points = points;
-            report.ba_outliers = outliers;
-            report.ba_ms = ba_start.elapsed().as_secs_f64() * 1e3;
-        }
-        report.culled_keyframes = self.cull_keyframes(map, keyframe);
-        report.total_ms = start.elapsed().as_secs_f64() * 1e3;
-        report
     }
 
     /// ORB-SLAM2's `MapPointCulling`: a recent point goes when fewer than a quarter of the frames
@@ -408,10 +453,18 @@ impl LocalMapper {
         fused
     }
 
-    /// ORB-SLAM2's `LocalBundleAdjustment`: the keyframe and its covisible neighbours move, the
-    /// other keyframes that see their points hold still; 5 robust iterations, outliers out, 10
-    /// more. Returns free keyframes, points and dropped observations.
+    /// ORB-SLAM2's `LocalBundleAdjustment` on a map it may write at once. Returns free
+    /// keyframes, points and dropped observations.
     fn local_ba(&self, map: &mut Map, keyframe: KeyFrameId) -> (usize, usize, usize) {
+        let Some(mut window) = self.local_window(map, keyframe) else { return (0, 0, 0) };
+        self.optimize(&mut window);
+        Self::apply(map, &window)
+    }
+
+    /// The local BA problem of `keyframe`: it and its covisible neighbours move, the other
+    /// keyframes that see their points hold still (and the first keyframe, which anchors the
+    /// world). `None` when nothing would move.
+    fn local_window(&self, map: &Map, keyframe: KeyFrameId) -> Option<LocalWindow> {
         let mut local: Vec<KeyFrameId> = vec![keyframe];
         local.extend(map.covisible(keyframe, usize::MAX));
         let local_set: BTreeSet<KeyFrameId> = local.iter().copied().collect();
@@ -420,25 +473,33 @@ impl LocalMapper {
         for &k in &local {
             if let Some(kf) = map.keyframe(k) {
                 for (_, p) in kf.points() {
-                    if seen.insert(p) {
+                    if map.point(p).is_some() && seen.insert(p) {
                         point_ids.push(p);
                     }
                 }
             }
         }
+        let mut window = LocalWindow {
+            problem: Problem::default(),
+            keyframes: Vec::new(),
+            points: Vec::new(),
+            observed: Vec::new(),
+            inliers: Vec::new(),
+        };
         let mut pose_index: BTreeMap<KeyFrameId, usize> = BTreeMap::new();
-        let mut problem = Problem::default();
-        let mut observed: Vec<(MapPointId, KeyFrameId)> = Vec::new();
         let first = map.keyframe_ids().next();
-        for (j, &p) in point_ids.iter().enumerate() {
+        for &p in &point_ids {
             let Some(mp) = map.point(p) else { continue };
-            problem.points.push(mp.position);
+            let j = window.problem.points.len();
+            window.problem.points.push(mp.position);
+            window.points.push(p);
             for (&k, &i) in mp.observations() {
                 let Some(kf) = map.keyframe(k) else { continue };
                 let index = *pose_index.entry(k).or_insert_with(|| {
-                    problem.poses.push(kf.camera_from_world);
-                    problem.fixed.push(!local_set.contains(&k) || Some(k) == first);
-                    problem.poses.len() - 1
+                    window.problem.poses.push(kf.camera_from_world);
+                    window.problem.fixed.push(!local_set.contains(&k) || Some(k) == first);
+                    window.keyframes.push(k);
+                    window.problem.poses.len() - 1
                 });
                 let f = &kf.features[i];
                 let uv = Vector2::new(f64::from(f.x), f64::from(f.y));
@@ -447,46 +508,58 @@ impl LocalMapper {
                     None => Measurement::Mono(uv),
                 };
                 let scale = f64::from(self.camera.scales.get(f.octave as usize).copied().unwrap_or(1.0));
-                problem.observations.push(BaObservation {
+                window.problem.observations.push(BaObservation {
                     pose: index,
                     point: j,
                     measurement,
                     information: 1.0 / (scale * scale),
                 });
-                observed.push((p, k));
+                window.observed.push((p, k));
             }
         }
-        let free = problem.fixed.iter().filter(|f| !**f).count();
-        if free == 0 || problem.observations.is_empty() {
-            return (0, 0, 0);
-        }
+        let free = window.problem.fixed.iter().filter(|f| !**f).count();
+        (free > 0 && !window.problem.observations.is_empty()).then_some(window)
+    }
+
+    /// 5 robust iterations, outliers out, 10 more (ORB-SLAM2's schedule); needs no map.
+    fn optimize(&self, window: &mut LocalWindow) {
         let (camera, bf) = (self.camera.camera, self.camera.bf);
         let (first_iterations, second_iterations) = self.config.ba_iterations;
-        solve(&mut problem, &camera, bf, first_iterations, true);
+        let problem = &mut window.problem;
+        solve(problem, &camera, bf, first_iterations, true);
         for i in 0..problem.observations.len() {
             problem.active[i] = problem.is_inlier(&camera, bf, i);
         }
-        solve(&mut problem, &camera, bf, second_iterations, false);
+        solve(problem, &camera, bf, second_iterations, false);
+        window.inliers = (0..problem.observations.len()).map(|i| problem.is_inlier(&camera, bf, i)).collect();
+    }
+
+    /// Writes an optimized window back: outlier observations go, free poses and points move.
+    /// Keyframes or points erased meanwhile (by culling) are skipped.
+    fn apply(map: &mut Map, window: &LocalWindow) -> (usize, usize, usize) {
         let mut outliers = 0;
-        for (i, &(p, k)) in observed.iter().enumerate() {
-            if !problem.is_inlier(&camera, bf, i) {
+        for (&(p, k), inlier) in window.observed.iter().zip(&window.inliers) {
+            if !inlier && map.point(p).is_some_and(|mp| mp.observations().contains_key(&k)) {
                 let _ = map.erase_observation(p, k);
                 outliers += 1;
             }
         }
-        for (&k, &index) in &pose_index {
+        let problem = &window.problem;
+        let mut free = 0;
+        for (index, &k) in window.keyframes.iter().enumerate() {
             if !problem.fixed[index]
                 && let Some(kf) = map.keyframe_mut(k)
             {
                 kf.camera_from_world = problem.poses[index];
+                free += 1;
             }
         }
-        for (j, &p) in point_ids.iter().enumerate() {
+        for (j, &p) in window.points.iter().enumerate() {
             if map.point(p).is_some() {
                 let _ = map.set_position(p, problem.points[j]);
             }
         }
-        (free, point_ids.len(), outliers)
+        (free, window.points.len(), outliers)
     }
 
     /// ORB-SLAM2's `KeyFrameCulling`: a neighbour whose close points are, for 90 % of them, seen

@@ -54,6 +54,10 @@ pub(crate) struct RunArgs {
     /// Track without local mapping (to measure what it brings).
     #[arg(long)]
     no_mapping: bool,
+    /// Run local mapping on its own thread beside tracking (ORB-SLAM2's layout) instead of in
+    /// lock-step after each keyframe; the trajectory then depends on thread timing.
+    #[arg(long, conflicts_with = "no_mapping")]
+    mapping_thread: bool,
     /// Feed frames at the camera rate and drop those that arrive while the system is busy.
     #[arg(long)]
     realtime: bool,
@@ -149,6 +153,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
         pipeline: !args.no_pipeline,
         realtime_rate_hz: args.realtime.then_some(rate),
         max_frames: args.frames,
+        mapping_thread: args.mapping_thread,
     };
     let total = args.frames.map_or(sequence.len(), |n| n.min(sequence.len()));
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
@@ -260,7 +265,11 @@ fn timings(report: &RunReport) -> Timings {
     Timings {
         extract_ms: processed.iter().map(|f| f.extract_ms).collect(),
         track_ms: processed.iter().map(|f| f.track_ms).collect(),
-        mapping_ms: processed.iter().filter_map(|f| f.mapping.map(|m| m.total_ms)).collect(),
+        mapping_ms: processed
+            .iter()
+            .filter_map(|f| f.mapping.map(|m| m.total_ms))
+            .chain(report.background_mapping.iter().map(|m| m.total_ms))
+            .collect(),
         fps: processed
             .iter()
             .map(|f| 1e3 / (f.extract_ms + f.track_ms + f.mapping.map_or(0.0, |m| m.total_ms)).max(1e-6))
@@ -285,6 +294,7 @@ fn summary_json(
         ),
         "mode": format!("{:?}", config.mode).to_lowercase(),
         "pipeline": config.pipeline,
+        "mapping_thread": config.mapping_thread,
         "realtime_rate_hz": config.realtime_rate_hz,
         "frames": report.frames.len(),
         "processed": report.processed(),

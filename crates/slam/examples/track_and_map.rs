@@ -54,7 +54,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if result.new_keyframe
             && let Some(keyframe) = tracker.reference_keyframe()
         {
-            mapper.process(tracker.map_mut(), keyframe);
+            mapper.process(&mut tracker.map_mut(), keyframe);
         }
         if index % 20 == 0 || index + 1 == frames {
             let error = result.camera_from_world.map(|p| (world_from_camera * p).translation.vector.norm());

@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 
 use dataset_io::{Calibration, DatasetFormat, Sequence, Settings};
 use geometry::{CalibratedCamera, Pinhole, RadTan, Se3, StereoRectification, StereoRig, Trajectory};
+use map::KeyFrameId;
 use mapping::{LocalMapper, MapperCamera, MappingConfig, MappingReport};
 use orb_features::{ExtractError, Features, ImageView, OrbExtractor, OrbParams};
 use tracking::frame::{CameraSetup, Frame};
@@ -39,6 +40,10 @@ pub struct SystemConfig {
     pub realtime_rate_hz: Option<f64>,
     /// Process only the first this many frames of the sequence.
     pub max_frames: Option<usize>,
+    /// Run local mapping on its own thread beside tracking, as ORB-SLAM2 does, instead of in
+    /// lock-step after each keyframe. Faster where cores are free, but the trajectory then
+    /// depends on thread timing (lock-step is the deterministic mode).
+    pub mapping_thread: bool,
 }
 
 /// Why a run could not start or stopped.
@@ -206,6 +211,9 @@ pub struct RunReport {
     pub keyframes: usize,
     /// Map points at the end.
     pub map_points: usize,
+    /// With a mapping thread, its report for each keyframe in order (in lock-step mode each
+    /// keyframe's [`FrameReport`] carries it instead).
+    pub background_mapping: Vec<MappingReport>,
     /// Wall time of the run, seconds.
     pub wall_s: f64,
 }
@@ -469,65 +477,95 @@ pub fn run_sequence(
         )
     });
     let mut reports = Vec::with_capacity(records.len());
-    let mut finish = |tracker: &mut Tracker, outcome: Outcome, dropped: Vec<usize>| {
-        for index in dropped {
-            let (_, timestamp_s) = records[index];
-            let report = dropped_report(index, timestamp_s, tracker.state());
-            on_frame(&report);
-            reports.push(report);
+    let mut background_mapping = Vec::new();
+    std::thread::scope(|scope| -> Result<(), SystemError> {
+        // With a mapping thread, keyframes go to it through a channel; without, they are mapped
+        // in lock-step before the next frame is tracked.
+        let mut mapping_thread = None;
+        if config.mapping_thread
+            && let Some(mut background) = mapper.take()
+        {
+            let (sender, receiver) = crossbeam_channel::unbounded::<KeyFrameId>();
+            let shared = tracker.shared_map();
+            let handle = scope.spawn(move || {
+                receiver.into_iter().map(|kf| background.process_shared(&shared, kf)).collect::<Vec<_>>()
+            });
+            mapping_thread = Some((sender, handle));
         }
-        let extracted = match outcome {
-            Outcome::Frame(extracted) => *extracted,
-            Outcome::Unusable(index, warning) => {
+        let keyframes = mapping_thread.as_ref().map(|(sender, _)| sender.clone());
+        let mut finish = |tracker: &mut Tracker, outcome: Outcome, dropped: Vec<usize>| {
+            for index in dropped {
                 let (_, timestamp_s) = records[index];
-                let mut report = dropped_report(index, timestamp_s, tracker.state());
-                report.warnings.push(format!("{warning}; frame {index} skipped"));
+                let report = dropped_report(index, timestamp_s, tracker.state());
                 on_frame(&report);
                 reports.push(report);
-                return;
             }
-        };
-        let mut report = track(tracker, extracted);
-        // Poses of the rectified camera are reported for the raw left camera.
-        if let Some(raw_from_rectified) = raw_from_rectified {
-            report.camera_from_world = report.camera_from_world.map(|p| raw_from_rectified * p);
-        }
-        // Local mapping in lock-step: the keyframe is mapped before the next frame is tracked.
-        if report.new_keyframe
-            && let (Some(mapper), Some(kf)) = (mapper.as_mut(), tracker.reference_keyframe())
-        {
-            report.mapping = Some(mapper.process(tracker.map_mut(), kf));
-        }
-        on_frame(&report);
-        reports.push(report);
-    };
-    if config.pipeline {
-        std::thread::scope(|scope| -> Result<(), SystemError> {
-            // The channel lives inside the scope: if tracking returns early or panics, the
-            // receiver goes first and the producer, blocked on a full channel, wakes and exits.
-            let (sender, receiver) = crossbeam_channel::bounded::<(Outcome, Vec<usize>)>(1);
-            let producer = scope.spawn(move || {
-                while let Some((index, frame, dropped)) = camera.next() {
-                    if sender.send((extraction.outcome(index, frame), dropped)).is_err() {
-                        break;
-                    }
+            let extracted = match outcome {
+                Outcome::Frame(extracted) => *extracted,
+                Outcome::Unusable(index, warning) => {
+                    let (_, timestamp_s) = records[index];
+                    let mut report = dropped_report(index, timestamp_s, tracker.state());
+                    report.warnings.push(format!("{warning}; frame {index} skipped"));
+                    on_frame(&report);
+                    reports.push(report);
+                    return;
                 }
-            });
-            for (outcome, dropped) in receiver {
+            };
+            let mut report = track(tracker, extracted);
+            // Poses of the rectified camera are reported for the raw left camera.
+            if let Some(raw_from_rectified) = raw_from_rectified {
+                report.camera_from_world = report.camera_from_world.map(|p| raw_from_rectified * p);
+            }
+            if report.new_keyframe
+                && let Some(kf) = tracker.reference_keyframe()
+            {
+                if let Some(sender) = &keyframes {
+                    let _ = sender.send(kf);
+                } else if let Some(mapper) = mapper.as_mut() {
+                    report.mapping = Some(mapper.process(&mut tracker.map_mut(), kf));
+                }
+            }
+            on_frame(&report);
+            reports.push(report);
+        };
+        if config.pipeline {
+            std::thread::scope(|scope| -> Result<(), SystemError> {
+                // The channel lives inside the scope: if tracking returns early or panics, the
+                // receiver goes first and the producer, blocked on a full channel, wakes and exits.
+                let (sender, receiver) = crossbeam_channel::bounded::<(Outcome, Vec<usize>)>(1);
+                let producer = scope.spawn(move || {
+                    while let Some((index, frame, dropped)) = camera.next() {
+                        if sender.send((extraction.outcome(index, frame), dropped)).is_err() {
+                            break;
+                        }
+                    }
+                });
+                for (outcome, dropped) in receiver {
+                    finish(&mut tracker, outcome, dropped);
+                }
+                producer.join().map_err(|_| SystemError::Thread("extraction"))
+            })?;
+        } else {
+            while let Some((index, frame, dropped)) = camera.next() {
+                let outcome = extraction.outcome(index, frame);
                 finish(&mut tracker, outcome, dropped);
             }
-            producer.join().map_err(|_| SystemError::Thread("extraction"))
-        })?;
-    } else {
-        while let Some((index, frame, dropped)) = camera.next() {
-            let outcome = extraction.outcome(index, frame);
-            finish(&mut tracker, outcome, dropped);
         }
-    }
+        drop(finish);
+        drop(keyframes);
+        if let Some((sender, handle)) = mapping_thread {
+            // The thread maps what is queued, then ends.
+            drop(sender);
+            background_mapping = handle.join().map_err(|_| SystemError::Thread("local mapping"))?;
+        }
+        Ok(())
+    })?;
+    let map = tracker.map();
     Ok(RunReport {
         frames: reports,
-        keyframes: tracker.map().keyframe_count(),
-        map_points: tracker.map().point_count(),
+        keyframes: map.keyframe_count(),
+        map_points: map.point_count(),
+        background_mapping,
         wall_s: start.elapsed().as_secs_f64(),
     })
 }

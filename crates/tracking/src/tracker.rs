@@ -17,7 +17,10 @@ use std::collections::BTreeSet;
 
 use bundle_adjust::pose::{Observation, optimize_pose};
 use geometry::{Se3, se3_exp, se3_log};
-use map::{Feature, KeyFrame, KeyFrameId, Map, MapPointId};
+use std::sync::Arc;
+
+use map::{Feature, KeyFrame, KeyFrameId, Map, MapPointId, SharedMap};
+use parking_lot::{RwLockReadGuard, RwLockWriteGuard};
 
 use crate::frame::Frame;
 use crate::search::{ProjectedPoint, SearchParams, search_by_projection};
@@ -64,8 +67,15 @@ impl Default for TrackerConfig {
 }
 
 /// Tracks frames against a map it builds.
+///
+/// The map is shared ([`SharedMap`]) so that local mapping can run beside tracking on its own
+/// thread; [`Tracker::track`] holds its write lock for the frame's whole tracking (a few
+/// milliseconds) and works on it as plain data meanwhile.
 pub struct Tracker {
     config: TrackerConfig,
+    /// The shared map; empty in `map` outside [`Tracker::track`].
+    shared: SharedMap,
+    /// The map while a frame is tracked (taken out of `shared`, whose lock is held meanwhile).
     map: Map,
     state: TrackingState,
     /// The last tracked frame's `(keypoint, map point)` inlier matches, with its pose.
@@ -84,6 +94,7 @@ impl Tracker {
     pub fn new(config: TrackerConfig) -> Self {
         Self {
             config,
+            shared: Arc::new(parking_lot::RwLock::new(Map::new())),
             map: Map::new(),
             state: TrackingState::NotInitialized,
             last: None,
@@ -93,14 +104,19 @@ impl Tracker {
         }
     }
 
-    /// The map built so far.
-    pub fn map(&self) -> &Map {
-        &self.map
+    /// The map built so far (a read lock: hold it briefly).
+    pub fn map(&self) -> RwLockReadGuard<'_, Map> {
+        self.shared.read()
     }
 
-    /// The map, for local mapping to refine between frames.
-    pub fn map_mut(&mut self) -> &mut Map {
-        &mut self.map
+    /// The map, for local mapping to refine between frames (a write lock).
+    pub fn map_mut(&self) -> RwLockWriteGuard<'_, Map> {
+        self.shared.write()
+    }
+
+    /// The shared map, for a local mapping thread.
+    pub fn shared_map(&self) -> SharedMap {
+        Arc::clone(&self.shared)
     }
 
     /// The reference keyframe: the newest keyframe after an insertion, else the one sharing most
@@ -247,7 +263,16 @@ impl Tracker {
     }
 
     /// Tracks one frame and returns what happened.
-    pub fn track(&mut self, mut frame: Frame) -> TrackResult {
+    pub fn track(&mut self, frame: Frame) -> TrackResult {
+        let shared = Arc::clone(&self.shared);
+        let mut guard = shared.write();
+        self.map = std::mem::take(&mut *guard);
+        let result = self.track_locked(frame);
+        *guard = std::mem::take(&mut self.map);
+        result
+    }
+
+    fn track_locked(&mut self, mut frame: Frame) -> TrackResult {
         if self.state == TrackingState::NotInitialized {
             let stereo_points = frame.stereo.iter().flatten().count();
             if stereo_points < self.config.min_initial_points {
