@@ -551,7 +551,7 @@ pub fn run_sequence(
                 finish(&mut tracker, outcome, dropped);
             }
         }
-        drop(finish);
+        // The last sender goes (`finish` only borrowed it), so the mapping thread sees the end.
         drop(keyframes);
         if let Some((sender, handle)) = mapping_thread {
             // The thread maps what is queued, then ends.
