@@ -24,6 +24,12 @@ enum FormatArg {
     Tum,
 }
 
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum BackendArg {
+    Cpu,
+    Gpu,
+}
+
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum ModeArg {
     Stereo,
@@ -56,8 +62,14 @@ pub(crate) struct RunArgs {
     no_mapping: bool,
     /// Run local mapping on its own thread beside tracking (ORB-SLAM2's layout) instead of in
     /// lock-step after each keyframe; the trajectory then depends on thread timing.
-    #[arg(long, conflicts_with = "no_mapping")]
+    #[arg(long, conflicts_with_all = ["no_mapping", "deterministic"])]
     mapping_thread: bool,
+    /// Same trajectory to the last bit on every run (local mapping in lock-step; the default).
+    #[arg(long)]
+    deterministic: bool,
+    /// Where the extraction graph runs.
+    #[arg(long, value_enum, default_value = "cpu")]
+    backend: BackendArg,
     /// Feed frames at the camera rate and drop those that arrive while the system is busy.
     #[arg(long)]
     realtime: bool,
@@ -133,6 +145,9 @@ fn rate_of(sequence: &Sequence) -> f64 {
 }
 
 pub(crate) fn run(args: &RunArgs) -> Result<()> {
+    if args.backend == BackendArg::Gpu {
+        bail!("--backend gpu: the GPU extraction kernels are not built yet (gpu-kernels); use --backend cpu");
+    }
     let (sequence, settings_path) = open_dataset(args)?;
     let settings = settings_path.as_deref().map(Settings::read).transpose()?;
     let mode = match args.mode {
@@ -153,7 +168,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
         pipeline: !args.no_pipeline,
         realtime_rate_hz: args.realtime.then_some(rate),
         max_frames: args.frames,
-        mapping_thread: args.mapping_thread,
+        mapping_thread: args.mapping_thread && !args.deterministic,
     };
     let total = args.frames.map_or(sequence.len(), |n| n.min(sequence.len()));
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
