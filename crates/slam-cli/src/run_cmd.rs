@@ -320,7 +320,8 @@ fn summary_json(
         "map_points": report.map_points,
         "wall_s": report.wall_s,
         "fps_mean": report.processed() as f64 / report.wall_s.max(1e-9),
-        "fps_median_per_frame": median(&mut t.fps),
+        // 1 / (extraction + tracking + mapping) of the median frame: a latency, not a throughput.
+        "fps_median_from_latency": median(&mut t.fps),
         "stage_ms": {
             "extract_mean": mean(&t.extract_ms), "extract_median": median(&mut t.extract_ms),
             "track_mean": mean(&t.track_ms), "track_median": median(&mut t.track_ms),
