@@ -3,8 +3,10 @@
 //! each from the initial pose, Huber-robust until the third round, and after each round the
 //! observations whose χ² exceeds the 95 % threshold (5.991 for 2 dof, 7.815 for 3) set aside.
 
-use geometry::nalgebra::{Matrix2x6, Matrix3x6, Matrix6, Point3, Vector2, Vector3, Vector6};
-use geometry::{Pinhole, Se3, se3_exp, skew};
+use geometry::nalgebra::{Matrix6, Point3, Vector2, Vector6};
+use geometry::{Pinhole, Se3, se3_exp};
+
+use crate::ba;
 
 /// χ² at 95 % for 2 degrees of freedom (a monocular observation).
 pub const CHI2_MONO: f64 = 5.991;
@@ -49,47 +51,13 @@ pub struct PoseEstimate {
     pub inlier_count: usize,
 }
 
-/// Residual (measurement − prediction) and its Jacobian w.r.t. a left perturbation `(ω, υ)`.
-fn linearize(camera: &Pinhole, bf: f64, pose: &Se3, o: &Observation) -> Option<(Vec<f64>, Vec<[f64; 6]>)> {
-    let p = pose * o.point_in_world;
-    if p.z <= 1e-6 {
-        return None;
-    }
-    let uv = camera.project(&p)?;
-    // ∂p/∂δ for p = exp(δ) · T · X: [-[p]ₓ | I].
-    let mut dp = Matrix3x6::zeros();
-    dp.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-skew(&p.coords)));
-    dp.fixed_view_mut::<3, 3>(0, 3).copy_from(&geometry::nalgebra::Matrix3::identity());
-    let j_uv: Matrix2x6<f64> = camera.projection_jacobian(&p) * dp;
-    match o.measurement {
-        Measurement::Mono(obs) => {
-            let r = obs - uv;
-            let rows = (0..2).map(|i| std::array::from_fn(|k| -j_uv[(i, k)])).collect();
-            Some((vec![r.x, r.y], rows))
-        }
-        Measurement::Stereo { uv: obs, u_right } => {
-            let ur = uv.x - bf / p.z;
-            let r = Vector3::new(obs.x - uv.x, obs.y - uv.y, u_right - ur);
-            // ∂u_r/∂p = ∂u/∂p + (0, 0, bf / z²).
-            let mut dur = j_uv.row(0).clone_owned();
-            dur += (bf / (p.z * p.z)) * dp.row(2);
-            let mut rows: Vec<[f64; 6]> = (0..2).map(|i| std::array::from_fn(|k| -j_uv[(i, k)])).collect();
-            rows.push(std::array::from_fn(|k| -dur[k]));
-            Some((vec![r.x, r.y, r.z], rows))
-        }
-    }
-}
-
 fn chi2(camera: &Pinhole, bf: f64, pose: &Se3, o: &Observation) -> f64 {
-    linearize(camera, bf, pose, o)
-        .map_or(f64::INFINITY, |(r, _)| o.information * r.iter().map(|v| v * v).sum::<f64>())
+    ba::residual(camera, bf, pose, &o.point_in_world, &o.measurement)
+        .map_or(f64::INFINITY, |r| o.information * r.norm_squared())
 }
 
 fn threshold(o: &Observation) -> f64 {
-    match o.measurement {
-        Measurement::Mono(_) => CHI2_MONO,
-        Measurement::Stereo { .. } => CHI2_STEREO,
-    }
+    ba::threshold(&o.measurement)
 }
 
 /// Total robust cost of the active observations at `pose`.
@@ -122,15 +90,15 @@ fn levenberg_marquardt(
         let mut h = Matrix6::<f64>::zeros();
         let mut g = Vector6::<f64>::zeros();
         for (o, _) in obs.iter().zip(active).filter(|(_, a)| **a) {
-            let Some((r, rows)) = linearize(camera, bf, &pose, o) else { continue };
-            let e2 = o.information * r.iter().map(|v| v * v).sum::<f64>();
+            // The full BA's linearization; its point Jacobian goes unused here.
+            let Some(l) = ba::linearize(camera, bf, &pose, &o.point_in_world, &o.measurement) else {
+                continue;
+            };
+            let e2 = o.information * l.residual.norm_squared();
             let delta2 = threshold(o);
             let weight = o.information * if robust && e2 > delta2 { (delta2 / e2).sqrt() } else { 1.0 };
-            for (ri, row) in r.iter().zip(&rows) {
-                let j = Vector6::from_column_slice(row);
-                h += weight * j * j.transpose();
-                g += weight * j * *ri;
-            }
+            h += weight * l.d_pose.transpose() * l.d_pose;
+            g += weight * l.d_pose.transpose() * l.residual;
         }
         let lambda_now =
             *lambda.get_or_insert_with(|| 1e-5 * (0..6).map(|i| h[(i, i)]).fold(0.0, f64::max).max(1e-12));
@@ -187,39 +155,4 @@ pub fn optimize_pose(camera: &Pinhole, bf: f64, initial: Se3, observations: &[Ob
     }
     let inlier_count = active.iter().filter(|a| **a).count();
     PoseEstimate { camera_from_world: pose, inliers: active, inlier_count }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use geometry::nalgebra::{Translation3, UnitQuaternion};
-
-    #[test]
-    fn jacobian_matches_finite_differences() {
-        let camera = Pinhole { fx: 700.0, fy: 710.0, cx: 600.0, cy: 180.0 };
-        let pose = Se3::from_parts(
-            Translation3::new(0.2, -0.1, 0.5),
-            UnitQuaternion::from_euler_angles(0.1, -0.2, 0.05),
-        );
-        for measurement in [
-            Measurement::Mono(Vector2::new(650.0, 200.0)),
-            Measurement::Stereo { uv: Vector2::new(650.0, 200.0), u_right: 620.0 },
-        ] {
-            let o = Observation { point_in_world: Point3::new(1.0, 0.5, 9.0), measurement, information: 1.0 };
-            let (r0, rows) = linearize(&camera, 380.0, &pose, &o).unwrap();
-            for k in 0..6 {
-                let mut d = Vector6::zeros();
-                d[k] = 1e-7;
-                let (r1, _) = linearize(&camera, 380.0, &(se3_exp(&d) * pose), &o).unwrap();
-                for i in 0..r0.len() {
-                    let numeric = (r1[i] - r0[i]) / 1e-7;
-                    assert!(
-                        (numeric - rows[i][k]).abs() < 1e-3 * (1.0 + numeric.abs()),
-                        "row {i} col {k}: {numeric} vs {}",
-                        rows[i][k]
-                    );
-                }
-            }
-        }
-    }
 }
