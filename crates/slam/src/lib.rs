@@ -1,8 +1,8 @@
 //! Data Flow ORB-SLAM: the facade that composes the member crates.
 //!
 //! Each stage lives in its own crate and can be used alone; this crate re-exports them under one
-//! name and owns the [`system`] that runs a sequence through extraction and tracking, pipelined
-//! and in real time when asked.
+//! name and owns the [`system`] that runs a sequence through extraction, tracking and local
+//! mapping — pipelined, in real time, or with mapping on its own thread when asked.
 
 pub mod system;
 
