@@ -1,7 +1,9 @@
 //! The running system: frames from a [`Sequence`] go through ORB extraction (left and right on
-//! two threads) and tracking; with pipelining, frame N+1 is extracted on its own thread while
-//! frame N is tracked. In real-time mode frames arrive at the camera rate and a frame that arrives
-//! while the system is still busy is dropped when a newer one is there (the newest frame wins).
+//! two threads), tracking and local mapping; with pipelining, frame N+1 is extracted on its own
+//! thread while frame N is tracked and mapped. Local mapping runs in lock-step after each keyframe
+//! (deterministic) or, with [`SystemConfig::mapping_thread`], on its own thread. In real-time mode
+//! frames arrive at the camera rate and a frame that arrives while the system is still busy is
+//! dropped when a newer one is there (the newest frame wins).
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
