@@ -127,7 +127,7 @@ pub(crate) fn threshold(measurement: &Measurement) -> f64 {
 }
 
 /// Huber-robust cost of a squared weighted error `e2` with threshold `delta2`, and its weight.
-fn huber(e2: f64, delta2: f64, robust: bool) -> (f64, f64) {
+pub(crate) fn huber(e2: f64, delta2: f64, robust: bool) -> (f64, f64) {
     if robust && e2 > delta2 {
         (2.0 * (delta2 * e2).sqrt() - delta2, (delta2 / e2).sqrt())
     } else {

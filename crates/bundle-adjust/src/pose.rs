@@ -65,11 +65,7 @@ fn cost(camera: &Pinhole, bf: f64, pose: &Se3, obs: &[Observation], active: &[bo
     obs.iter()
         .zip(active)
         .filter(|(_, a)| **a)
-        .map(|(o, _)| {
-            let e2 = chi2(camera, bf, pose, o);
-            let delta2 = threshold(o);
-            if robust && e2 > delta2 { 2.0 * (delta2 * e2).sqrt() - delta2 } else { e2 }
-        })
+        .map(|(o, _)| ba::huber(chi2(camera, bf, pose, o), threshold(o), robust).0)
         .sum()
 }
 
@@ -95,8 +91,7 @@ fn levenberg_marquardt(
                 continue;
             };
             let e2 = o.information * l.residual.norm_squared();
-            let delta2 = threshold(o);
-            let weight = o.information * if robust && e2 > delta2 { (delta2 / e2).sqrt() } else { 1.0 };
+            let weight = o.information * ba::huber(e2, threshold(o), robust).1;
             h += weight * l.d_pose.transpose() * l.d_pose;
             g += weight * l.d_pose.transpose() * l.residual;
         }

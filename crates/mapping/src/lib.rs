@@ -236,8 +236,12 @@ impl LocalMapper {
                 }
             }
         }
-        report.created_points = self.create_points(map, keyframe);
-        report.fused = self.fuse(map, keyframe);
+        // Both steps search the same neighbours; a keyframe's features never change, so each grid
+        // is built once for both.
+        let neighbours = self.neighbours(map, keyframe);
+        let mut grids = BTreeMap::new();
+        report.created_points = self.create_points(map, keyframe, &neighbours, &mut grids);
+        report.fused = self.fuse(map, keyframe, &neighbours, &mut grids);
     }
 
     /// ORB-SLAM2's `MapPointCulling`: a recent point goes when fewer than a quarter of the frames
@@ -337,12 +341,18 @@ impl LocalMapper {
 
     /// New points from the keyframe's stereo keypoints that have none: each is placed at its stereo
     /// depth, searched in the neighbours, and created when a neighbour's free keypoint matches it.
-    fn create_points(&self, map: &mut Map, keyframe: KeyFrameId) -> usize {
-        let neighbours = self.neighbours(map, keyframe);
-        let grids: Vec<(KeyFrameId, Grid)> = neighbours
-            .iter()
-            .filter_map(|&k| map.keyframe(k).map(|kf| (k, Grid::new(&kf.features, self.camera.size))))
-            .collect();
+    fn create_points(
+        &self,
+        map: &mut Map,
+        keyframe: KeyFrameId,
+        neighbours: &[KeyFrameId],
+        grids: &mut BTreeMap<KeyFrameId, Grid>,
+    ) -> usize {
+        for &k in neighbours {
+            self.grid(grids, map, k);
+        }
+        let grids: Vec<(KeyFrameId, &Grid)> =
+            neighbours.iter().filter_map(|&k| grids.get(&k).map(|g| (k, g))).collect();
         let Some(kf) = map.keyframe(keyframe) else { return 0 };
         let world_from_camera = kf.camera_from_world.inverse();
         let candidates: Vec<(usize, Point3<f64>, [u8; 32])> = kf
@@ -360,9 +370,9 @@ impl LocalMapper {
         for (i, position, descriptor) in candidates {
             let matches: Vec<(KeyFrameId, usize)> = grids
                 .iter()
-                .filter_map(|(k, grid)| {
-                    let (j, existing) = self.find_in(map, grid, *k, &position, &descriptor)?;
-                    existing.is_none().then_some((*k, j))
+                .filter_map(|&(k, grid)| {
+                    let (j, existing) = self.find_in(map, grid, k, &position, &descriptor)?;
+                    existing.is_none().then_some((k, j))
                 })
                 .collect();
             if matches.is_empty() {
@@ -378,13 +388,30 @@ impl LocalMapper {
         created
     }
 
+    /// The window-search grid of keyframe `k`, built on first use.
+    fn grid<'g>(
+        &self,
+        grids: &'g mut BTreeMap<KeyFrameId, Grid>,
+        map: &Map,
+        k: KeyFrameId,
+    ) -> Option<&'g Grid> {
+        let features = &map.keyframe(k)?.features;
+        Some(grids.entry(k).or_insert_with(|| Grid::new(features, self.camera.size)))
+    }
+
     /// ORB-SLAM2's `SearchInNeighbors`: the keyframe's points are searched in its neighbours (and
     /// theirs), and the neighbours' points in the keyframe; a match on a keypoint without a point
     /// adds an observation, a match on one with another point merges the two (the more observed
     /// one stays).
-    fn fuse(&self, map: &mut Map, keyframe: KeyFrameId) -> usize {
+    fn fuse(
+        &self,
+        map: &mut Map,
+        keyframe: KeyFrameId,
+        neighbours: &[KeyFrameId],
+        grids: &mut BTreeMap<KeyFrameId, Grid>,
+    ) -> usize {
         let mut targets: BTreeSet<KeyFrameId> = BTreeSet::new();
-        for k in self.neighbours(map, keyframe) {
+        for &k in neighbours {
             targets.insert(k);
             for k2 in map.covisible(k, self.config.second_neighbours) {
                 if k2 != keyframe {
@@ -395,11 +422,10 @@ impl LocalMapper {
         let mut fused = 0;
         // Keyframe → targets.
         for &target in &targets {
-            let Some(t) = map.keyframe(target) else { continue };
-            let grid = Grid::new(&t.features, self.camera.size);
+            let Some(grid) = self.grid(grids, map, target) else { continue };
             let points: Vec<MapPointId> =
                 map.keyframe(keyframe).map(|k| k.points().map(|(_, p)| p).collect()).unwrap_or_default();
-            fused += self.fuse_into(map, &grid, target, &points);
+            fused += self.fuse_into(map, grid, target, &points);
         }
         // Targets → keyframe.
         let mut theirs: BTreeSet<MapPointId> = BTreeSet::new();
@@ -408,10 +434,9 @@ impl LocalMapper {
                 theirs.extend(t.points().map(|(_, p)| p));
             }
         }
-        if let Some(k) = map.keyframe(keyframe) {
-            let grid = Grid::new(&k.features, self.camera.size);
+        if let Some(grid) = self.grid(grids, map, keyframe) {
             let points: Vec<MapPointId> = theirs.into_iter().collect();
-            fused += self.fuse_into(map, &grid, keyframe, &points);
+            fused += self.fuse_into(map, grid, keyframe, &points);
         }
         let _ = map.update_connections(keyframe);
         for target in targets {

@@ -394,8 +394,8 @@ fn size_of_depth(depth: &dataset_io::DepthImage) -> (usize, usize) {
 /// Frames as a camera delivers them: every one in order, or in real time with drops.
 struct Camera {
     frames: dataset_io::Prefetch,
-    /// Index and timestamp of every frame, to report the dropped ones.
-    records: Vec<(usize, f64)>,
+    /// Frames in the run.
+    count: usize,
     next: usize,
     rate_hz: Option<f64>,
     start: Instant,
@@ -422,7 +422,7 @@ impl Camera {
                 return Some((index, frame, dropped));
             }
             // Already here: keep it only if the next one has not arrived yet.
-            if self.next >= self.records.len() || self.start.elapsed() < arrival(self.next) {
+            if self.next >= self.count || self.start.elapsed() < arrival(self.next) {
                 return Some((index, frame, dropped));
             }
             dropped.push(index);
@@ -447,11 +447,10 @@ pub fn run_sequence(
 ) -> Result<RunReport, SystemError> {
     let start = Instant::now();
     let count = config.max_frames.map_or(sequence.len(), |n| n.min(sequence.len()));
-    let records: Vec<(usize, f64)> =
-        sequence.frames()[..count].iter().map(|f| (f.index, f.timestamp_s)).collect();
+    let timestamps: Vec<f64> = sequence.frames()[..count].iter().map(|f| f.timestamp_s).collect();
     let mut camera = Camera {
         frames: sequence.prefetch(0..count, 4)?,
-        records: records.clone(),
+        count,
         next: 0,
         rate_hz: config.realtime_rate_hz,
         start,
@@ -478,7 +477,7 @@ pub fn run_sequence(
             geometry::nalgebra::UnitQuaternion::from_rotation_matrix(&r.rectified_from_left.inverse()),
         )
     });
-    let mut reports = Vec::with_capacity(records.len());
+    let mut reports = Vec::with_capacity(count);
     let mut background_mapping = Vec::new();
     std::thread::scope(|scope| -> Result<(), SystemError> {
         // With a mapping thread, keyframes go to it through a channel; without, they are mapped
@@ -497,16 +496,14 @@ pub fn run_sequence(
         let keyframes = mapping_thread.as_ref().map(|(sender, _)| sender.clone());
         let mut finish = |tracker: &mut Tracker, outcome: Outcome, dropped: Vec<usize>| {
             for index in dropped {
-                let (_, timestamp_s) = records[index];
-                let report = dropped_report(index, timestamp_s, tracker.state());
+                let report = dropped_report(index, timestamps[index], tracker.state());
                 on_frame(&report);
                 reports.push(report);
             }
             let extracted = match outcome {
                 Outcome::Frame(extracted) => *extracted,
                 Outcome::Unusable(index, warning) => {
-                    let (_, timestamp_s) = records[index];
-                    let mut report = dropped_report(index, timestamp_s, tracker.state());
+                    let mut report = dropped_report(index, timestamps[index], tracker.state());
                     report.warnings.push(format!("{warning}; frame {index} skipped"));
                     on_frame(&report);
                     reports.push(report);

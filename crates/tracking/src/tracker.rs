@@ -436,9 +436,8 @@ impl Tracker {
             if found.contains(&p) {
                 continue;
             }
-            let in_view = self.map.point(p).and_then(|mp| {
-                frame.camera().project(&(pose * mp.position)).filter(|_| (pose * mp.position).z > 0.0)
-            });
+            // `project` is `None` behind the camera.
+            let in_view = self.map.point(p).and_then(|mp| frame.camera().project(&(pose * mp.position)));
             if in_view.is_some_and(|uv| uv.x >= 0.0 && uv.y >= 0.0 && uv.x < w && uv.y < h) {
                 self.map.count_sighting(p, false);
             }
