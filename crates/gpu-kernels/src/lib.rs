@@ -1,6 +1,19 @@
-//! GPU implementations of the ORB extraction nodes, on wgpu compute.
+//! ORB extraction on the GPU with wgpu compute, equal byte for byte to the CPU extractor.
 //!
-//! This crate will own wgpu device setup and the GPU nodes of the extraction graph (WGSL sources in
-//! the top-level `shaders/` folder). It is the only crate that touches wgpu.
+//! [`GpuContext`] opens a Vulkan device (or says there is none: [`GpuError::NoAdapter`]);
+//! [`GpuOrbExtractor`] runs ORB-SLAM2's extraction with the pyramid, FAST scores, the per-cell
+//! threshold fallback with non-maximum suppression, the orientation moments, the Gaussian and the
+//! rotated-BRIEF descriptors as WGSL kernels (sources in the top-level `shaders/` folder, see
+//! [`shaders`]). Only the quadtree and the per-keypoint angle stay on the CPU. Integer stages use
+//! the CPU's fixed-point arithmetic, and the one float stage (the rotated pattern) rounds each
+//! product as the CPU does, so [`GpuOrbExtractor::extract`] returns what
+//! [`orb_features::OrbExtractor::extract`] returns.
 //!
-//! Not implemented yet: see the project issue for `gpu-kernels`.
+//! This crate is the only one that touches wgpu.
+
+mod context;
+mod extractor;
+pub mod shaders;
+
+pub use context::{GpuContext, GpuError};
+pub use extractor::{GpuOrbExtractor, GpuTimings};

@@ -1,7 +1,7 @@
 //! Rotated BRIEF descriptors: 256 intensity comparisons of the blurred level, rotated by the
 //! keypoint's angle, as ORB-SLAM2's `computeOrbDescriptor`.
 
-use crate::pattern::PAIRS;
+pub use crate::pattern::PAIRS;
 
 /// A 256-bit binary descriptor.
 pub type Descriptor = [u8; 32];
@@ -13,8 +13,7 @@ pub type Descriptor = [u8; 32];
 /// that falls a pixel or two past the left or right edge reads the neighbouring row; points
 /// beyond the buffer read 0.
 pub fn compute(blurred: &[u8], width: usize, x: usize, y: usize, angle_deg: f32) -> Descriptor {
-    let angle = angle_deg * (std::f64::consts::PI / 180.0) as f32;
-    let (a, b) = (angle.cos(), angle.sin());
+    let (a, b) = rotation(angle_deg);
     let centre = (y * width + x) as isize;
     let w = width as isize;
     let sample = |px: i8, py: i8| -> u8 {
@@ -33,6 +32,14 @@ pub fn compute(blurred: &[u8], width: usize, x: usize, y: usize, angle_deg: f32)
         *byte = value;
     }
     descriptor
+}
+
+/// `(cos, sin)` of `angle_deg` in `f32` as ORB-SLAM2 computes them for the pattern's rotation. A
+/// rotated test point `(x, y)` samples pixel `(cvRound(x·cos − y·sin), cvRound(x·sin + y·cos))`
+/// from the keypoint, each product rounded to `f32` before the sum.
+pub fn rotation(angle_deg: f32) -> (f32, f32) {
+    let angle = angle_deg * (std::f64::consts::PI / 180.0) as f32;
+    (angle.cos(), angle.sin())
 }
 
 /// `cvRound` for `|x| < 2²²`: round half to even by the float adder itself (adding and removing

@@ -87,21 +87,108 @@ pub struct DetectScratch {
     kept: Vec<LevelKeypoint>,
 }
 
-/// The cell grid of a level: `(min_border, max_x, max_y, n_cols, n_rows, w_cell, h_cell)`, as
-/// ORB-SLAM2's `ComputeKeyPointsOctTree` lays it out; `None` when the level has no full cell.
-fn cell_grid(level: &PaddedImage) -> Option<(i32, i32, i32, i32, i32, i32, i32)> {
-    let (cols, rows) = (level.width() as i32, level.height() as i32);
-    let min_border = (EDGE_THRESHOLD - 3) as i32;
-    let (max_x, max_y) = (cols - EDGE_THRESHOLD as i32 + 3, rows - EDGE_THRESHOLD as i32 + 3);
-    let (width, height) = ((max_x - min_border) as f32, (max_y - min_border) as f32);
-    let n_cols = (width / CELL_SIZE) as i32;
-    let n_rows = (height / CELL_SIZE) as i32;
-    if n_cols <= 0 || n_rows <= 0 {
-        return None;
+/// The 30-pixel cell grid FAST runs on in one level, as ORB-SLAM2's `ComputeKeyPointsOctTree`
+/// lays it out. Coordinates are level pixels of the interior (no border).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CellGrid {
+    /// Left and top edge of the grid (`EDGE_THRESHOLD − 3`).
+    pub min_border: i32,
+    /// Right edge of the grid (exclusive).
+    pub max_x: i32,
+    /// Bottom edge of the grid (exclusive).
+    pub max_y: i32,
+    /// Cells per row.
+    pub n_cols: i32,
+    /// Cells per column.
+    pub n_rows: i32,
+    /// Cell width, pixels (before the 6-pixel overlap).
+    pub w_cell: i32,
+    /// Cell height, pixels.
+    pub h_cell: i32,
+}
+
+/// The window FAST looks at for one cell: `x0..x1 × y0..y1` in level pixels (overlap included).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CellWindow {
+    /// Left column.
+    pub x0: usize,
+    /// Top row.
+    pub y0: usize,
+    /// Right column (exclusive).
+    pub x1: usize,
+    /// Bottom row (exclusive).
+    pub y1: usize,
+}
+
+impl CellGrid {
+    /// The grid of a `width × height` level; `None` when the level has no full cell.
+    pub fn new(width: usize, height: usize) -> Option<Self> {
+        let (cols, rows) = (width as i32, height as i32);
+        let min_border = (EDGE_THRESHOLD - 3) as i32;
+        let (max_x, max_y) = (cols - EDGE_THRESHOLD as i32 + 3, rows - EDGE_THRESHOLD as i32 + 3);
+        let (w, h) = ((max_x - min_border) as f32, (max_y - min_border) as f32);
+        let n_cols = (w / CELL_SIZE) as i32;
+        let n_rows = (h / CELL_SIZE) as i32;
+        if n_cols <= 0 || n_rows <= 0 {
+            return None;
+        }
+        let w_cell = (w / n_cols as f32).ceil() as i32;
+        let h_cell = (h / n_rows as f32).ceil() as i32;
+        Some(Self { min_border, max_x, max_y, n_cols, n_rows, w_cell, h_cell })
     }
-    let w_cell = (width / n_cols as f32).ceil() as i32;
-    let h_cell = (height / n_rows as f32).ceil() as i32;
-    Some((min_border, max_x, max_y, n_cols, n_rows, w_cell, h_cell))
+
+    /// The windows of the cells that exist, row by row, in the order ORB-SLAM2 visits them.
+    pub fn windows(&self) -> impl Iterator<Item = CellWindow> + '_ {
+        (0..self.n_rows).flat_map(move |i| {
+            let ini_y = self.min_border + i * self.h_cell;
+            let end_y = (ini_y + self.h_cell + 6).min(self.max_y);
+            (0..self.n_cols).filter_map(move |j| {
+                let ini_x = self.min_border + j * self.w_cell;
+                if ini_y >= self.max_y - 3 || ini_x >= self.max_x - 6 {
+                    return None;
+                }
+                let end_x = (ini_x + self.w_cell + 6).min(self.max_x);
+                Some(CellWindow {
+                    x0: ini_x as usize,
+                    y0: ini_y as usize,
+                    x1: end_x as usize,
+                    y1: end_y as usize,
+                })
+            })
+        })
+    }
+
+    /// A FAST corner found at `(x, y)` (level pixels) as a quadtree candidate: relative to the
+    /// grid's corner, as ORB-SLAM2 keeps them.
+    pub fn candidate(&self, x: usize, y: usize, score: u8) -> Candidate {
+        Candidate {
+            x: (x as i32 - self.min_border) as f32,
+            y: (y as i32 - self.min_border) as f32,
+            response: f32::from(score),
+        }
+    }
+
+    /// The quadtree keeps `wanted` well-spread `candidates`, returned in level coordinates without
+    /// orientation; `kept` receives the index of each one's candidate.
+    pub fn distribute(
+        &self,
+        candidates: &[Candidate],
+        wanted: usize,
+        kept: &mut Vec<usize>,
+        out: &mut Vec<LevelKeypoint>,
+    ) {
+        out.clear();
+        *kept = distribute(candidates, self.max_x - self.min_border, self.max_y - self.min_border, wanted);
+        out.extend(kept.iter().map(|&k| {
+            let c = candidates[k];
+            LevelKeypoint {
+                x: c.x + self.min_border as f32,
+                y: c.y + self.min_border as f32,
+                response: c.response,
+                angle_deg: 0.0,
+            }
+        }));
+    }
 }
 
 /// FAST scores of a whole level at the first threshold (stage 1 of detection).
@@ -121,38 +208,20 @@ pub fn cell_candidates(
     out: &mut Vec<Candidate>,
 ) {
     out.clear();
-    let Some((min_border, max_x, max_y, n_cols, n_rows, w_cell, h_cell)) = cell_grid(level) else { return };
+    let Some(grid) = CellGrid::new(level.width(), level.height()) else { return };
     let image = level.interior();
-    for i in 0..n_rows {
-        let ini_y = min_border + i * h_cell;
-        if ini_y >= max_y - 3 {
-            continue;
-        }
-        let end_y = (ini_y + h_cell + 6).min(max_y);
-        for j in 0..n_cols {
-            let ini_x = min_border + j * w_cell;
-            if ini_x >= max_x - 6 {
+    for CellWindow { x0, y0, x1, y1 } in grid.windows() {
+        scratch.cell.clear();
+        window_corners(map, image.width(), (x0, y0, x1, y1), ini_th, &mut scratch.cell);
+        if scratch.cell.is_empty() {
+            let offset = y0 * image.stride() + x0;
+            let Ok(cell) = ImageView::new(&image.data()[offset..], x1 - x0, y1 - y0, image.stride()) else {
                 continue;
-            }
-            let end_x = (ini_x + w_cell + 6).min(max_x);
-            let (x0, y0, x1, y1) = (ini_x as usize, ini_y as usize, end_x as usize, end_y as usize);
-            scratch.cell.clear();
-            window_corners(map, image.width(), (x0, y0, x1, y1), ini_th, &mut scratch.cell);
-            if scratch.cell.is_empty() {
-                let offset = y0 * image.stride() + x0;
-                let Ok(cell) = ImageView::new(&image.data()[offset..], x1 - x0, y1 - y0, image.stride())
-                else {
-                    continue;
-                };
-                detect(cell, min_th, &mut scratch.cell, &mut scratch.fast);
-            }
-            for c in &scratch.cell {
-                out.push(Candidate {
-                    x: f32::from(c.x) + (j * w_cell) as f32,
-                    y: f32::from(c.y) + (i * h_cell) as f32,
-                    response: f32::from(c.score),
-                });
-            }
+            };
+            detect(cell, min_th, &mut scratch.cell, &mut scratch.fast);
+        }
+        for c in &scratch.cell {
+            out.push(grid.candidate(x0 + usize::from(c.x), y0 + usize::from(c.y), c.score));
         }
     }
 }
@@ -166,17 +235,10 @@ pub fn distribute_candidates(
     out: &mut Vec<LevelKeypoint>,
 ) {
     out.clear();
-    let Some((min_border, max_x, max_y, ..)) = cell_grid(level) else { return };
-    let kept = distribute(candidates, max_x - min_border, max_y - min_border, wanted);
-    out.extend(kept.into_iter().map(|k| {
-        let c = candidates[k];
-        LevelKeypoint {
-            x: c.x + min_border as f32,
-            y: c.y + min_border as f32,
-            response: c.response,
-            angle_deg: 0.0,
-        }
-    }));
+    if let Some(grid) = CellGrid::new(level.width(), level.height()) {
+        let mut kept = Vec::new();
+        grid.distribute(candidates, wanted, &mut kept, out);
+    }
 }
 
 /// FAST on cells with the threshold fallback and the quadtree: [`fast_scores`],

@@ -32,9 +32,9 @@ pub mod quadtree;
 
 pub use descriptor::{Descriptor, distance};
 pub use extractor::{
-    CELL_SIZE, DetectScratch, ExtractError, Features, Keypoint, LevelKeypoint, MIN_IMAGE_SIDE, OrbExtractor,
-    PATCH_SIZE, blur_level, cell_candidates, compute_descriptors, compute_orientations, detect_level,
-    distribute_candidates, fast_scores, scale_keypoints,
+    CELL_SIZE, CellGrid, CellWindow, DetectScratch, ExtractError, Features, Keypoint, LevelKeypoint,
+    MIN_IMAGE_SIDE, OrbExtractor, PATCH_SIZE, blur_level, cell_candidates, compute_descriptors,
+    compute_orientations, detect_level, distribute_candidates, fast_scores, scale_keypoints,
 };
 pub use graph::{GrayFrame, OrbGraph};
 pub use image::{ImageError, ImageView, PaddedImage, reflect101};

@@ -4,7 +4,7 @@
 //! keypoint's angle.
 
 /// The test pairs, `[x1, y1, x2, y2]`.
-pub(crate) const PAIRS: [[i8; 4]; 256] = [
+pub const PAIRS: [[i8; 4]; 256] = [
     [8, -3, 9, 5],
     [4, 2, 7, -12],
     [-11, 9, -8, 2],

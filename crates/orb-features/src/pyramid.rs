@@ -9,12 +9,16 @@ pub const EDGE_THRESHOLD: usize = 19;
 const COEF_BITS: i32 = 11;
 const COEF_SCALE: f32 = (1 << COEF_BITS) as f32;
 
-/// Per destination coordinate: source index and the two fixed-point weights (sum ≈ 2048).
-#[derive(Clone, Copy, Debug, Default)]
-struct Tap {
-    index: usize,
-    w0: i32,
-    w1: i32,
+/// Per destination coordinate of a resize: the first source index and the 11-bit fixed-point
+/// weights of it and of the next one (sum ≈ 2048).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Tap {
+    /// First source pixel (the second is `index + 1`, clipped to the line).
+    pub index: usize,
+    /// Weight of `index`.
+    pub w0: i32,
+    /// Weight of `index + 1`.
+    pub w1: i32,
 }
 
 /// OpenCV's `saturate_cast<short>(float)`: round half to even.
@@ -22,10 +26,10 @@ fn round_i32(v: f32) -> i32 {
     v.round_ties_even() as i32
 }
 
-/// The taps of one axis: `fx = (float)((d + 0.5) · scale − 0.5)` with `scale = 1 / (dst / src)` in
-/// double. `cv::resize` zeroes the fraction past the ends along x (`clamp_fraction`) but along y
-/// only clips the row indices, keeping both weights.
-fn taps(src: usize, dst: usize, clamp_fraction: bool, out: &mut Vec<Tap>) {
+/// The taps of one axis of [`resize_linear`] from `src` to `dst` pixels: `fx = (float)((d + 0.5) ·
+/// scale − 0.5)` with `scale = 1 / (dst / src)` in double. `cv::resize` zeroes the fraction past
+/// the ends along x (`clamp_fraction`) but along y only clips the row indices, keeping both weights.
+pub fn taps(src: usize, dst: usize, clamp_fraction: bool, out: &mut Vec<Tap>) {
     out.clear();
     let scale = 1.0 / (dst as f64 / src as f64);
     for d in 0..dst {
@@ -104,6 +108,15 @@ pub fn resize_linear(src: ImageView<'_>, dst: &mut PaddedImage, scratch: &mut Re
     }
 }
 
+/// Size of the level at `scale` of a `width × height` image, rounded as ORB-SLAM2 rounds it
+/// (`cvRound(width / scale)` in float), at least 1×1.
+pub fn level_size(width: usize, height: usize, scale: f32) -> (usize, usize) {
+    let inv = 1.0 / scale;
+    let w = (width as f32 * inv).round_ties_even() as usize;
+    let h = (height as f32 * inv).round_ties_even() as usize;
+    (w.max(1), h.max(1))
+}
+
 /// The pyramid of one image: `levels[l]` holds level `l` with a [`EDGE_THRESHOLD`] border.
 #[derive(Clone, Debug, Default)]
 pub struct Pyramid {
@@ -117,12 +130,10 @@ impl Pyramid {
     pub fn build(&mut self, image: ImageView<'_>, scales: &[f32]) {
         self.levels.resize_with(scales.len(), PaddedImage::default);
         for (level, &scale) in scales.iter().enumerate() {
-            let inv = 1.0 / scale;
-            let w = (image.width() as f32 * inv).round_ties_even() as usize;
-            let h = (image.height() as f32 * inv).round_ties_even() as usize;
+            let (w, h) = level_size(image.width(), image.height(), scale);
             let (done, rest) = self.levels.split_at_mut(level);
             let current = &mut rest[0];
-            current.reshape(w.max(1), h.max(1), EDGE_THRESHOLD);
+            current.reshape(w, h, EDGE_THRESHOLD);
             if level == 0 {
                 for y in 0..image.height() {
                     current.interior_row_mut(y).copy_from_slice(image.row(y));

@@ -1,0 +1,856 @@
+//! ORB extraction with every pixel stage on the GPU, equal to [`OrbExtractor`] byte for byte.
+//!
+//! [`OrbExtractor`]: orb_features::OrbExtractor
+
+use std::ops::Range;
+
+use orb_features::descriptor::{PAIRS, rotation};
+use orb_features::orientation::{circle_half_widths, fast_atan2_deg};
+use orb_features::pyramid::{Tap, level_size, taps};
+use orb_features::quadtree::Candidate;
+use orb_features::{
+    CellGrid, ExtractError, Features, ImageView, LevelKeypoint, MIN_IMAGE_SIDE, OrbParams, blur,
+    scale_keypoints,
+};
+use wgpu::util::DeviceExt;
+
+use crate::context::{GpuContext, GpuError};
+use crate::shaders;
+
+/// GPU time of each pass of the last extraction, milliseconds (timestamp queries).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct GpuTimings {
+    /// Pyramid levels 1.. resized from level 0.
+    pub resize_ms: f64,
+    /// FAST scores of every level.
+    pub fast_ms: f64,
+    /// Per-cell corners with the threshold fallback, and their moments.
+    pub cells_ms: f64,
+    /// 7×7 Gaussian of every level.
+    pub blur_ms: f64,
+    /// Rotated BRIEF of the kept keypoints.
+    pub descriptors_ms: f64,
+}
+
+impl GpuTimings {
+    /// Sum of the passes.
+    pub fn total_ms(&self) -> f64 {
+        self.resize_ms + self.fast_ms + self.cells_ms + self.blur_ms + self.descriptors_ms
+    }
+}
+
+/// Where one pyramid level of one image lives in the image buffers.
+#[derive(Clone, Copy, Debug)]
+struct LevelLayout {
+    /// First u32 word.
+    offset: u32,
+    width: usize,
+    height: usize,
+}
+
+impl LevelLayout {
+    fn words(&self) -> u32 {
+        (self.width * self.height).div_ceil(4) as u32
+    }
+}
+
+fn words_to_bytes(words: &[u32]) -> Vec<u8> {
+    words.iter().flat_map(|w| w.to_le_bytes()).collect()
+}
+
+fn read_u32(bytes: &[u8], index: usize) -> u32 {
+    let at = 4 * index;
+    u32::from_le_bytes([bytes[at], bytes[at + 1], bytes[at + 2], bytes[at + 3]])
+}
+
+const CANDIDATE_BYTES: u64 = 16;
+const KEYPOINT_BYTES: u64 = 16;
+const DESCRIPTOR_BYTES: u64 = 32;
+/// Offset of the cell table in the first readback buffer (after the counter).
+const CELLS_AT: u64 = 256;
+/// Uniform slots are this far apart (wgpu's minimum uniform offset alignment).
+const UNIFORM_SLOT: u64 = 256;
+/// Timestamp queries: a begin and an end for each of the five passes.
+const QUERIES: u32 = 10;
+
+/// Buffers whose size depends on how many candidates or keypoints a frame has; grown on demand.
+struct Growable {
+    candidates: wgpu::Buffer,
+    readback_a: wgpu::Buffer,
+    candidate_capacity: u64,
+    keypoints: wgpu::Buffer,
+    descriptors: wgpu::Buffer,
+    readback_b: wgpu::Buffer,
+    keypoint_capacity: u64,
+    cells_group: wgpu::BindGroup,
+    descriptor_group: wgpu::BindGroup,
+}
+
+/// ORB-SLAM2's extractor with the pyramid, FAST, the cell threshold fallback with non-maximum
+/// suppression, the orientation moments, the Gaussian and the descriptors on the GPU. The CPU
+/// keeps the quadtree and, per kept keypoint, the angle and its cosine and sine (a few
+/// microseconds a frame), so that every float operation whose rounding the GPU does not promise
+/// stays where [`OrbExtractor`] does it. The output equals [`OrbExtractor::extract`]'s.
+///
+/// Built for a fixed image size and number of images per call (two for a stereo pair, which go
+/// through the GPU together); every buffer is reused from one call to the next.
+///
+/// [`OrbExtractor`]: orb_features::OrbExtractor
+/// [`OrbExtractor::extract`]: orb_features::OrbExtractor::extract
+pub struct GpuOrbExtractor {
+    ctx: GpuContext,
+    params: OrbParams,
+    scales: Vec<f32>,
+    per_level: Vec<usize>,
+    width: usize,
+    height: usize,
+    images: usize,
+    /// Per image, per level (index `image · levels + level`).
+    layout: Vec<LevelLayout>,
+    grids: Vec<Option<CellGrid>>,
+    /// Cells of each (image, level) in the cell table.
+    cell_ranges: Vec<Range<usize>>,
+    cell_count: usize,
+    max_level_words: u32,
+    pyramid: wgpu::Buffer,
+    scores: wgpu::Buffer,
+    blurred: wgpu::Buffer,
+    levels: wgpu::Buffer,
+    cells: wgpu::Buffer,
+    cells_params: wgpu::Buffer,
+    counter: wgpu::Buffer,
+    cell_out: wgpu::Buffer,
+    pattern: wgpu::Buffer,
+    descriptor_params: wgpu::Buffer,
+    resize_pipeline: wgpu::ComputePipeline,
+    fast_pipeline: wgpu::ComputePipeline,
+    cells_pipeline: wgpu::ComputePipeline,
+    blur_pipeline: wgpu::ComputePipeline,
+    descriptor_pipeline: wgpu::ComputePipeline,
+    resize_groups: Vec<wgpu::BindGroup>,
+    fast_group: wgpu::BindGroup,
+    blur_group: wgpu::BindGroup,
+    grow: Growable,
+    queries: Option<(wgpu::QuerySet, wgpu::Buffer, wgpu::Buffer)>,
+    /// Candidates copied back without waiting for the count: a little more than the last frame had.
+    copy_hint: u64,
+    timings: Option<GpuTimings>,
+    // CPU scratch, reused.
+    upload: Vec<u8>,
+    candidates: Vec<Candidate>,
+    moments: Vec<(i32, i32)>,
+    kept: Vec<usize>,
+    level_keys: Vec<LevelKeypoint>,
+    keypoint_bytes: Vec<u8>,
+}
+
+impl std::fmt::Debug for GpuOrbExtractor {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("GpuOrbExtractor")
+            .field("device", &self.ctx.name())
+            .field("params", &self.params)
+            .field("size", &(self.width, self.height))
+            .field("images", &self.images)
+            .finish_non_exhaustive()
+    }
+}
+
+fn storage(ctx: &GpuContext, label: &str, size: u64, extra: wgpu::BufferUsages) -> wgpu::Buffer {
+    ctx.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size: size.max(16),
+        usage: wgpu::BufferUsages::STORAGE | extra,
+        mapped_at_creation: false,
+    })
+}
+
+fn readback(ctx: &GpuContext, label: &str, size: u64) -> wgpu::Buffer {
+    ctx.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size: size.max(16),
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    })
+}
+
+fn init(ctx: &GpuContext, label: &str, contents: &[u8], usage: wgpu::BufferUsages) -> wgpu::Buffer {
+    let mut padded = contents.to_vec();
+    padded.resize(contents.len().max(16).next_multiple_of(16), 0);
+    ctx.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some(label),
+        contents: &padded,
+        usage,
+    })
+}
+
+fn pipeline(ctx: &GpuContext, name: &str, source: &str) -> wgpu::ComputePipeline {
+    let module = ctx.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+        label: Some(name),
+        source: wgpu::ShaderSource::Wgsl(source.into()),
+    });
+    ctx.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+        label: Some(name),
+        layout: None,
+        module: &module,
+        entry_point: Some("main"),
+        compilation_options: Default::default(),
+        cache: None,
+    })
+}
+
+fn group(
+    ctx: &GpuContext,
+    pipeline: &wgpu::ComputePipeline,
+    resources: &[wgpu::BindingResource<'_>],
+) -> wgpu::BindGroup {
+    let entries: Vec<wgpu::BindGroupEntry<'_>> = resources
+        .iter()
+        .enumerate()
+        .map(|(i, r)| wgpu::BindGroupEntry { binding: i as u32, resource: r.clone() })
+        .collect();
+    ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: None,
+        layout: &pipeline.get_bind_group_layout(0),
+        entries: &entries,
+    })
+}
+
+fn uniform_slot(buffer: &wgpu::Buffer, slot: u64, size: u64) -> wgpu::BindingResource<'_> {
+    wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+        buffer,
+        offset: slot * UNIFORM_SLOT,
+        size: wgpu::BufferSize::new(size),
+    })
+}
+
+impl GpuOrbExtractor {
+    /// An extractor for `images` images of `width × height` pixels per call.
+    pub fn new(
+        ctx: &GpuContext,
+        params: OrbParams,
+        width: usize,
+        height: usize,
+        images: usize,
+    ) -> Result<Self, GpuError> {
+        params.validate().map_err(|e| GpuError::Input(e.to_string()))?;
+        if width < MIN_IMAGE_SIDE || height < MIN_IMAGE_SIDE || width > 0xffff || height > 0xffff {
+            return Err(GpuError::Input(
+                ExtractError::TooSmall { width, height, min: MIN_IMAGE_SIDE }.to_string(),
+            ));
+        }
+        if images == 0 {
+            return Err(GpuError::Input("the GPU extractor needs at least one image per call".into()));
+        }
+        let ctx = ctx.clone();
+        let scales = params.scales();
+        let n_levels = params.n_levels;
+        let sizes: Vec<(usize, usize)> = scales.iter().map(|&s| level_size(width, height, s)).collect();
+
+        let mut layout = Vec::with_capacity(images * n_levels);
+        let mut offset = 0u32;
+        for _ in 0..images {
+            for &(w, h) in &sizes {
+                let level = LevelLayout { offset, width: w, height: h };
+                offset += level.words();
+                layout.push(level);
+            }
+        }
+        let total_words = u64::from(offset);
+        let max_level_words = layout.iter().map(LevelLayout::words).max().unwrap_or(1);
+        let level_words: Vec<u32> =
+            layout.iter().flat_map(|l| [l.offset, l.width as u32, l.height as u32, 0]).collect();
+
+        // Resize taps of every level, and one uniform slot per resized level.
+        let mut tap_words = Vec::new();
+        let mut resize_params = vec![0u8; (UNIFORM_SLOT as usize) * n_levels.max(1)];
+        let mut scratch: Vec<Tap> = Vec::new();
+        for level in 1..n_levels {
+            let ((sw, sh), (dw, dh)) = (sizes[level - 1], sizes[level]);
+            let x_taps = (tap_words.len() / 2) as u32;
+            taps(sw, dw, true, &mut scratch);
+            tap_words
+                .extend(scratch.iter().flat_map(|t| [t.index as u32, t.w0 as u32 | (t.w1 as u32) << 16]));
+            let y_taps = (tap_words.len() / 2) as u32;
+            taps(sh, dh, false, &mut scratch);
+            tap_words
+                .extend(scratch.iter().flat_map(|t| [t.index as u32, t.w0 as u32 | (t.w1 as u32) << 16]));
+            let words = [level as u32, level as u32 - 1, x_taps, y_taps, n_levels as u32];
+            let at = level * UNIFORM_SLOT as usize;
+            resize_params[at..at + 20].copy_from_slice(&words_to_bytes(&words));
+        }
+
+        // The cell table: every image's levels, cells in ORB-SLAM2's order.
+        let grids: Vec<Option<CellGrid>> = sizes.iter().map(|&(w, h)| CellGrid::new(w, h)).collect();
+        let mut cell_words = Vec::new();
+        let mut cell_ranges = Vec::with_capacity(images * n_levels);
+        let mut cell_count = 0;
+        for image in 0..images {
+            for (level, grid) in grids.iter().enumerate() {
+                let start = cell_count;
+                for window in grid.iter().flat_map(CellGrid::windows) {
+                    let index = (image * n_levels + level) as u32;
+                    cell_words.extend([
+                        index,
+                        window.x0 as u32,
+                        window.y0 as u32,
+                        window.x1 as u32,
+                        window.y1 as u32,
+                        0,
+                        0,
+                        0,
+                    ]);
+                    cell_count += 1;
+                }
+                cell_ranges.push(start..cell_count);
+            }
+        }
+        if cell_count == 0 {
+            cell_words.extend([0u32; 8]);
+        }
+
+        let umax = circle_half_widths();
+        let mut cells_params = vec![u32::from(params.ini_th_fast), u32::from(params.min_th_fast), 0, 0];
+        cells_params.extend(umax.iter().map(|&u| u as u32));
+        let gaussian = blur::gaussian_taps_q8(2.0);
+        let mut blur_params: Vec<u32> = gaussian.to_vec();
+        blur_params.push(0);
+        let pattern: Vec<u32> = PAIRS.iter().flat_map(|p| p.map(|v| i32::from(v) as u32)).collect();
+
+        let usage = wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST;
+        let read = wgpu::BufferUsages::STORAGE;
+        let pyramid = storage(&ctx, "pyramid", total_words * 4, wgpu::BufferUsages::COPY_DST);
+        let scores = storage(&ctx, "scores", total_words * 4, wgpu::BufferUsages::empty());
+        let blurred = storage(&ctx, "blurred", total_words * 4, wgpu::BufferUsages::empty());
+        let levels = init(&ctx, "levels", &words_to_bytes(&level_words), read);
+        let tap_buffer = init(&ctx, "taps", &words_to_bytes(&tap_words), read);
+        let resize_uniform = init(&ctx, "resize params", &resize_params, usage);
+        let fast_uniform =
+            init(&ctx, "fast params", &words_to_bytes(&[u32::from(params.min_th_fast)]), usage);
+        let blur_uniform = init(&ctx, "blur params", &words_to_bytes(&blur_params), usage);
+        let cells = init(&ctx, "cells", &words_to_bytes(&cell_words), read);
+        let cells_params_buffer = init(&ctx, "cell params", &words_to_bytes(&cells_params), usage);
+        let counter =
+            storage(&ctx, "counter", 16, wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST);
+        let cell_out = storage(&ctx, "cell out", cell_count.max(1) as u64 * 8, wgpu::BufferUsages::COPY_SRC);
+        let pattern = init(&ctx, "pattern", &words_to_bytes(&pattern), read);
+        let descriptor_params = init(&ctx, "descriptor params", &[0; 16], usage);
+
+        let resize_pipeline = pipeline(&ctx, "orb_resize", shaders::RESIZE);
+        let fast_pipeline = pipeline(&ctx, "orb_fast", shaders::FAST);
+        let cells_pipeline = pipeline(&ctx, "orb_cells", shaders::CELLS);
+        let blur_pipeline = pipeline(&ctx, "orb_blur", shaders::BLUR);
+        let descriptor_pipeline = pipeline(&ctx, "orb_descriptor", shaders::DESCRIPTOR);
+
+        let resize_groups = (1..n_levels)
+            .map(|level| {
+                group(
+                    &ctx,
+                    &resize_pipeline,
+                    &[
+                        pyramid.as_entire_binding(),
+                        levels.as_entire_binding(),
+                        tap_buffer.as_entire_binding(),
+                        uniform_slot(&resize_uniform, level as u64, 32),
+                    ],
+                )
+            })
+            .collect();
+        let fast_group = group(
+            &ctx,
+            &fast_pipeline,
+            &[
+                pyramid.as_entire_binding(),
+                scores.as_entire_binding(),
+                levels.as_entire_binding(),
+                fast_uniform.as_entire_binding(),
+            ],
+        );
+        let blur_group = group(
+            &ctx,
+            &blur_pipeline,
+            &[
+                pyramid.as_entire_binding(),
+                blurred.as_entire_binding(),
+                levels.as_entire_binding(),
+                blur_uniform.as_entire_binding(),
+            ],
+        );
+        let queries = ctx.has_timestamps().then(|| {
+            let set = ctx.device.create_query_set(&wgpu::QuerySetDescriptor {
+                label: Some("orb passes"),
+                ty: wgpu::QueryType::Timestamp,
+                count: QUERIES,
+            });
+            let resolve = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("timestamps"),
+                size: u64::from(QUERIES) * 8,
+                usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+                mapped_at_creation: false,
+            });
+            let read = readback(&ctx, "timestamps readback", u64::from(QUERIES) * 8);
+            (set, resolve, read)
+        });
+
+        // A first guess for the buffers that grow: a sixth of the level pixels as candidates.
+        let candidate_capacity = (total_words * 4 / 6).max(4096);
+        let keypoint_capacity = (images * (params.n_features + 64 * n_levels)) as u64;
+        let grow = Self::make_growable(
+            &ctx,
+            [&pyramid, &scores, &levels, &cells, &cells_params_buffer, &counter, &cell_out],
+            [&blurred, &levels, &pattern, &descriptor_params],
+            [&cells_pipeline, &descriptor_pipeline],
+            cell_count as u64,
+            candidate_capacity,
+            keypoint_capacity,
+        );
+        let this = Self {
+            params,
+            per_level: params.features_per_level(),
+            scales,
+            width,
+            height,
+            images,
+            layout,
+            grids,
+            cell_ranges,
+            cell_count,
+            max_level_words,
+            pyramid,
+            scores,
+            blurred,
+            levels,
+            cells,
+            cells_params: cells_params_buffer,
+            counter,
+            cell_out,
+            pattern,
+            descriptor_params,
+            resize_pipeline,
+            fast_pipeline,
+            cells_pipeline,
+            blur_pipeline,
+            descriptor_pipeline,
+            resize_groups,
+            fast_group,
+            blur_group,
+            grow,
+            queries,
+            copy_hint: candidate_capacity,
+            timings: None,
+            upload: Vec::new(),
+            candidates: Vec::new(),
+            moments: Vec::new(),
+            kept: Vec::new(),
+            level_keys: Vec::new(),
+            keypoint_bytes: Vec::new(),
+            ctx,
+        };
+        this.write_capacity();
+        Ok(this)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn make_growable(
+        ctx: &GpuContext,
+        [pyramid, scores, levels, cells, cells_params, counter, cell_out]: [&wgpu::Buffer; 7],
+        [blurred, levels_b, pattern, descriptor_params]: [&wgpu::Buffer; 4],
+        [cells_pipeline, descriptor_pipeline]: [&wgpu::ComputePipeline; 2],
+        cell_count: u64,
+        candidate_capacity: u64,
+        keypoint_capacity: u64,
+    ) -> Growable {
+        let candidates =
+            storage(ctx, "candidates", candidate_capacity * CANDIDATE_BYTES, wgpu::BufferUsages::COPY_SRC);
+        let candidates_at = (CELLS_AT + cell_count.max(1) * 8).next_multiple_of(256);
+        let readback_a =
+            readback(ctx, "candidates readback", candidates_at + candidate_capacity * CANDIDATE_BYTES);
+        let keypoints =
+            storage(ctx, "keypoints", keypoint_capacity * KEYPOINT_BYTES, wgpu::BufferUsages::COPY_DST);
+        let descriptors =
+            storage(ctx, "descriptors", keypoint_capacity * DESCRIPTOR_BYTES, wgpu::BufferUsages::COPY_SRC);
+        let readback_b = readback(ctx, "descriptors readback", keypoint_capacity * DESCRIPTOR_BYTES);
+        let cells_group = group(
+            ctx,
+            cells_pipeline,
+            &[
+                pyramid.as_entire_binding(),
+                scores.as_entire_binding(),
+                levels.as_entire_binding(),
+                cells.as_entire_binding(),
+                wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                    buffer: cells_params,
+                    offset: 0,
+                    size: wgpu::BufferSize::new(80),
+                }),
+                counter.as_entire_binding(),
+                cell_out.as_entire_binding(),
+                candidates.as_entire_binding(),
+            ],
+        );
+        let descriptor_group = group(
+            ctx,
+            descriptor_pipeline,
+            &[
+                blurred.as_entire_binding(),
+                levels_b.as_entire_binding(),
+                keypoints.as_entire_binding(),
+                pattern.as_entire_binding(),
+                descriptor_params.as_entire_binding(),
+                descriptors.as_entire_binding(),
+            ],
+        );
+        Growable {
+            candidates,
+            readback_a,
+            candidate_capacity,
+            keypoints,
+            descriptors,
+            readback_b,
+            keypoint_capacity,
+            cells_group,
+            descriptor_group,
+        }
+    }
+
+    fn regrow(&mut self, candidate_capacity: u64, keypoint_capacity: u64) {
+        self.grow = Self::make_growable(
+            &self.ctx,
+            [
+                &self.pyramid,
+                &self.scores,
+                &self.levels,
+                &self.cells,
+                &self.cells_params,
+                &self.counter,
+                &self.cell_out,
+            ],
+            [&self.blurred, &self.levels, &self.pattern, &self.descriptor_params],
+            [&self.cells_pipeline, &self.descriptor_pipeline],
+            self.cell_count as u64,
+            candidate_capacity,
+            keypoint_capacity,
+        );
+        self.write_capacity();
+    }
+
+    fn write_capacity(&self) {
+        let capacity = self.grow.candidate_capacity.min(u64::from(u32::MAX)) as u32;
+        self.ctx.queue.write_buffer(&self.cells_params, 8, &capacity.to_le_bytes());
+    }
+
+    /// The device this extractor runs on.
+    pub fn context(&self) -> &GpuContext {
+        &self.ctx
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &OrbParams {
+        &self.params
+    }
+
+    /// Image size and images per call this extractor was built for.
+    pub fn shape(&self) -> (usize, usize, usize) {
+        (self.width, self.height, self.images)
+    }
+
+    /// GPU time per pass of the last call, when the adapter has timestamp queries.
+    pub fn timings(&self) -> Option<GpuTimings> {
+        self.timings
+    }
+
+    fn candidates_at(&self) -> u64 {
+        (CELLS_AT + self.cell_count.max(1) as u64 * 8).next_multiple_of(256)
+    }
+
+    fn timestamp_writes(&self, pass: u32) -> Option<wgpu::ComputePassTimestampWrites<'_>> {
+        self.queries.as_ref().map(|(set, ..)| wgpu::ComputePassTimestampWrites {
+            query_set: set,
+            beginning_of_pass_write_index: Some(2 * pass),
+            end_of_pass_write_index: Some(2 * pass + 1),
+        })
+    }
+
+    /// Extracts keypoints and descriptors of each of `images` (as many as the extractor was
+    /// built for, each of its size) into `out` (resized to match, each cleared first): the same
+    /// keypoints, in the same order, with the same descriptors as [`OrbExtractor::extract`].
+    ///
+    /// [`OrbExtractor::extract`]: orb_features::OrbExtractor::extract
+    pub fn extract(&mut self, images: &[ImageView<'_>], out: &mut Vec<Features>) -> Result<(), GpuError> {
+        if images.len() != self.images {
+            return Err(GpuError::Input(format!(
+                "the GPU extractor was built for {} image(s) per call, got {}",
+                self.images,
+                images.len()
+            )));
+        }
+        for image in images {
+            if (image.width(), image.height()) != (self.width, self.height) {
+                return Err(GpuError::Input(format!(
+                    "the GPU extractor was built for {}×{} images, got {}×{}",
+                    self.width,
+                    self.height,
+                    image.width(),
+                    image.height()
+                )));
+            }
+        }
+        if self.ctx.is_lost() {
+            return Err(GpuError::Lost("the device was lost earlier".into()));
+        }
+        out.resize_with(self.images, Features::default);
+        for f in out.iter_mut() {
+            f.keypoints.clear();
+            f.descriptors.clear();
+        }
+        let mapped = loop {
+            self.upload(images);
+            let (count, mapped) = self.detect()?;
+            if count <= self.grow.candidate_capacity {
+                self.copy_hint = (count + count / 4 + 1024).min(self.grow.candidate_capacity);
+                break mapped;
+            }
+            // More candidates than the buffer holds: grow it and run the frame again.
+            self.regrow(count.next_power_of_two(), self.grow.keypoint_capacity);
+        };
+        self.select(mapped, out)?;
+        self.describe(out)
+    }
+
+    /// Writes level 0 of every image into the pyramid buffer.
+    fn upload(&mut self, images: &[ImageView<'_>]) {
+        let levels = self.params.n_levels;
+        for (i, image) in images.iter().enumerate() {
+            let level = self.layout[i * levels];
+            let (w, h) = (image.width(), image.height());
+            self.upload.clear();
+            for y in 0..h {
+                self.upload.extend_from_slice(image.row(y));
+            }
+            self.upload.resize((w * h).next_multiple_of(4), 0);
+            self.ctx.queue.write_buffer(&self.pyramid, u64::from(level.offset) * 4, &self.upload);
+        }
+    }
+
+    /// Pyramid, FAST, cells, moments and blur in one submission; reads back the cell table and
+    /// the candidates. Returns the number of candidates the GPU found and, when they all fit,
+    /// the mapped length of the readback buffer (left mapped for [`Self::select`]).
+    fn detect(&mut self) -> Result<(u64, u64), GpuError> {
+        let n_levels = self.params.n_levels;
+        let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
+        encoder.clear_buffer(&self.counter, 0, None);
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("resize"),
+                timestamp_writes: self.timestamp_writes(0),
+            });
+            pass.set_pipeline(&self.resize_pipeline);
+            for level in 1..n_levels {
+                pass.set_bind_group(0, &self.resize_groups[level - 1], &[]);
+                pass.dispatch_workgroups(self.layout[level].words().div_ceil(64), 1, self.images as u32);
+            }
+        }
+        let all_levels = (self.images * n_levels) as u32;
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("fast"),
+                timestamp_writes: self.timestamp_writes(1),
+            });
+            pass.set_pipeline(&self.fast_pipeline);
+            pass.set_bind_group(0, &self.fast_group, &[]);
+            pass.dispatch_workgroups(self.max_level_words.div_ceil(64), all_levels, 1);
+        }
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("cells"),
+                timestamp_writes: self.timestamp_writes(2),
+            });
+            pass.set_pipeline(&self.cells_pipeline);
+            pass.set_bind_group(0, &self.grow.cells_group, &[]);
+            let n = self.cell_count.max(1) as u32;
+            pass.dispatch_workgroups(n.min(65535), n.div_ceil(65535), 1);
+        }
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("blur"),
+                timestamp_writes: self.timestamp_writes(3),
+            });
+            pass.set_pipeline(&self.blur_pipeline);
+            pass.set_bind_group(0, &self.blur_group, &[]);
+            pass.dispatch_workgroups(self.max_level_words.div_ceil(64), all_levels, 1);
+        }
+        let candidates_at = self.candidates_at();
+        let copied = self.copy_hint.min(self.grow.candidate_capacity);
+        encoder.copy_buffer_to_buffer(&self.counter, 0, &self.grow.readback_a, 0, 4);
+        encoder.copy_buffer_to_buffer(
+            &self.cell_out,
+            0,
+            &self.grow.readback_a,
+            CELLS_AT,
+            self.cell_count.max(1) as u64 * 8,
+        );
+        if copied > 0 {
+            encoder.copy_buffer_to_buffer(
+                &self.grow.candidates,
+                0,
+                &self.grow.readback_a,
+                candidates_at,
+                copied * CANDIDATE_BYTES,
+            );
+        }
+        self.ctx.queue.submit([encoder.finish()]);
+        let mapped = (candidates_at + copied * CANDIDATE_BYTES).next_multiple_of(8);
+        self.ctx.map_read(&self.grow.readback_a, mapped)?;
+        let count = {
+            let view =
+                self.grow.readback_a.get_mapped_range(..8).map_err(|e| GpuError::Lost(e.to_string()))?;
+            u64::from(read_u32(&view, 0))
+        };
+        if count <= copied {
+            // The usual case: everything is here and stays mapped for `select`.
+            return Ok((count, mapped));
+        }
+        self.grow.readback_a.unmap();
+        if count > self.grow.candidate_capacity {
+            return Ok((count, 0));
+        }
+        // More than the guess: copy the rest.
+        let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
+        encoder.copy_buffer_to_buffer(
+            &self.grow.candidates,
+            copied * CANDIDATE_BYTES,
+            &self.grow.readback_a,
+            candidates_at + copied * CANDIDATE_BYTES,
+            (count - copied) * CANDIDATE_BYTES,
+        );
+        self.ctx.queue.submit([encoder.finish()]);
+        let mapped = (candidates_at + count * CANDIDATE_BYTES).next_multiple_of(8);
+        self.ctx.map_read(&self.grow.readback_a, mapped)?;
+        Ok((count, mapped))
+    }
+
+    /// The quadtree, angles and rotations on the CPU; fills the keypoints of `out` and the GPU
+    /// keypoint list for the descriptors.
+    fn select(&mut self, mapped: u64, out: &mut [Features]) -> Result<(), GpuError> {
+        let end = mapped;
+        let view = self.grow.readback_a.get_mapped_range(..end).map_err(|e| GpuError::Lost(e.to_string()))?;
+        let cells_word = (CELLS_AT / 4) as usize;
+        let candidates_word = (self.candidates_at() / 4) as usize;
+        let n_levels = self.params.n_levels;
+        self.keypoint_bytes.clear();
+        for (image, features) in out.iter_mut().enumerate() {
+            for level in 0..n_levels {
+                let li = image * n_levels + level;
+                let Some(grid) = self.grids[level] else { continue };
+                self.candidates.clear();
+                self.moments.clear();
+                for cell in self.cell_ranges[li].clone() {
+                    let base = read_u32(&view, cells_word + 2 * cell) as usize;
+                    let n = read_u32(&view, cells_word + 2 * cell + 1) as usize;
+                    for k in base..base + n {
+                        let at = candidates_word + 4 * k;
+                        let xy = read_u32(&view, at);
+                        let score = read_u32(&view, at + 1) as u8;
+                        let (x, y) = ((xy & 0xffff) as usize, (xy >> 16) as usize);
+                        self.candidates.push(grid.candidate(x, y, score));
+                        self.moments.push((read_u32(&view, at + 2) as i32, read_u32(&view, at + 3) as i32));
+                    }
+                }
+                grid.distribute(
+                    &self.candidates,
+                    self.per_level[level],
+                    &mut self.kept,
+                    &mut self.level_keys,
+                );
+                for (kp, &k) in self.level_keys.iter_mut().zip(&self.kept) {
+                    let (m_10, m_01) = self.moments[k];
+                    kp.angle_deg = fast_atan2_deg(m_01 as f32, m_10 as f32);
+                    let (cos, sin) = rotation(kp.angle_deg);
+                    let xy = kp.x as u32 | (kp.y as u32) << 16;
+                    for word in [li as u32, xy, cos.to_bits(), sin.to_bits()] {
+                        self.keypoint_bytes.extend_from_slice(&word.to_le_bytes());
+                    }
+                }
+                scale_keypoints(&self.level_keys, level, self.scales[level], &mut features.keypoints);
+            }
+        }
+        drop(view);
+        self.grow.readback_a.unmap();
+        Ok(())
+    }
+
+    /// Descriptors of the selected keypoints in a second submission.
+    fn describe(&mut self, out: &mut [Features]) -> Result<(), GpuError> {
+        let n = self.keypoint_bytes.len() as u64 / KEYPOINT_BYTES;
+        if n > self.grow.keypoint_capacity {
+            self.regrow(self.grow.candidate_capacity, n.next_power_of_two());
+        }
+        if n > 0 {
+            self.ctx.queue.write_buffer(&self.grow.keypoints, 0, &self.keypoint_bytes);
+        }
+        self.ctx.queue.write_buffer(&self.descriptor_params, 0, &words_to_bytes(&[n as u32, 0]));
+        let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("descriptors"),
+                timestamp_writes: self.timestamp_writes(4),
+            });
+            pass.set_pipeline(&self.descriptor_pipeline);
+            pass.set_bind_group(0, &self.grow.descriptor_group, &[]);
+            pass.dispatch_workgroups(((n * 8) as u32).div_ceil(64).max(1), 1, 1);
+        }
+        if n > 0 {
+            encoder.copy_buffer_to_buffer(
+                &self.grow.descriptors,
+                0,
+                &self.grow.readback_b,
+                0,
+                n * DESCRIPTOR_BYTES,
+            );
+        }
+        if let Some((set, resolve, read)) = &self.queries {
+            encoder.resolve_query_set(set, 0..QUERIES, resolve, 0);
+            encoder.copy_buffer_to_buffer(resolve, 0, read, 0, u64::from(QUERIES) * 8);
+        }
+        self.ctx.queue.submit([encoder.finish()]);
+        if n > 0 {
+            self.ctx.map_read(&self.grow.readback_b, n * DESCRIPTOR_BYTES)?;
+            {
+                let view = self
+                    .grow
+                    .readback_b
+                    .get_mapped_range(..n * DESCRIPTOR_BYTES)
+                    .map_err(|e| GpuError::Lost(e.to_string()))?;
+                let mut chunks = view.chunks_exact(DESCRIPTOR_BYTES as usize);
+                for features in out.iter_mut() {
+                    for _ in 0..features.keypoints.len() {
+                        let mut d = [0u8; 32];
+                        d.copy_from_slice(chunks.next().unwrap_or(&[0; 32]));
+                        features.descriptors.push(d);
+                    }
+                }
+            }
+            self.grow.readback_b.unmap();
+        }
+        self.timings = match &self.queries {
+            Some((_, _, read)) => {
+                self.ctx.map_read(read, u64::from(QUERIES) * 8)?;
+                let ticks: Vec<u64> = {
+                    let view = read.get_mapped_range(..).map_err(|e| GpuError::Lost(e.to_string()))?;
+                    view.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect()
+                };
+                read.unmap();
+                let period = self.ctx.timestamp_period() * 1e-6;
+                let ms = |pass: usize| ticks[2 * pass + 1].saturating_sub(ticks[2 * pass]) as f64 * period;
+                Some(GpuTimings {
+                    resize_ms: ms(0),
+                    fast_ms: ms(1),
+                    cells_ms: ms(2),
+                    blur_ms: ms(3),
+                    descriptors_ms: ms(4),
+                })
+            }
+            None => None,
+        };
+        Ok(())
+    }
+}
