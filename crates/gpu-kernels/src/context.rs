@@ -118,13 +118,20 @@ impl GpuContext {
         f64::from(self.queue.get_timestamp_period())
     }
 
-    /// Waits for the submitted work and maps `buffer` (whole) for reading.
-    pub(crate) fn map_read(&self, buffer: &wgpu::Buffer, size: u64) -> Result<(), GpuError> {
+    /// Waits for `submission` and maps the first `size` bytes of `buffer` for reading.
+    pub(crate) fn map_read(
+        &self,
+        buffer: &wgpu::Buffer,
+        size: u64,
+        submission: wgpu::SubmissionIndex,
+    ) -> Result<(), GpuError> {
         let (tx, rx) = std::sync::mpsc::channel();
         buffer.map_async(wgpu::MapMode::Read, ..size, move |r| {
             let _ = tx.send(r);
         });
-        self.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| GpuError::Lost(e.to_string()))?;
+        self.device
+            .poll(wgpu::PollType::Wait { submission_index: Some(submission), timeout: None })
+            .map_err(|e| GpuError::Lost(e.to_string()))?;
         match rx.recv() {
             Ok(Ok(())) => Ok(()),
             Ok(Err(e)) => Err(GpuError::Lost(e.to_string())),

@@ -111,7 +111,7 @@ pub struct GpuOrbExtractor {
     /// Cells of each (image, level) in the cell table.
     cell_ranges: Vec<Range<usize>>,
     cell_count: usize,
-    max_level_words: u32,
+    total_words: u32,
     pyramid: wgpu::Buffer,
     scores: wgpu::Buffer,
     blurred: wgpu::Buffer,
@@ -256,7 +256,6 @@ impl GpuOrbExtractor {
             }
         }
         let total_words = u64::from(offset);
-        let max_level_words = layout.iter().map(LevelLayout::words).max().unwrap_or(1);
         let level_words: Vec<u32> =
             layout.iter().flat_map(|l| [l.offset, l.width as u32, l.height as u32, 0]).collect();
 
@@ -414,7 +413,7 @@ impl GpuOrbExtractor {
             grids,
             cell_ranges,
             cell_count,
-            max_level_words,
+            total_words: offset,
             pyramid,
             scores,
             blurred,
@@ -558,6 +557,12 @@ impl GpuOrbExtractor {
         self.timings
     }
 
+    /// Workgroups of 64 covering every word of every level, folded into 2-D past 65535.
+    fn all_words_grid(&self) -> (u32, u32) {
+        let groups = self.total_words.div_ceil(64).max(1);
+        (groups.min(65535), groups.div_ceil(65535))
+    }
+
     fn candidates_at(&self) -> u64 {
         (CELLS_AT + self.cell_count.max(1) as u64 * 8).next_multiple_of(256)
     }
@@ -649,7 +654,6 @@ impl GpuOrbExtractor {
                 pass.dispatch_workgroups(self.layout[level].words().div_ceil(64), 1, self.images as u32);
             }
         }
-        let all_levels = (self.images * n_levels) as u32;
         {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some("fast"),
@@ -657,7 +661,8 @@ impl GpuOrbExtractor {
             });
             pass.set_pipeline(&self.fast_pipeline);
             pass.set_bind_group(0, &self.fast_group, &[]);
-            pass.dispatch_workgroups(self.max_level_words.div_ceil(64), all_levels, 1);
+            let (x, y) = self.all_words_grid();
+            pass.dispatch_workgroups(x, y, 1);
         }
         {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
@@ -676,7 +681,8 @@ impl GpuOrbExtractor {
             });
             pass.set_pipeline(&self.blur_pipeline);
             pass.set_bind_group(0, &self.blur_group, &[]);
-            pass.dispatch_workgroups(self.max_level_words.div_ceil(64), all_levels, 1);
+            let (x, y) = self.all_words_grid();
+            pass.dispatch_workgroups(x, y, 1);
         }
         let candidates_at = self.candidates_at();
         let copied = self.copy_hint.min(self.grow.candidate_capacity);
@@ -697,9 +703,9 @@ impl GpuOrbExtractor {
                 copied * CANDIDATE_BYTES,
             );
         }
-        self.ctx.queue.submit([encoder.finish()]);
+        let submission = self.ctx.queue.submit([encoder.finish()]);
         let mapped = (candidates_at + copied * CANDIDATE_BYTES).next_multiple_of(8);
-        self.ctx.map_read(&self.grow.readback_a, mapped)?;
+        self.ctx.map_read(&self.grow.readback_a, mapped, submission)?;
         let count = {
             let view =
                 self.grow.readback_a.get_mapped_range(..8).map_err(|e| GpuError::Lost(e.to_string()))?;
@@ -722,9 +728,9 @@ impl GpuOrbExtractor {
             candidates_at + copied * CANDIDATE_BYTES,
             (count - copied) * CANDIDATE_BYTES,
         );
-        self.ctx.queue.submit([encoder.finish()]);
+        let submission = self.ctx.queue.submit([encoder.finish()]);
         let mapped = (candidates_at + count * CANDIDATE_BYTES).next_multiple_of(8);
-        self.ctx.map_read(&self.grow.readback_a, mapped)?;
+        self.ctx.map_read(&self.grow.readback_a, mapped, submission)?;
         Ok((count, mapped))
     }
 
@@ -811,9 +817,9 @@ impl GpuOrbExtractor {
             encoder.resolve_query_set(set, 0..QUERIES, resolve, 0);
             encoder.copy_buffer_to_buffer(resolve, 0, read, 0, u64::from(QUERIES) * 8);
         }
-        self.ctx.queue.submit([encoder.finish()]);
+        let submission = self.ctx.queue.submit([encoder.finish()]);
         if n > 0 {
-            self.ctx.map_read(&self.grow.readback_b, n * DESCRIPTOR_BYTES)?;
+            self.ctx.map_read(&self.grow.readback_b, n * DESCRIPTOR_BYTES, submission.clone())?;
             {
                 let view = self
                     .grow
@@ -833,7 +839,7 @@ impl GpuOrbExtractor {
         }
         self.timings = match &self.queries {
             Some((_, _, read)) => {
-                self.ctx.map_read(read, u64::from(QUERIES) * 8)?;
+                self.ctx.map_read(read, u64::from(QUERIES) * 8, submission)?;
                 let ticks: Vec<u64> = {
                     let view = read.get_mapped_range(..).map_err(|e| GpuError::Lost(e.to_string()))?;
                     view.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect()

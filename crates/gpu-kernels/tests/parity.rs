@@ -61,7 +61,7 @@ fn check(ctx: &GpuContext, params: OrbParams, images: &[(Vec<u8>, usize, usize)]
             assert_same(&want, &gpu_out[i], &format!("{what}, image {i}, round {round}"));
         }
     }
-    eprintln!("{what}: {} keypoints per image, identical", gpu_out[0].keypoints.len());
+    eprintln!("{what}: {} keypoints per image, identical; GPU passes {:?}", gpu_out[0].keypoints.len(), gpu.timings());
 }
 
 #[test]
