@@ -9,7 +9,7 @@ use dataset_io::{DatasetFormat, Sequence, Settings, TrajectoryFormat};
 use metrics::{AlignMode, Delta, EvalOptions, Evaluation, evaluate};
 use slam::mapping::MappingConfig;
 use slam::synth::{Layout, SynthConfig, builtin_trajectory, cached_sequence};
-use slam::system::{Mode, RunReport, SequenceSetup, SystemConfig, run_sequence};
+use slam::system::{Backend, Mode, RunReport, SequenceSetup, SystemConfig, run_sequence};
 use slam::tracking::tracker::TrackerConfig;
 
 /// Renders (once, cached under the target folder) a synthetic sequence along `poses`.
@@ -24,6 +24,7 @@ fn synthetic(poses: Vec<geometry::Se3>, layout: Layout) -> PathBuf {
 fn config(mode: Mode, pipeline: bool, max_frames: Option<usize>) -> SystemConfig {
     SystemConfig {
         mode,
+        backend: Backend::Cpu,
         tracker: TrackerConfig::default(),
         mapping: Some(MappingConfig::default()),
         pipeline,
@@ -40,12 +41,32 @@ fn run(
     pipeline: bool,
     max_frames: Option<usize>,
 ) -> (Arc<Sequence>, RunReport) {
+    run_with(dir, format, &config(mode, pipeline, max_frames))
+}
+
+fn run_with(
+    dir: &std::path::Path,
+    format: DatasetFormat,
+    config: &SystemConfig,
+) -> (Arc<Sequence>, RunReport) {
     let sequence = Arc::new(Sequence::open(dir, format).expect("open the sequence"));
     let settings = Settings::read(&dir.join("settings.yaml")).ok();
-    let setup = SequenceSetup::new(&sequence, settings.as_ref(), mode).expect("setup");
-    let report = run_sequence(Arc::clone(&sequence), setup, &config(mode, pipeline, max_frames), &mut |_| {})
-        .expect("run");
+    let setup = SequenceSetup::new(&sequence, settings.as_ref(), config.mode).expect("setup");
+    let report = run_sequence(Arc::clone(&sequence), setup, config, &mut |_| {}).expect("run");
     (sequence, report)
+}
+
+/// Every frame's pose, bit for bit.
+fn poses(report: &RunReport) -> Vec<[f64; 7]> {
+    report
+        .frames
+        .iter()
+        .filter_map(|f| f.camera_from_world)
+        .map(|p| {
+            let (t, q) = (p.translation.vector, p.rotation.quaternion().coords);
+            [t.x, t.y, t.z, q.x, q.y, q.z, q.w]
+        })
+        .collect()
 }
 
 /// ATE (SE(3)), RPE per 100 m and coverage of a run against the sequence's ground truth.
@@ -123,18 +144,30 @@ fn runs_are_deterministic_with_and_without_pipelining() {
     let dir = synthetic(builtin_trajectory(800), Layout::KittiStereo);
     let (_, a) = run(&dir, DatasetFormat::Kitti, Mode::Stereo, true, Some(120));
     let (_, b) = run(&dir, DatasetFormat::Kitti, Mode::Stereo, false, Some(120));
-    let poses = |r: &RunReport| -> Vec<[f64; 7]> {
-        r.frames
-            .iter()
-            .filter_map(|f| f.camera_from_world)
-            .map(|p| {
-                let (t, q) = (p.translation.vector, p.rotation.quaternion().coords);
-                [t.x, t.y, t.z, q.x, q.y, q.z, q.w]
-            })
-            .collect()
-    };
     assert_eq!(poses(&a).len(), 120);
     assert_eq!(poses(&a), poses(&b));
+}
+
+/// The GPU backend extracts exactly what the CPU does (and reads the pyramid back for stereo
+/// matching), so a whole run — every pose to the last bit, keyframes, map points — is the same.
+/// Runs on lavapipe in CI; skips where there is no Vulkan adapter.
+#[test]
+fn gpu_backend_gives_the_cpu_trajectory() {
+    if let Err(e) = slam::gpu_kernels::GpuContext::new() {
+        eprintln!("skipping: {e}");
+        return;
+    }
+    let dir = synthetic(builtin_trajectory(800), Layout::KittiStereo);
+    let cpu_config = config(Mode::Stereo, true, Some(16));
+    let (_, cpu) = run_with(&dir, DatasetFormat::Kitti, &cpu_config);
+    let (_, gpu) =
+        run_with(&dir, DatasetFormat::Kitti, &SystemConfig { backend: Backend::Gpu, ..cpu_config });
+    eprintln!("GPU backend: {}", gpu.backend);
+    assert!(gpu.backend.starts_with("gpu"), "ran on {}", gpu.backend);
+    assert_eq!(poses(&cpu).len(), 16);
+    assert_eq!(poses(&cpu), poses(&gpu));
+    assert_eq!((cpu.keyframes, cpu.map_points), (gpu.keyframes, gpu.map_points));
+    assert!(gpu.frames.iter().all(|f| f.warnings.is_empty()), "no fallback");
 }
 
 /// KITTI 00 in the shared data: frame 0 is a stereo pair, frames 1–5 have the left image only.

@@ -122,10 +122,13 @@ fn benches(c: &mut Criterion) {
             return;
         }
     };
-    eprintln!("GPU: {}{}", ctx.name(), if ctx.is_software() { " — software, not a speed figure" } else { "" });
-    let make = || {
-        GpuOrbExtractor::new(&ctx, params, pair.width, pair.height, 2).unwrap_or_else(|e| panic!("{e}"))
-    };
+    eprintln!(
+        "GPU: {}{}",
+        ctx.name(),
+        if ctx.is_software() { " — software, not a speed figure" } else { "" }
+    );
+    let make =
+        || GpuOrbExtractor::new(&ctx, params, pair.width, pair.height, 2).unwrap_or_else(|e| panic!("{e}"));
     let mut gpu = make();
     let mut out = Vec::new();
     group.bench_function("gpu_latency", |b| {

@@ -49,6 +49,8 @@ pub struct GpuContext {
     info: wgpu::AdapterInfo,
     timestamps: bool,
     lost: Arc<AtomicBool>,
+    /// The first error wgpu reported outside a call that returns one (validation, out of memory).
+    failure: Arc<std::sync::Mutex<Option<String>>>,
 }
 
 impl GpuContext {
@@ -85,7 +87,16 @@ impl GpuContext {
         let lost = Arc::new(AtomicBool::new(false));
         let flag = Arc::clone(&lost);
         device.set_device_lost_callback(move |_, _| flag.store(true, Ordering::Relaxed));
-        Ok(Self { device, queue, info, timestamps, lost })
+        // wgpu's default handler panics; record the error instead so that the call that caused
+        // it returns it and the caller can fall back to the CPU.
+        let failure = Arc::new(std::sync::Mutex::new(None));
+        let sink = Arc::clone(&failure);
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            if let Ok(mut slot) = sink.lock() {
+                slot.get_or_insert_with(|| e.to_string());
+            }
+        }));
+        Ok(Self { device, queue, info, timestamps, lost, failure })
     }
 
     /// The adapter's name and driver, e.g. `NVIDIA H100 80GB HBM3 (NVIDIA 550.54)`.
@@ -113,25 +124,39 @@ impl GpuContext {
         self.lost.load(Ordering::Relaxed)
     }
 
+    /// The device's state as a result: lost, or an error wgpu reported since it was opened.
+    pub(crate) fn check(&self) -> Result<(), GpuError> {
+        if self.is_lost() {
+            return Err(GpuError::Lost("the device was lost".into()));
+        }
+        match self.failure.lock().map(|slot| slot.clone()) {
+            Ok(None) => Ok(()),
+            Ok(Some(e)) => Err(GpuError::Lost(e)),
+            Err(_) => Err(GpuError::Lost("a thread panicked while recording a GPU error".into())),
+        }
+    }
+
     /// Nanoseconds per timestamp tick.
     pub(crate) fn timestamp_period(&self) -> f64 {
         f64::from(self.queue.get_timestamp_period())
     }
 
-    /// Waits for `submission` and maps the first `size` bytes of `buffer` for reading.
+    /// Waits for `submission` (`None`: everything submitted) and maps the first `size` bytes of
+    /// `buffer` for reading.
     pub(crate) fn map_read(
         &self,
         buffer: &wgpu::Buffer,
         size: u64,
-        submission: wgpu::SubmissionIndex,
+        submission: Option<wgpu::SubmissionIndex>,
     ) -> Result<(), GpuError> {
         let (tx, rx) = std::sync::mpsc::channel();
         buffer.map_async(wgpu::MapMode::Read, ..size, move |r| {
             let _ = tx.send(r);
         });
         self.device
-            .poll(wgpu::PollType::Wait { submission_index: Some(submission), timeout: None })
+            .poll(wgpu::PollType::Wait { submission_index: submission, timeout: None })
             .map_err(|e| GpuError::Lost(e.to_string()))?;
+        self.check()?;
         match rx.recv() {
             Ok(Ok(())) => Ok(()),
             Ok(Err(e)) => Err(GpuError::Lost(e.to_string())),

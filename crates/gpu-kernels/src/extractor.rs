@@ -132,6 +132,10 @@ pub struct GpuOrbExtractor {
     blur_group: wgpu::BindGroup,
     grow: Growable,
     queries: Option<(wgpu::QuerySet, wgpu::Buffer, wgpu::Buffer)>,
+    /// The pyramid read back with every call, for users that need the levels on the CPU (stereo
+    /// matching); mapped from the end of a call to the start of the next.
+    pyramid_readback: Option<wgpu::Buffer>,
+    pyramid_view: Option<wgpu::BufferView>,
     /// Candidates copied back without waiting for the count: a little more than the last frame had.
     copy_hint: u64,
     timings: Option<GpuTimings>,
@@ -317,7 +321,12 @@ impl GpuOrbExtractor {
 
         let usage = wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST;
         let read = wgpu::BufferUsages::STORAGE;
-        let pyramid = storage(&ctx, "pyramid", total_words * 4, wgpu::BufferUsages::COPY_DST);
+        let pyramid = storage(
+            &ctx,
+            "pyramid",
+            total_words * 4,
+            wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC,
+        );
         let scores = storage(&ctx, "scores", total_words * 4, wgpu::BufferUsages::empty());
         let blurred = storage(&ctx, "blurred", total_words * 4, wgpu::BufferUsages::empty());
         let levels = init(&ctx, "levels", &words_to_bytes(&level_words), read);
@@ -434,6 +443,8 @@ impl GpuOrbExtractor {
             blur_group,
             grow,
             queries,
+            pyramid_readback: None,
+            pyramid_view: None,
             copy_hint: candidate_capacity,
             timings: None,
             upload: Vec::new(),
@@ -537,6 +548,29 @@ impl GpuOrbExtractor {
         self.ctx.queue.write_buffer(&self.cells_params, 8, &capacity.to_le_bytes());
     }
 
+    /// Also reads the pyramid back with every call, for [`Self::levels`] (stereo matching needs
+    /// the levels on the CPU). Costs one copy of all levels (about 1.5 bytes per input pixel).
+    pub fn with_pyramid_readback(mut self) -> Self {
+        let size = u64::from(self.total_words) * 4;
+        self.pyramid_readback = Some(readback(&self.ctx, "pyramid readback", size));
+        self
+    }
+
+    /// The unblurred pyramid levels of image `image` of the last call, finest first, when built
+    /// [`with_pyramid_readback`](Self::with_pyramid_readback); empty otherwise.
+    pub fn levels(&self, image: usize) -> Vec<ImageView<'_>> {
+        let Some(view) = &self.pyramid_view else { return Vec::new() };
+        let n = self.params.n_levels;
+        self.layout[image * n..(image + 1) * n]
+            .iter()
+            .filter_map(|l| {
+                let start = l.offset as usize * 4;
+                let data = view.get(start..start + l.width * l.height)?;
+                ImageView::packed(data, l.width, l.height).ok()
+            })
+            .collect()
+    }
+
     /// The device this extractor runs on.
     pub fn context(&self) -> &GpuContext {
         &self.ctx
@@ -599,8 +633,11 @@ impl GpuOrbExtractor {
                 )));
             }
         }
-        if self.ctx.is_lost() {
-            return Err(GpuError::Lost("the device was lost earlier".into()));
+        self.ctx.check()?;
+        if self.pyramid_view.take().is_some()
+            && let Some(buffer) = &self.pyramid_readback
+        {
+            buffer.unmap();
         }
         out.resize_with(self.images, Features::default);
         for f in out.iter_mut() {
@@ -618,7 +655,15 @@ impl GpuOrbExtractor {
             self.regrow(count.next_power_of_two(), self.grow.keypoint_capacity);
         };
         self.select(mapped, out)?;
-        self.describe(out)
+        self.describe(out)?;
+        if let Some(buffer) = &self.pyramid_readback {
+            // Copied in the detection submission, which has completed.
+            let size = u64::from(self.total_words) * 4;
+            self.ctx.map_read(buffer, size, None)?;
+            self.pyramid_view =
+                Some(buffer.get_mapped_range(..size).map_err(|e| GpuError::Lost(e.to_string()))?);
+        }
+        Ok(())
     }
 
     /// Writes level 0 of every image into the pyramid buffer.
@@ -684,6 +729,9 @@ impl GpuOrbExtractor {
             let (x, y) = self.all_words_grid();
             pass.dispatch_workgroups(x, y, 1);
         }
+        if let Some(buffer) = &self.pyramid_readback {
+            encoder.copy_buffer_to_buffer(&self.pyramid, 0, buffer, 0, u64::from(self.total_words) * 4);
+        }
         let candidates_at = self.candidates_at();
         let copied = self.copy_hint.min(self.grow.candidate_capacity);
         encoder.copy_buffer_to_buffer(&self.counter, 0, &self.grow.readback_a, 0, 4);
@@ -705,7 +753,7 @@ impl GpuOrbExtractor {
         }
         let submission = self.ctx.queue.submit([encoder.finish()]);
         let mapped = (candidates_at + copied * CANDIDATE_BYTES).next_multiple_of(8);
-        self.ctx.map_read(&self.grow.readback_a, mapped, submission)?;
+        self.ctx.map_read(&self.grow.readback_a, mapped, Some(submission))?;
         let count = {
             let view =
                 self.grow.readback_a.get_mapped_range(..8).map_err(|e| GpuError::Lost(e.to_string()))?;
@@ -730,7 +778,7 @@ impl GpuOrbExtractor {
         );
         let submission = self.ctx.queue.submit([encoder.finish()]);
         let mapped = (candidates_at + count * CANDIDATE_BYTES).next_multiple_of(8);
-        self.ctx.map_read(&self.grow.readback_a, mapped, submission)?;
+        self.ctx.map_read(&self.grow.readback_a, mapped, Some(submission))?;
         Ok((count, mapped))
     }
 
@@ -819,7 +867,7 @@ impl GpuOrbExtractor {
         }
         let submission = self.ctx.queue.submit([encoder.finish()]);
         if n > 0 {
-            self.ctx.map_read(&self.grow.readback_b, n * DESCRIPTOR_BYTES, submission.clone())?;
+            self.ctx.map_read(&self.grow.readback_b, n * DESCRIPTOR_BYTES, Some(submission.clone()))?;
             {
                 let view = self
                     .grow
@@ -839,7 +887,7 @@ impl GpuOrbExtractor {
         }
         self.timings = match &self.queries {
             Some((_, _, read)) => {
-                self.ctx.map_read(read, u64::from(QUERIES) * 8, submission)?;
+                self.ctx.map_read(read, u64::from(QUERIES) * 8, Some(submission))?;
                 let ticks: Vec<u64> = {
                     let view = read.get_mapped_range(..).map_err(|e| GpuError::Lost(e.to_string()))?;
                     view.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect()

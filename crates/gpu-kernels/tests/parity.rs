@@ -47,7 +47,7 @@ fn assert_same(cpu: &Features, gpu: &Features, what: &str) {
 
 fn check(ctx: &GpuContext, params: OrbParams, images: &[(Vec<u8>, usize, usize)], what: &str) {
     let (w, h) = (images[0].1, images[0].2);
-    let mut gpu = GpuOrbExtractor::new(ctx, params, w, h, images.len()).unwrap();
+    let mut gpu = GpuOrbExtractor::new(ctx, params, w, h, images.len()).unwrap().with_pyramid_readback();
     let mut cpu = OrbExtractor::new(params).unwrap();
     let views: Vec<ImageView<'_>> =
         images.iter().map(|(d, w, h)| ImageView::packed(d, *w, *h).unwrap()).collect();
@@ -59,9 +59,21 @@ fn check(ctx: &GpuContext, params: OrbParams, images: &[(Vec<u8>, usize, usize)]
             let mut want = Features::default();
             cpu.extract(*view, &mut want).unwrap();
             assert_same(&want, &gpu_out[i], &format!("{what}, image {i}, round {round}"));
+            let (cpu_levels, gpu_levels) = (cpu.pyramid().views(), gpu.levels(i));
+            assert_eq!(cpu_levels.len(), gpu_levels.len(), "{what}: pyramid levels");
+            for (l, (c, g)) in cpu_levels.iter().zip(&gpu_levels).enumerate() {
+                assert_eq!((c.width(), c.height()), (g.width(), g.height()), "{what}: level {l} size");
+                for y in 0..c.height() {
+                    assert_eq!(c.row(y), g.row(y), "{what}: level {l} row {y}");
+                }
+            }
         }
     }
-    eprintln!("{what}: {} keypoints per image, identical; GPU passes {:?}", gpu_out[0].keypoints.len(), gpu.timings());
+    eprintln!(
+        "{what}: {} keypoints per image, identical; GPU passes {:?}",
+        gpu_out[0].keypoints.len(),
+        gpu.timings()
+    );
 }
 
 #[test]

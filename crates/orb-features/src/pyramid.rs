@@ -149,6 +149,11 @@ impl Pyramid {
     pub fn levels(&self) -> &[PaddedImage] {
         &self.levels
     }
+
+    /// The levels' interiors (no border), finest first.
+    pub fn views(&self) -> Vec<ImageView<'_>> {
+        self.levels.iter().map(PaddedImage::interior).collect()
+    }
 }
 
 #[cfg(test)]

@@ -7,9 +7,23 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use slam::dataset_io::{self, Settings};
+use slam::gpu_kernels::{GpuContext, GpuOrbExtractor};
 use slam::orb_features::{Features, GrayFrame, ImageView, OrbExtractor, OrbGraph, OrbParams};
 use slam::vx_graph::{Executor, Pipeline, Profiler, Target};
 use std::sync::Arc;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum Backend {
+    Cpu,
+    Gpu,
+}
+
+/// The extractor a plain (graph-less) run uses.
+enum Extractor {
+    Cpu(Box<OrbExtractor>),
+    /// Built for the size of the first image.
+    Gpu(Box<GpuOrbExtractor>, Vec<Features>),
+}
 
 #[derive(Args, Debug)]
 pub(crate) struct ExtractArgs {
@@ -34,8 +48,11 @@ pub(crate) struct ExtractArgs {
     /// Output folder for `<image stem>.txt` files.
     #[arg(long, default_value = ".")]
     out: PathBuf,
+    /// Where extraction runs: `gpu` uses a Vulkan GPU and writes the same files as `cpu`.
+    #[arg(long, value_enum, default_value = "cpu")]
+    backend: Backend,
     /// Run the extraction as a dataflow graph (65 nodes) on a worker pool.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "backend")]
     graph: bool,
     /// With --graph: images in flight at once.
     #[arg(long, default_value_t = 2, requires = "graph")]
@@ -178,14 +195,38 @@ pub(crate) fn run(args: &ExtractArgs) -> Result<()> {
     if args.graph {
         return run_graph(args, params);
     }
-    let mut extractor = OrbExtractor::new(params)?;
+    let mut extractor = None;
     let mut features = Features::default();
     let mut times_ms = Vec::with_capacity(args.images.len());
     for path in &args.images {
         let image = dataset_io::load_gray(path, None)?;
-        let view = ImageView::packed(image.as_raw(), image.width() as usize, image.height() as usize)?;
+        let (w, h) = (image.width() as usize, image.height() as usize);
+        let view = ImageView::packed(image.as_raw(), w, h)?;
+        let extractor = match &mut extractor {
+            Some(e) => e,
+            None => extractor.insert(match args.backend {
+                Backend::Cpu => Extractor::Cpu(Box::new(OrbExtractor::new(params)?)),
+                Backend::Gpu => {
+                    let ctx = GpuContext::new().context("--backend gpu")?;
+                    println!("GPU: {}", ctx.name());
+                    let gpu = GpuOrbExtractor::new(&ctx, params, w, h, 1)
+                        .with_context(|| format!("{}", path.display()))?;
+                    Extractor::Gpu(Box::new(gpu), Vec::new())
+                }
+            }),
+        };
         let start = Instant::now();
-        extractor.extract(view, &mut features).with_context(|| format!("{}", path.display()))?;
+        match extractor {
+            Extractor::Cpu(cpu) => {
+                cpu.extract(view, &mut features).with_context(|| format!("{}", path.display()))?
+            }
+            Extractor::Gpu(gpu, out) => {
+                gpu.extract(&[view], out).with_context(|| {
+                    format!("{} (the GPU extractor takes images of the first one's size)", path.display())
+                })?;
+                features = std::mem::take(&mut out[0]);
+            }
+        }
         times_ms.push(start.elapsed().as_secs_f64() * 1e3);
         let out = output_path(args, path)?;
         dataset_io::write_atomically(&out, features_text(&features).as_bytes())?;
@@ -194,8 +235,12 @@ pub(crate) fn run(args: &ExtractArgs) -> Result<()> {
     times_ms.sort_by(f64::total_cmp);
     let median = times_ms[times_ms.len() / 2];
     println!(
-        "{} images, median {median:.2} ms per image (single thread, {} features, {} levels)",
+        "{} images, median {median:.2} ms per image ({}, {} features, {} levels)",
         times_ms.len(),
+        match args.backend {
+            Backend::Cpu => "single thread",
+            Backend::Gpu => "GPU, one image at a time",
+        },
         params.n_features,
         params.n_levels
     );

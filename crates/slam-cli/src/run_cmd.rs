@@ -12,7 +12,7 @@ use slam::geometry::Trajectory;
 use slam::mapping::MappingConfig;
 use slam::metrics::{self, AlignMode, Delta, EvalOptions, Evaluation, plot};
 use slam::synth::{Layout, SynthConfig, builtin_trajectory, cached_sequence};
-use slam::system::{FrameReport, Mode, RunReport, SequenceSetup, SystemConfig, run_sequence};
+use slam::system::{Backend, FrameReport, Mode, RunReport, SequenceSetup, SystemConfig, run_sequence};
 use slam::tracking::tracker::{TrackerConfig, TrackingState};
 
 use crate::progress::Progress;
@@ -67,7 +67,8 @@ pub(crate) struct RunArgs {
     /// Same trajectory to the last bit on every run (local mapping in lock-step; the default).
     #[arg(long)]
     deterministic: bool,
-    /// Where the extraction graph runs.
+    /// Where ORB extraction runs: `gpu` uses a Vulkan GPU (same features, same trajectory) and
+    /// falls back to the CPU, with a warning, when there is none or it fails.
     #[arg(long, value_enum, default_value = "cpu")]
     backend: BackendArg,
     /// Feed frames at the camera rate and drop those that arrive while the system is busy.
@@ -145,9 +146,6 @@ fn rate_of(sequence: &Sequence) -> f64 {
 }
 
 pub(crate) fn run(args: &RunArgs) -> Result<()> {
-    if args.backend == BackendArg::Gpu {
-        bail!("--backend gpu: the GPU extraction kernels are not built yet (gpu-kernels); use --backend cpu");
-    }
     let (sequence, settings_path) = open_dataset(args)?;
     let settings = settings_path.as_deref().map(Settings::read).transpose()?;
     let mode = match args.mode {
@@ -163,6 +161,10 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
     };
     let config = SystemConfig {
         mode,
+        backend: match args.backend {
+            BackendArg::Cpu => Backend::Cpu,
+            BackendArg::Gpu => Backend::Gpu,
+        },
         tracker: TrackerConfig::default(),
         mapping: (!args.no_mapping).then(MappingConfig::default),
         pipeline: !args.no_pipeline,
@@ -308,6 +310,7 @@ fn summary_json(
             |d| d.display().to_string(),
         ),
         "mode": format!("{:?}", config.mode).to_lowercase(),
+        "backend": report.backend,
         "pipeline": config.pipeline,
         "mapping_thread": config.mapping_thread,
         "realtime_rate_hz": config.realtime_rate_hz,
@@ -388,9 +391,10 @@ fn table(report: &RunReport, evaluation: Option<&Evaluation>) -> String {
         report.map_points
     );
     out += &format!(
-        "speed  {:.1} frames/s over {:.1} s   extract {:.1} ms, track {:.1} ms a frame, mapping {:.1} ms a keyframe (medians)\n",
+        "speed  {:.1} frames/s over {:.1} s   extract ({}) {:.1} ms, track {:.1} ms a frame, mapping {:.1} ms a keyframe (medians)\n",
         report.processed() as f64 / report.wall_s.max(1e-9),
         report.wall_s,
+        report.backend,
         median(&mut t.extract_ms),
         median(&mut t.track_ms),
         median(&mut t.mapping_ms)

@@ -1,4 +1,5 @@
 //! `slam extract` as a user runs it.
+#![allow(clippy::print_stderr)] // skips say why
 
 use std::process::Command;
 
@@ -108,4 +109,30 @@ fn graph_mode_writes_the_same_files_and_a_trace() {
     }
     let trace = std::fs::read_to_string(trace).unwrap();
     assert_eq!(trace.matches("\"ph\":\"X\"").count(), 3 * 65);
+}
+
+/// `--backend gpu` writes the same files as the CPU, byte for byte (any Vulkan adapter; lavapipe
+/// in CI). Skips where there is none.
+#[test]
+fn gpu_backend_writes_the_same_files() {
+    let Some(image) = test_data::shared_data("kitti/00/image_0/000000.png") else { return };
+    if let Err(e) = slam::gpu_kernels::GpuContext::new() {
+        eprintln!("skipping: {e}");
+        return;
+    }
+    let (cpu, gpu) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    for (backend, dir) in [("cpu", &cpu), ("gpu", &gpu)] {
+        let (ok, stdout, stderr) = slam(&[
+            "extract",
+            image.to_str().unwrap(),
+            "--backend",
+            backend,
+            "--out",
+            dir.path().to_str().unwrap(),
+        ]);
+        assert!(ok, "{stderr}");
+        assert!(stdout.contains("median"), "{stdout}");
+    }
+    let read = |dir: &tempfile::TempDir| std::fs::read(dir.path().join("000000.txt")).unwrap();
+    assert_eq!(read(&cpu), read(&gpu));
 }

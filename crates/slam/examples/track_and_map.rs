@@ -11,6 +11,7 @@ use slam::mapping::{LocalMapper, MapperCamera, MappingConfig};
 use slam::orb_features::{Features, ImageView, OrbExtractor, OrbParams};
 use slam::synth::{Scene, SynthConfig, builtin_trajectory};
 use slam::tracking::frame::{CameraSetup, Frame};
+use slam::tracking::stereo::StereoView;
 use slam::tracking::tracker::{Tracker, TrackerConfig};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -49,7 +50,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let (mut lf, mut rf) = (Features::default(), Features::default());
         left.extract(ImageView::packed(rendered.left.as_raw(), w, h)?, &mut lf)?;
         right.extract(ImageView::packed(right_image.as_raw(), w, h)?, &mut rf)?;
-        let frame = Frame::stereo(index, index as f64 * 0.1, &left, lf, &right, &rf, setup);
+        let right_levels = right.pyramid().views();
+        let frame = Frame::stereo(
+            index,
+            index as f64 * 0.1,
+            lf,
+            &left.pyramid().views(),
+            StereoView { features: &rf, levels: &right_levels },
+            left.scales(),
+            setup,
+        );
         let result = tracker.track(frame);
         if result.new_keyframe
             && let Some(keyframe) = tracker.reference_keyframe()

@@ -9,6 +9,7 @@ pub mod system;
 pub use bundle_adjust;
 pub use dataset_io;
 pub use geometry;
+pub use gpu_kernels;
 pub use map;
 pub use mapping;
 pub use metrics;

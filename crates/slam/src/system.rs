@@ -10,10 +10,12 @@ use std::time::{Duration, Instant};
 
 use dataset_io::{Calibration, DatasetFormat, Sequence, Settings};
 use geometry::{CalibratedCamera, Pinhole, RadTan, Se3, StereoRectification, StereoRig, Trajectory};
+use gpu_kernels::{GpuContext, GpuOrbExtractor};
 use map::KeyFrameId;
 use mapping::{LocalMapper, MapperCamera, MappingConfig, MappingReport};
 use orb_features::{ExtractError, Features, ImageView, OrbExtractor, OrbParams};
 use tracking::frame::{CameraSetup, Frame};
+use tracking::stereo::StereoView;
 use tracking::tracker::{Tracker, TrackerConfig, TrackingState};
 
 /// Which sensor the run uses.
@@ -25,11 +27,25 @@ pub enum Mode {
     Rgbd,
 }
 
+/// Where ORB extraction runs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Backend {
+    /// On CPU threads (the left and right images in parallel).
+    #[default]
+    Cpu,
+    /// On the GPU (`gpu-kernels`), both images of a pair in one submission; the output equals
+    /// the CPU's, so the trajectory does too. Without a usable GPU, or when it fails mid-run, the
+    /// system says so and goes on with the CPU from that frame.
+    Gpu,
+}
+
 /// How the system runs.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SystemConfig {
     /// Sensor.
     pub mode: Mode,
+    /// Where ORB extraction runs.
+    pub backend: Backend,
     /// Tracker thresholds.
     pub tracker: TrackerConfig,
     /// Local mapping thresholds; `None` runs tracking alone (visual odometry against its own
@@ -218,6 +234,9 @@ pub struct RunReport {
     pub background_mapping: Vec<MappingReport>,
     /// Wall time of the run, seconds.
     pub wall_s: f64,
+    /// Where extraction started: `cpu`, or `gpu (<adapter>)`; a fallback to the CPU mid-run is
+    /// in the warnings of the frame where it happened.
+    pub backend: String,
 }
 
 impl RunReport {
@@ -266,17 +285,102 @@ struct Extracted {
     warnings: Vec<String>,
 }
 
-/// Left and right extractors, run on two threads for a stereo pair.
+/// Left and right extractors, run on two threads for a stereo pair, and the GPU extractor when
+/// the GPU backend is asked for and works.
 struct Extraction {
     left: OrbExtractor,
     right: OrbExtractor,
+    gpu: Option<GpuOrbExtractor>,
+    gpu_out: Vec<Features>,
+    /// What ran, e.g. `gpu (NVIDIA H100 …)` or `cpu`.
+    backend: String,
+    /// Said once, with the next frame's warnings (the GPU fallback).
+    notes: Vec<String>,
     setup: SequenceSetup,
     mode: Mode,
 }
 
 impl Extraction {
-    fn new(setup: SequenceSetup, mode: Mode) -> Result<Self, SystemError> {
-        Ok(Self { left: OrbExtractor::new(setup.orb)?, right: OrbExtractor::new(setup.orb)?, setup, mode })
+    fn new(setup: SequenceSetup, mode: Mode, backend: Backend) -> Result<Self, SystemError> {
+        let (mut gpu, mut notes, mut name) = (None, Vec::new(), "cpu".to_string());
+        if backend == Backend::Gpu {
+            let (w, h) = setup.camera.size;
+            let images = if mode == Mode::Stereo { 2 } else { 1 };
+            let opened = GpuContext::new().and_then(|ctx| {
+                let extractor = GpuOrbExtractor::new(&ctx, setup.orb, w, h, images)?;
+                Ok(if mode == Mode::Stereo { extractor.with_pyramid_readback() } else { extractor })
+            });
+            match opened {
+                Ok(extractor) => {
+                    name = format!("gpu ({})", extractor.context().name());
+                    gpu = Some(extractor);
+                }
+                Err(e) => notes.push(format!("GPU extraction unavailable ({e}); extracting on the CPU")),
+            }
+        }
+        Ok(Self {
+            left: OrbExtractor::new(setup.orb)?,
+            right: OrbExtractor::new(setup.orb)?,
+            gpu,
+            gpu_out: Vec::new(),
+            backend: name,
+            notes,
+            setup,
+            mode,
+        })
+    }
+
+    /// Both images of a stereo pair on the GPU: the frame, or `None` (with a warning) when the
+    /// GPU failed and the CPU must take over.
+    fn gpu_stereo(
+        &mut self,
+        input: &dataset_io::Frame,
+        right_image: &dataset_io::GrayImage,
+        warnings: &mut Vec<String>,
+    ) -> Result<Option<Frame>, SystemError> {
+        let Some(gpu) = self.gpu.as_mut() else { return Ok(None) };
+        let (w, h) = self.setup.camera.size;
+        let views = [view(input.left.as_raw(), w, h)?, view(right_image.as_raw(), w, h)?];
+        if let Err(e) = gpu.extract(&views, &mut self.gpu_out) {
+            warnings.push(format!(
+                "frame {}: GPU extraction failed ({e}); extracting on the CPU from now on",
+                input.index
+            ));
+            self.gpu = None;
+            return Ok(None);
+        }
+        let left_features = std::mem::take(&mut self.gpu_out[0]);
+        let (left_levels, right_levels) = (gpu.levels(0), gpu.levels(1));
+        Ok(Some(Frame::stereo(
+            input.index,
+            input.timestamp_s,
+            left_features,
+            &left_levels,
+            StereoView { features: &self.gpu_out[1], levels: &right_levels },
+            self.left.scales(),
+            self.setup.camera,
+        )))
+    }
+
+    /// The left image alone on the GPU (RGB-D), or `None` (with a warning) when the GPU failed.
+    fn gpu_single(&mut self, input: &dataset_io::Frame, warnings: &mut Vec<String>) -> Option<Features> {
+        let gpu = self.gpu.as_mut()?;
+        if gpu.shape().2 != 1 {
+            return None;
+        }
+        let (w, h) = self.setup.camera.size;
+        let view = view(input.left.as_raw(), w, h).ok()?;
+        match gpu.extract(&[view], &mut self.gpu_out) {
+            Ok(()) => Some(std::mem::take(&mut self.gpu_out[0])),
+            Err(e) => {
+                warnings.push(format!(
+                    "frame {}: GPU extraction failed ({e}); extracting on the CPU from now on",
+                    input.index
+                ));
+                self.gpu = None;
+                None
+            }
+        }
     }
 
     /// Extracts a decoded frame; a frame that cannot be read or used becomes `Unusable`.
@@ -292,6 +396,7 @@ impl Extraction {
         let camera = self.setup.camera;
         let (w, h) = camera.size;
         let mut warnings: Vec<String> = input.warnings.iter().map(ToString::to_string).collect();
+        warnings.append(&mut self.notes);
         let size_of = |image: &dataset_io::GrayImage| (image.width() as usize, image.height() as usize);
         if size_of(&input.left) != (w, h) {
             return Err(SystemError::Config(format!(
@@ -339,7 +444,13 @@ impl Extraction {
             }
             (Mode::Rgbd, _) => None,
         };
-        let frame = if let Some(right_image) = right {
+        let gpu_frame = match right {
+            Some(right_image) => self.gpu_stereo(&input, right_image, &mut warnings)?,
+            None => None,
+        };
+        let frame = if let Some(frame) = gpu_frame {
+            frame
+        } else if let Some(right_image) = right {
             let mut right_features = Features::default();
             let (left, right) = (&mut self.left, &mut self.right);
             let (l, r) = std::thread::scope(|scope| {
@@ -350,32 +461,37 @@ impl Extraction {
             })?;
             l?;
             r.map_err(|_| SystemError::Thread("right extraction"))??;
+            let right_levels = self.right.pyramid().views();
             Frame::stereo(
                 input.index,
                 input.timestamp_s,
-                &self.left,
                 left_features,
-                &self.right,
-                &right_features,
+                &self.left.pyramid().views(),
+                StereoView { features: &right_features, levels: &right_levels },
+                self.left.scales(),
                 camera,
             )
         } else {
-            self.left.extract(view(input.left.as_raw(), w, h)?, &mut left_features)?;
+            match self.gpu_single(&input, &mut warnings) {
+                Some(features) => left_features = features,
+                None => self.left.extract(view(input.left.as_raw(), w, h)?, &mut left_features)?,
+            }
+            let scales = self.left.scales();
             match (self.mode, &input.depth, self.setup.depth_per_metre) {
                 (Mode::Rgbd, Some(depth), Some(per_metre)) if size_of_depth(depth) == (w, h) => {
                     let metres: Vec<f32> =
                         depth.as_raw().iter().map(|&d| (f64::from(d) / per_metre) as f32).collect();
-                    Frame::rgbd(input.index, input.timestamp_s, &self.left, left_features, &metres, camera)
+                    Frame::rgbd(input.index, input.timestamp_s, left_features, &metres, scales, camera)
                 }
                 (Mode::Rgbd, _, _) => {
                     warnings.push(format!(
                         "frame {}: no usable depth image; tracked from the gray image alone",
                         input.index
                     ));
-                    Frame::monocular(input.index, input.timestamp_s, &self.left, left_features, camera)
+                    Frame::monocular(input.index, input.timestamp_s, left_features, scales, camera)
                 }
                 (Mode::Stereo, _, _) => {
-                    Frame::monocular(input.index, input.timestamp_s, &self.left, left_features, camera)
+                    Frame::monocular(input.index, input.timestamp_s, left_features, scales, camera)
                 }
             }
         };
@@ -455,7 +571,8 @@ pub fn run_sequence(
         rate_hz: config.realtime_rate_hz,
         start,
     };
-    let mut extraction = Extraction::new(setup.clone(), config.mode)?;
+    let mut extraction = Extraction::new(setup.clone(), config.mode, config.backend)?;
+    let backend = extraction.backend.clone();
     let mut tracker = Tracker::new(config.tracker);
     let scales: Vec<f32> = (0..setup.orb.n_levels).map(|l| setup.orb.scale_factor.powi(l as i32)).collect();
     let mut mapper = config.mapping.map(|c| {
@@ -566,6 +683,7 @@ pub fn run_sequence(
         map_points: map.point_count(),
         background_mapping,
         wall_s: start.elapsed().as_secs_f64(),
+        backend,
     })
 }
 

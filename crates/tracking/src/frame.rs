@@ -5,7 +5,7 @@ use bundle_adjust::pose::{Measurement, Observation};
 use geometry::nalgebra::{Point3, Vector2};
 use geometry::{Pinhole, Se3, StereoRig};
 use orb_features::matching::FeatureGrid;
-use orb_features::{Features, OrbExtractor};
+use orb_features::{Features, ImageView};
 
 use crate::stereo::{StereoMatch, StereoView, match_stereo};
 
@@ -64,25 +64,25 @@ impl Frame {
         }
     }
 
-    /// A stereo frame: `left` and `right` have just extracted the two images (their pyramids are
-    /// used for the SAD refinement).
+    /// A stereo frame from the left image's features and pyramid levels and the right image's
+    /// (the levels serve the SAD refinement); `scales` are the pyramid's level scales.
     pub fn stereo(
         index: usize,
         timestamp_s: f64,
-        left: &OrbExtractor,
         left_features: Features,
-        right: &OrbExtractor,
-        right_features: &Features,
+        left_levels: &[ImageView<'_>],
+        right: StereoView<'_>,
+        scales: &[f32],
         setup: CameraSetup,
     ) -> Self {
         let matches = match_stereo(
-            StereoView { features: &left_features, pyramid: left.pyramid() },
-            StereoView { features: right_features, pyramid: right.pyramid() },
-            left.scales(),
+            StereoView { features: &left_features, levels: left_levels },
+            right,
+            scales,
             setup.rig.bf() as f32,
             setup.rig.baseline_m as f32,
         );
-        Self::with(index, timestamp_s, left_features, matches, left.scales(), setup)
+        Self::with(index, timestamp_s, left_features, matches, scales, setup)
     }
 
     /// A frame from the left image alone (monocular, or a stereo frame whose right image is
@@ -90,12 +90,12 @@ impl Frame {
     pub fn monocular(
         index: usize,
         timestamp_s: f64,
-        extractor: &OrbExtractor,
         features: Features,
+        scales: &[f32],
         setup: CameraSetup,
     ) -> Self {
         let n = features.keypoints.len();
-        Self::with(index, timestamp_s, features, vec![None; n], extractor.scales(), setup)
+        Self::with(index, timestamp_s, features, vec![None; n], scales, setup)
     }
 
     /// An RGB-D frame: each keypoint takes the depth at its (rounded) pixel of `depth_m`
@@ -104,9 +104,9 @@ impl Frame {
     pub fn rgbd(
         index: usize,
         timestamp_s: f64,
-        extractor: &OrbExtractor,
         features: Features,
         depth_m: &[f32],
+        scales: &[f32],
         setup: CameraSetup,
     ) -> Self {
         let (w, h) = setup.size;
@@ -120,7 +120,7 @@ impl Frame {
                 (d > 0.0).then(|| StereoMatch { u_right: kp.x - bf / d, depth_m: d })
             })
             .collect();
-        Self::with(index, timestamp_s, features, stereo, extractor.scales(), setup)
+        Self::with(index, timestamp_s, features, stereo, scales, setup)
     }
 
     /// Number of keypoints.

@@ -4,7 +4,7 @@
 //! and a final rejection of matches whose SAD is far above the median.
 
 use orb_features::matching::{TH_HIGH, TH_LOW};
-use orb_features::{Features, Pyramid, distance};
+use orb_features::{Features, ImageView, distance};
 
 /// A left keypoint's match in the right image.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -15,13 +15,14 @@ pub struct StereoMatch {
     pub depth_m: f32,
 }
 
-/// One image of the pair: its features and the pyramid they were extracted from.
+/// One image of the pair: its features and the pyramid levels they were extracted from.
 #[derive(Clone, Copy)]
 pub struct StereoView<'a> {
     /// Keypoints and descriptors.
     pub features: &'a Features,
-    /// The image pyramid (unblurred levels).
-    pub pyramid: &'a Pyramid,
+    /// The unblurred pyramid levels, finest first, without border (`Pyramid::views` on the CPU,
+    /// the pyramid read back on the GPU).
+    pub levels: &'a [ImageView<'a>],
 }
 
 const WINDOW: isize = 5;
@@ -29,15 +30,15 @@ const SEARCH: isize = 5;
 
 /// SAD of the `(2w+1)²` windows, each made relative to its centre pixel, as ORB-SLAM2 computes it
 /// (in `f32`, through OpenCV's `norm(NORM_L1)`).
-fn window_sad(left: &[u8], right: &[u8], stride: usize, (ul, vl): (isize, isize), ur: isize) -> f32 {
-    let centre_l = f32::from(left[vl as usize * stride + ul as usize]);
-    let centre_r = f32::from(right[vl as usize * stride + ur as usize]);
+fn window_sad(left: &ImageView<'_>, right: &ImageView<'_>, (ul, vl): (isize, isize), ur: isize) -> f32 {
+    let centre_l = f32::from(left.row(vl as usize)[ul as usize]);
+    let centre_r = f32::from(right.row(vl as usize)[ur as usize]);
     let mut sum = 0.0f32;
     for dy in -WINDOW..=WINDOW {
-        let row = (vl + dy) as usize * stride;
+        let (lrow, rrow) = (left.row((vl + dy) as usize), right.row((vl + dy) as usize));
         for dx in -WINDOW..=WINDOW {
-            let a = f32::from(left[row + (ul + dx) as usize]) - centre_l;
-            let b = f32::from(right[row + (ur + dx) as usize]) - centre_r;
+            let a = f32::from(lrow[(ul + dx) as usize]) - centre_l;
+            let b = f32::from(rrow[(ur + dx) as usize]) - centre_r;
             sum += (a - b).abs();
         }
     }
@@ -55,7 +56,7 @@ pub fn match_stereo(
 ) -> Vec<Option<StereoMatch>> {
     let (lk, rk) = (&left.features.keypoints, &right.features.keypoints);
     let mut out = vec![None; lk.len()];
-    let Some(level0) = left.pyramid.levels().first() else { return out };
+    let Some(level0) = left.levels.first() else { return out };
     let rows = level0.height();
     // Right keypoints by the rows their band covers (±2 · scale).
     let mut by_row: Vec<Vec<u32>> = vec![Vec::new(); rows];
@@ -95,9 +96,7 @@ pub fn match_stereo(
         }
         let Some(ir) = best_idx.filter(|_| best < th_orb) else { continue };
         let octave = kp.octave as usize;
-        let (Some(l_img), Some(r_img)) =
-            (left.pyramid.levels().get(octave), right.pyramid.levels().get(octave))
-        else {
+        let (Some(l_img), Some(r_img)) = (left.levels.get(octave), right.levels.get(octave)) else {
             continue;
         };
         let inv = 1.0 / scales[octave];
@@ -105,6 +104,9 @@ pub fn match_stereo(
         let vl = (kp.y * inv).round() as isize;
         let ur0 = (rk[ir].x * inv).round() as isize;
         let (w, h) = (l_img.width() as isize, l_img.height() as isize);
+        if (r_img.width(), r_img.height()) != (l_img.width(), l_img.height()) {
+            continue;
+        }
         let ini_u = ur0 + SEARCH - WINDOW;
         let end_u = ur0 + SEARCH + WINDOW + 1;
         if ini_u < 0
@@ -117,13 +119,10 @@ pub fn match_stereo(
         {
             continue;
         }
-        let (li, ri) = (l_img.interior(), r_img.interior());
-        let stride = li.stride();
-        let (ldata, rdata) = (li.data(), ri.data());
         let mut dists = [0.0f32; (2 * SEARCH + 1) as usize];
         let (mut best_sad, mut best_inc) = (i32::MAX, 0isize);
         for inc in -SEARCH..=SEARCH {
-            let d = window_sad(ldata, rdata, stride, (ul, vl), ur0 + inc);
+            let d = window_sad(l_img, r_img, (ul, vl), ur0 + inc);
             // ORB-SLAM2 keeps the best SAD in an int: the comparison is against the truncated value.
             if d < best_sad as f32 {
                 best_sad = d as i32;

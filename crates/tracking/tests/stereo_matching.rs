@@ -30,8 +30,8 @@ fn synthetic_depth_is_recovered() {
         let (le, lf) = extract(frame.left.as_raw(), w, h);
         let (re, rf) = extract(right.as_raw(), w, h);
         let matches = match_stereo(
-            StereoView { features: &lf, pyramid: le.pyramid() },
-            StereoView { features: &rf, pyramid: re.pyramid() },
+            StereoView { features: &lf, levels: &le.pyramid().views() },
+            StereoView { features: &rf, levels: &re.pyramid().views() },
             le.scales(),
             bf,
             baseline,
@@ -92,8 +92,8 @@ fn kitti_pair_gives_plausible_depths() {
     let (le, lf) = extract(left.as_raw(), w, h);
     let (re, rf) = extract(right.as_raw(), w, h);
     let matches = match_stereo(
-        StereoView { features: &lf, pyramid: le.pyramid() },
-        StereoView { features: &rf, pyramid: re.pyramid() },
+        StereoView { features: &lf, levels: &le.pyramid().views() },
+        StereoView { features: &rf, levels: &re.pyramid().views() },
         le.scales(),
         386.1448,
         0.5372,

@@ -4,6 +4,7 @@ use geometry::{Pinhole, StereoRig};
 use orb_features::{Features, ImageView, OrbExtractor};
 use synth::{Scene, SynthConfig};
 use tracking::frame::{CameraSetup, Frame};
+use tracking::stereo::StereoView;
 
 /// The camera setup of a synthetic configuration, with ORB-SLAM2's KITTI `ThDepth` of 35.
 pub(crate) fn setup_of(config: &SynthConfig) -> CameraSetup {
@@ -35,5 +36,14 @@ pub(crate) fn stereo_frame(
     right
         .extract(ImageView::packed(right_image.as_raw(), w, h).expect("right"), &mut rf)
         .expect("right features");
-    Frame::stereo(index, index as f64 * 0.1, left, lf, right, &rf, setup)
+    let right_levels = right.pyramid().views();
+    Frame::stereo(
+        index,
+        index as f64 * 0.1,
+        lf,
+        &left.pyramid().views(),
+        StereoView { features: &rf, levels: &right_levels },
+        left.scales(),
+        setup,
+    )
 }
