@@ -11,7 +11,7 @@ use std::sync::Barrier;
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use gpu_kernels::{GpuContext, GpuOrbExtractor, GpuTimings};
+use gpu_kernels::{CallTimings, GpuContext, GpuOrbExtractor, GpuTimings};
 use orb_features::{Features, ImageView, OrbExtractor, OrbParams};
 
 struct Pair {
@@ -151,10 +151,20 @@ fn benches(c: &mut Criterion) {
     group.finish();
 
     let mut passes: Vec<GpuTimings> = Vec::new();
+    let mut calls: Vec<CallTimings> = Vec::new();
     for _ in 0..200 {
         gpu.extract(&pair.views(), &mut out).unwrap_or_else(|e| panic!("{e}"));
         passes.extend(gpu.timings());
+        calls.push(gpu.call_timings());
     }
+    let c = |f: fn(&CallTimings) -> f64| median(calls.iter().map(f).collect());
+    eprintln!(
+        "wall time per stereo pair on the calling thread, median of {} (ms): detect {:.4}, select (CPU) {:.4}, describe {:.4}",
+        calls.len(),
+        c(|t| t.detect_ms),
+        c(|t| t.select_ms),
+        c(|t| t.describe_ms),
+    );
     if passes.is_empty() {
         eprintln!("GPU pass times: the adapter has no timestamp queries");
         return;

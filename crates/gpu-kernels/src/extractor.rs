@@ -39,6 +39,62 @@ impl GpuTimings {
     }
 }
 
+/// Wall time of the three steps of the last call on the calling thread, milliseconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CallTimings {
+    /// Upload, the detection submission and the wait for its readback.
+    pub detect_ms: f64,
+    /// The CPU's part: reading candidates, quadtree, angles.
+    pub select_ms: f64,
+    /// The descriptor submission and the wait for its readback (and the pyramid's, if asked).
+    pub describe_ms: f64,
+}
+
+/// The FAST corners one detection found in one level of one image, as the quadtree takes them.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LevelCandidates {
+    /// Corners in cell-grid coordinates, in ORB-SLAM2's cell order.
+    pub candidates: Vec<Candidate>,
+    /// Intensity-centroid moments `(m_10, m_01)` of each corner, from the unblurred level.
+    pub moments: Vec<(i32, i32)>,
+}
+
+/// The keypoints the CPU kept in one level of one image, with their angles and the rotation of
+/// the descriptor pattern.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LevelSelection {
+    /// Kept keypoints in level coordinates, with their angle.
+    pub keypoints: Vec<LevelKeypoint>,
+    /// `(cos, sin)` of each keypoint's angle (`orb_features::descriptor::rotation`).
+    pub rotations: Vec<(f32, f32)>,
+}
+
+/// What the CPU needs to select one level's keypoints: its cell grid and how many it wants.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LevelPlan {
+    /// The level's cell grid; `None` when it has no full cell (no keypoints).
+    pub grid: Option<CellGrid>,
+    /// Keypoints wanted in the level (ORB-SLAM2's geometric series).
+    pub wanted: usize,
+}
+
+impl LevelPlan {
+    /// The CPU stage between the two GPU submissions: the quadtree keeps `wanted` of the
+    /// candidates, each gets its intensity-centroid angle (`fastAtan2` of its moments) and the
+    /// rotation of its pattern — the float steps whose rounding the GPU does not promise.
+    pub fn select(&self, found: &LevelCandidates, kept: &mut Vec<usize>, out: &mut LevelSelection) {
+        out.keypoints.clear();
+        out.rotations.clear();
+        let Some(grid) = self.grid else { return };
+        grid.distribute(&found.candidates, self.wanted, kept, &mut out.keypoints);
+        for (kp, &k) in out.keypoints.iter_mut().zip(kept.iter()) {
+            let (m_10, m_01) = found.moments[k];
+            kp.angle_deg = fast_atan2_deg(m_01 as f32, m_10 as f32);
+            out.rotations.push(rotation(kp.angle_deg));
+        }
+    }
+}
+
 /// Where one pyramid level of one image lives in the image buffers.
 #[derive(Clone, Copy, Debug)]
 struct LevelLayout {
@@ -139,12 +195,12 @@ pub struct GpuOrbExtractor {
     /// Candidates copied back without waiting for the count: a little more than the last frame had.
     copy_hint: u64,
     timings: Option<GpuTimings>,
+    call: CallTimings,
     // CPU scratch, reused.
     upload: Vec<u8>,
-    candidates: Vec<Candidate>,
-    moments: Vec<(i32, i32)>,
+    found: Vec<LevelCandidates>,
+    selections: Vec<LevelSelection>,
     kept: Vec<usize>,
-    level_keys: Vec<LevelKeypoint>,
     keypoint_bytes: Vec<u8>,
 }
 
@@ -447,11 +503,11 @@ impl GpuOrbExtractor {
             pyramid_view: None,
             copy_hint: candidate_capacity,
             timings: None,
+            call: CallTimings::default(),
             upload: Vec::new(),
-            candidates: Vec::new(),
-            moments: Vec::new(),
+            found: Vec::new(),
+            selections: Vec::new(),
             kept: Vec::new(),
-            level_keys: Vec::new(),
             keypoint_bytes: Vec::new(),
             ctx,
         };
@@ -591,6 +647,11 @@ impl GpuOrbExtractor {
         self.timings
     }
 
+    /// Wall time of the steps of the last call.
+    pub fn call_timings(&self) -> CallTimings {
+        self.call
+    }
+
     /// Workgroups of 64 covering every word of every level, folded into 2-D past 65535.
     fn all_words_grid(&self) -> (u32, u32) {
         let groups = self.total_words.div_ceil(64).max(1);
@@ -612,9 +673,44 @@ impl GpuOrbExtractor {
     /// Extracts keypoints and descriptors of each of `images` (as many as the extractor was
     /// built for, each of its size) into `out` (resized to match, each cleared first): the same
     /// keypoints, in the same order, with the same descriptors as [`OrbExtractor::extract`].
+    /// The three stages in a row: [`detect`](Self::detect), [`LevelPlan::select`] for every
+    /// level, [`describe`](Self::describe).
     ///
     /// [`OrbExtractor::extract`]: orb_features::OrbExtractor::extract
     pub fn extract(&mut self, images: &[ImageView<'_>], out: &mut Vec<Features>) -> Result<(), GpuError> {
+        let start = std::time::Instant::now();
+        let mut found = std::mem::take(&mut self.found);
+        let mut selections = std::mem::take(&mut self.selections);
+        let result = self.detect(images, &mut found).and_then(|()| {
+            let detected = std::time::Instant::now();
+            let plans = self.plans();
+            selections.resize_with(found.len(), LevelSelection::default);
+            for (i, (f, s)) in found.iter().zip(selections.iter_mut()).enumerate() {
+                plans[i % plans.len()].select(f, &mut self.kept, s);
+            }
+            let selected = std::time::Instant::now();
+            self.describe(&selections, out)?;
+            let ms = |a: std::time::Instant, b: std::time::Instant| (b - a).as_secs_f64() * 1e3;
+            self.call = CallTimings {
+                detect_ms: ms(start, detected),
+                select_ms: ms(detected, selected),
+                describe_ms: ms(selected, std::time::Instant::now()),
+            };
+            Ok(())
+        });
+        (self.found, self.selections) = (found, selections);
+        result
+    }
+
+    /// The selection plan of each level (the same for every image).
+    pub fn plans(&self) -> Vec<LevelPlan> {
+        self.grids.iter().zip(&self.per_level).map(|(&grid, &wanted)| LevelPlan { grid, wanted }).collect()
+    }
+
+    /// Stage 1: uploads `images`, runs the pyramid, FAST, the cells with their moments and the
+    /// Gaussian in one submission, and reads the corners back into `found`, one entry per image
+    /// and level (`image · levels + level`).
+    pub fn detect(&mut self, images: &[ImageView<'_>], found: &mut Vec<LevelCandidates>) -> Result<(), GpuError> {
         if images.len() != self.images {
             return Err(GpuError::Input(format!(
                 "the GPU extractor was built for {} image(s) per call, got {}",
@@ -639,14 +735,9 @@ impl GpuOrbExtractor {
         {
             buffer.unmap();
         }
-        out.resize_with(self.images, Features::default);
-        for f in out.iter_mut() {
-            f.keypoints.clear();
-            f.descriptors.clear();
-        }
         let mapped = loop {
             self.upload(images);
-            let (count, mapped) = self.detect()?;
+            let (count, mapped) = self.run_detection()?;
             if count <= self.grow.candidate_capacity {
                 self.copy_hint = (count + count / 4 + 1024).min(self.grow.candidate_capacity);
                 break mapped;
@@ -654,16 +745,7 @@ impl GpuOrbExtractor {
             // More candidates than the buffer holds: grow it and run the frame again.
             self.regrow(count.next_power_of_two(), self.grow.keypoint_capacity);
         };
-        self.select(mapped, out)?;
-        self.describe(out)?;
-        if let Some(buffer) = &self.pyramid_readback {
-            // Copied in the detection submission, which has completed.
-            let size = u64::from(self.total_words) * 4;
-            self.ctx.map_read(buffer, size, None)?;
-            self.pyramid_view =
-                Some(buffer.get_mapped_range(..size).map_err(|e| GpuError::Lost(e.to_string()))?);
-        }
-        Ok(())
+        self.read_candidates(mapped, found)
     }
 
     /// Writes level 0 of every image into the pyramid buffer.
@@ -684,7 +766,7 @@ impl GpuOrbExtractor {
     /// Pyramid, FAST, cells, moments and blur in one submission; reads back the cell table and
     /// the candidates. Returns the number of candidates the GPU found and, when they all fit,
     /// the mapped length of the readback buffer (left mapped for [`Self::select`]).
-    fn detect(&mut self) -> Result<(u64, u64), GpuError> {
+    fn run_detection(&mut self) -> Result<(u64, u64), GpuError> {
         let n_levels = self.params.n_levels;
         let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
         encoder.clear_buffer(&self.counter, 0, None);
@@ -782,49 +864,28 @@ impl GpuOrbExtractor {
         Ok((count, mapped))
     }
 
-    /// The quadtree, angles and rotations on the CPU; fills the keypoints of `out` and the GPU
-    /// keypoint list for the descriptors.
-    fn select(&mut self, mapped: u64, out: &mut [Features]) -> Result<(), GpuError> {
-        let end = mapped;
-        let view = self.grow.readback_a.get_mapped_range(..end).map_err(|e| GpuError::Lost(e.to_string()))?;
+    /// Copies the corners of every cell out of the mapped readback buffer, per image and level.
+    fn read_candidates(&mut self, mapped: u64, found: &mut Vec<LevelCandidates>) -> Result<(), GpuError> {
+        let view = self.grow.readback_a.get_mapped_range(..mapped).map_err(|e| GpuError::Lost(e.to_string()))?;
         let cells_word = (CELLS_AT / 4) as usize;
         let candidates_word = (self.candidates_at() / 4) as usize;
         let n_levels = self.params.n_levels;
-        self.keypoint_bytes.clear();
-        for (image, features) in out.iter_mut().enumerate() {
-            for level in 0..n_levels {
-                let li = image * n_levels + level;
-                let Some(grid) = self.grids[level] else { continue };
-                self.candidates.clear();
-                self.moments.clear();
-                for cell in self.cell_ranges[li].clone() {
-                    let base = read_u32(&view, cells_word + 2 * cell) as usize;
-                    let n = read_u32(&view, cells_word + 2 * cell + 1) as usize;
-                    for k in base..base + n {
-                        let at = candidates_word + 4 * k;
-                        let xy = read_u32(&view, at);
-                        let score = read_u32(&view, at + 1) as u8;
-                        let (x, y) = ((xy & 0xffff) as usize, (xy >> 16) as usize);
-                        self.candidates.push(grid.candidate(x, y, score));
-                        self.moments.push((read_u32(&view, at + 2) as i32, read_u32(&view, at + 3) as i32));
-                    }
+        found.resize_with(self.images * n_levels, LevelCandidates::default);
+        for (li, level) in found.iter_mut().enumerate() {
+            level.candidates.clear();
+            level.moments.clear();
+            let Some(grid) = self.grids[li % n_levels] else { continue };
+            for cell in self.cell_ranges[li].clone() {
+                let base = read_u32(&view, cells_word + 2 * cell) as usize;
+                let n = read_u32(&view, cells_word + 2 * cell + 1) as usize;
+                for k in base..base + n {
+                    let at = candidates_word + 4 * k;
+                    let xy = read_u32(&view, at);
+                    let score = read_u32(&view, at + 1) as u8;
+                    let (x, y) = ((xy & 0xffff) as usize, (xy >> 16) as usize);
+                    level.candidates.push(grid.candidate(x, y, score));
+                    level.moments.push((read_u32(&view, at + 2) as i32, read_u32(&view, at + 3) as i32));
                 }
-                grid.distribute(
-                    &self.candidates,
-                    self.per_level[level],
-                    &mut self.kept,
-                    &mut self.level_keys,
-                );
-                for (kp, &k) in self.level_keys.iter_mut().zip(&self.kept) {
-                    let (m_10, m_01) = self.moments[k];
-                    kp.angle_deg = fast_atan2_deg(m_01 as f32, m_10 as f32);
-                    let (cos, sin) = rotation(kp.angle_deg);
-                    let xy = kp.x as u32 | (kp.y as u32) << 16;
-                    for word in [li as u32, xy, cos.to_bits(), sin.to_bits()] {
-                        self.keypoint_bytes.extend_from_slice(&word.to_le_bytes());
-                    }
-                }
-                scale_keypoints(&self.level_keys, level, self.scales[level], &mut features.keypoints);
             }
         }
         drop(view);
@@ -832,8 +893,38 @@ impl GpuOrbExtractor {
         Ok(())
     }
 
-    /// Descriptors of the selected keypoints in a second submission.
-    fn describe(&mut self, out: &mut [Features]) -> Result<(), GpuError> {
+    /// Stage 3: the descriptors of the keypoints of `selections` (one per image and level, as
+    /// [`detect`](Self::detect) returned them) in a second submission; fills `out` (one
+    /// [`Features`] per image, keypoints in level-0 pixels, in ORB-SLAM2's order). With
+    /// [`with_pyramid_readback`](Self::with_pyramid_readback), the pyramid is mapped afterwards
+    /// for [`levels`](Self::levels).
+    pub fn describe(&mut self, selections: &[LevelSelection], out: &mut Vec<Features>) -> Result<(), GpuError> {
+        let n_levels = self.params.n_levels;
+        if selections.len() != self.images * n_levels {
+            return Err(GpuError::Input(format!(
+                "{} level selections given, {} expected ({} image(s) × {n_levels} levels)",
+                selections.len(),
+                self.images * n_levels,
+                self.images
+            )));
+        }
+        out.resize_with(self.images, Features::default);
+        self.keypoint_bytes.clear();
+        for (image, features) in out.iter_mut().enumerate() {
+            features.keypoints.clear();
+            features.descriptors.clear();
+            for level in 0..n_levels {
+                let li = image * n_levels + level;
+                let selection = &selections[li];
+                for (kp, &(cos, sin)) in selection.keypoints.iter().zip(&selection.rotations) {
+                    let xy = kp.x as u32 | (kp.y as u32) << 16;
+                    for word in [li as u32, xy, cos.to_bits(), sin.to_bits()] {
+                        self.keypoint_bytes.extend_from_slice(&word.to_le_bytes());
+                    }
+                }
+                scale_keypoints(&selection.keypoints, level, self.scales[level], &mut features.keypoints);
+            }
+        }
         let n = self.keypoint_bytes.len() as u64 / KEYPOINT_BYTES;
         if n > self.grow.keypoint_capacity {
             self.regrow(self.grow.candidate_capacity, n.next_power_of_two());
@@ -905,6 +996,13 @@ impl GpuOrbExtractor {
             }
             None => None,
         };
+        if let Some(buffer) = &self.pyramid_readback {
+            // Copied in the detection submission, which has completed.
+            let size = u64::from(self.total_words) * 4;
+            self.ctx.map_read(buffer, size, None)?;
+            self.pyramid_view =
+                Some(buffer.get_mapped_range(..size).map_err(|e| GpuError::Lost(e.to_string()))?);
+        }
         Ok(())
     }
 }

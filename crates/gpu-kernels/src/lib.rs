@@ -16,4 +16,4 @@ mod extractor;
 pub mod shaders;
 
 pub use context::{GpuContext, GpuError};
-pub use extractor::{GpuOrbExtractor, GpuTimings};
+pub use extractor::{CallTimings, GpuOrbExtractor, GpuTimings, LevelCandidates, LevelPlan, LevelSelection};
