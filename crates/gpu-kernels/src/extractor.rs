@@ -710,7 +710,11 @@ impl GpuOrbExtractor {
     /// Stage 1: uploads `images`, runs the pyramid, FAST, the cells with their moments and the
     /// Gaussian in one submission, and reads the corners back into `found`, one entry per image
     /// and level (`image · levels + level`).
-    pub fn detect(&mut self, images: &[ImageView<'_>], found: &mut Vec<LevelCandidates>) -> Result<(), GpuError> {
+    pub fn detect(
+        &mut self,
+        images: &[ImageView<'_>],
+        found: &mut Vec<LevelCandidates>,
+    ) -> Result<(), GpuError> {
         if images.len() != self.images {
             return Err(GpuError::Input(format!(
                 "the GPU extractor was built for {} image(s) per call, got {}",
@@ -866,7 +870,8 @@ impl GpuOrbExtractor {
 
     /// Copies the corners of every cell out of the mapped readback buffer, per image and level.
     fn read_candidates(&mut self, mapped: u64, found: &mut Vec<LevelCandidates>) -> Result<(), GpuError> {
-        let view = self.grow.readback_a.get_mapped_range(..mapped).map_err(|e| GpuError::Lost(e.to_string()))?;
+        let view =
+            self.grow.readback_a.get_mapped_range(..mapped).map_err(|e| GpuError::Lost(e.to_string()))?;
         let cells_word = (CELLS_AT / 4) as usize;
         let candidates_word = (self.candidates_at() / 4) as usize;
         let n_levels = self.params.n_levels;
@@ -898,7 +903,11 @@ impl GpuOrbExtractor {
     /// [`Features`] per image, keypoints in level-0 pixels, in ORB-SLAM2's order). With
     /// [`with_pyramid_readback`](Self::with_pyramid_readback), the pyramid is mapped afterwards
     /// for [`levels`](Self::levels).
-    pub fn describe(&mut self, selections: &[LevelSelection], out: &mut Vec<Features>) -> Result<(), GpuError> {
+    pub fn describe(
+        &mut self,
+        selections: &[LevelSelection],
+        out: &mut Vec<Features>,
+    ) -> Result<(), GpuError> {
         let n_levels = self.params.n_levels;
         if selections.len() != self.images * n_levels {
             return Err(GpuError::Input(format!(

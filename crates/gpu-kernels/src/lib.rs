@@ -9,10 +9,14 @@
 //! product as the CPU does, so [`GpuOrbExtractor::extract`] returns what
 //! [`orb_features::OrbExtractor::extract`] returns.
 //!
+//! [`graph::gpu_orb_graph`] runs the same stages as a `vx-graph` dataflow graph (two GPU nodes,
+//! one CPU selection node per level), for pipelines that keep several frames in flight.
+//!
 //! This crate is the only one that touches wgpu.
 
 mod context;
 mod extractor;
+pub mod graph;
 pub mod shaders;
 
 pub use context::{GpuContext, GpuError};

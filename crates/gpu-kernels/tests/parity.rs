@@ -132,3 +132,59 @@ fn wrong_input_is_an_error() {
     assert!(err.to_string().contains("100×80"), "{err}");
     assert!(gpu.extract(&[view, view], &mut Vec::new()).is_err());
 }
+
+/// The GPU extraction graph, pipelined with frames in flight on a GPU queue and CPU workers,
+/// returns the CPU extractor's features for every image, in input order; the trace has the GPU
+/// nodes, the per-level selections and, where timestamps exist, the GPU passes.
+#[test]
+fn the_pipelined_graph_equals_the_cpu() {
+    use std::sync::Arc;
+    use vx_graph::{Executor, Pipeline, Profiler};
+    let Some(ctx) = context() else { return };
+    let (w, h) = (333, 211);
+    let params = OrbParams { n_features: 700, ..OrbParams::default() };
+    let frames: Vec<[Vec<u8>; 2]> =
+        (0..5).map(|k| [textured(w, h, 3 * k), textured(w, h, 3 * k + 1)]).collect();
+    let profiler = Arc::new(Profiler::new(true));
+    let built =
+        gpu_kernels::graph::gpu_orb_graph(&ctx, params, (w, h), 2, Some(Arc::clone(&profiler))).unwrap();
+    let executor = Executor::new(2, true, Arc::clone(&profiler)).unwrap();
+    let (inputs, output) = (built.inputs.clone(), built.output);
+    let mut pipeline = Pipeline::new(
+        built.graph,
+        executor,
+        3,
+        move |instance, pair: [Vec<u8>; 2]| {
+            for (input, data) in inputs.iter().zip(pair) {
+                *instance.write(*input).ok_or("input")? =
+                    orb_features::GrayFrame { data, width: w, height: h };
+            }
+            Ok(())
+        },
+        move |instance| Ok(instance.read(output).ok_or("output")?.clone()),
+    );
+    for pair in &frames {
+        pipeline.enqueue(pair.clone());
+    }
+    let results = pipeline.finish();
+    let mut cpu = OrbExtractor::new(params).unwrap();
+    for (k, (pair, result)) in frames.iter().zip(results).enumerate() {
+        let gpu = result.unwrap();
+        for (i, data) in pair.iter().enumerate() {
+            let mut want = Features::default();
+            cpu.extract(ImageView::packed(data, w, h).unwrap(), &mut want).unwrap();
+            assert_same(&want, &gpu[i], &format!("graph frame {k}, image {i}"));
+        }
+    }
+    let events = profiler.events();
+    for name in ["gpu/detect", "select/1/7", "gpu/describe"] {
+        assert_eq!(events.iter().filter(|e| e.name == name).count(), frames.len(), "{name}");
+    }
+    if ctx.has_timestamps() {
+        assert_eq!(
+            events.iter().filter(|e| e.name == "fast").count(),
+            frames.len(),
+            "GPU passes in the trace"
+        );
+    }
+}

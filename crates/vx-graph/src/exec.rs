@@ -200,9 +200,15 @@ pub struct Ctx<'a> {
     instance: &'a Instance,
     node: &'a Node,
     graph: &'a Graph,
+    frame: u64,
 }
 
 impl Ctx<'_> {
+    /// The frame number this run was submitted as.
+    pub fn frame(&self) -> u64 {
+        self.frame
+    }
+
     fn check(&self, index: usize, ports: &[usize], what: &str) -> Result<(), String> {
         if ports.contains(&index) {
             Ok(())
@@ -281,7 +287,7 @@ fn execute(
     let node = &run.graph.nodes[task.node];
     if !run.failed.load(Ordering::Acquire) {
         let start = profiler.now_ns();
-        let ctx = Ctx { instance: &run.instance, node, graph: &run.graph };
+        let ctx = Ctx { instance: &run.instance, node, graph: &run.graph, frame: run.frame };
         // A panicking kernel fails its run instead of killing the worker (and hanging the frame).
         let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| (node.kernel)(&ctx)))
             .unwrap_or_else(|panic| {

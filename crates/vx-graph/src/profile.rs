@@ -11,7 +11,7 @@ use crate::builder::Target;
 /// One node execution.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Event {
-    /// Node index in the graph.
+    /// Node index in the graph (`usize::MAX` for a span from [`Profiler::record_span`]).
     pub node: usize,
     /// Node name.
     pub name: String,
@@ -49,8 +49,38 @@ impl Profiler {
         }
     }
 
-    pub(crate) fn now_ns(&self) -> u64 {
+    /// Nanoseconds since the profiler was made, the clock of every event (0 when disabled).
+    pub fn now_ns(&self) -> u64 {
         if self.enabled { self.epoch.elapsed().as_nanos() as u64 } else { 0 }
+    }
+
+    /// Records a span something else measured — a GPU pass from timestamp queries, say — on the
+    /// track named `track` (made on first use, after the executor's tracks).
+    pub fn record_span(&self, track: &str, name: &str, frame: u64, start_ns: u64, end_ns: u64) {
+        if !self.enabled {
+            return;
+        }
+        let id = {
+            let mut tracks = self.tracks.lock();
+            match tracks.iter().find(|(_, n)| n == track) {
+                Some(&(id, _)) => id,
+                None => {
+                    let id = tracks.iter().map(|&(id, _)| id + 1).max().unwrap_or(0).max(1000);
+                    tracks.push((id, track.to_string()));
+                    id
+                }
+            }
+        };
+        self.events.lock().push(Event {
+            node: usize::MAX,
+            name: name.to_string(),
+            target: Target::Gpu,
+            frame,
+            track: id,
+            start_ns,
+            end_ns: end_ns.max(start_ns),
+            batch: None,
+        });
     }
 
     pub(crate) fn name_track(&self, track: usize, name: &str) {
