@@ -7,12 +7,13 @@
 #![allow(missing_docs)] // criterion_group! generates undocumented items
 #![allow(clippy::print_stderr)]
 
-use std::sync::Barrier;
+use std::sync::{Arc, Barrier};
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use gpu_kernels::{CallTimings, GpuContext, GpuOrbExtractor, GpuTimings};
-use orb_features::{Features, ImageView, OrbExtractor, OrbParams};
+use orb_features::{Features, GrayFrame, ImageView, OrbExtractor, OrbParams};
+use vx_graph::{Executor, Pipeline, Profiler};
 
 struct Pair {
     left: Vec<u8>,
@@ -145,6 +146,40 @@ fn benches(c: &mut Criterion) {
                         e.extract(&pair.views(), o).unwrap_or_else(|e| panic!("{e}"))
                     },
                 )
+            })
+        });
+    }
+    // The dataflow graph: frames in flight on the GPU queue, selections on every core.
+    for depth in [2, 4] {
+        let built = gpu_kernels::graph::gpu_orb_graph(&ctx, params, (pair.width, pair.height), 2, None)
+            .unwrap_or_else(|e| panic!("{e}"));
+        let executor =
+            Executor::new(cores, true, Arc::new(Profiler::new(false))).unwrap_or_else(|e| panic!("{e}"));
+        let (inputs, output) = (built.inputs.clone(), built.output);
+        let (w, h) = (pair.width, pair.height);
+        let mut pipeline = Pipeline::new(
+            built.graph,
+            executor,
+            depth,
+            move |instance, images: [Vec<u8>; 2]| {
+                for (input, data) in inputs.iter().zip(images) {
+                    *instance.write(*input).ok_or("input")? = GrayFrame { data, width: w, height: h };
+                }
+                Ok(())
+            },
+            move |instance| Ok(instance.read(output).ok_or("output")?.len()),
+        );
+        group.bench_function(format!("gpu_graph_{depth}_in_flight_{cores}_workers"), |b| {
+            b.iter_custom(|iters| {
+                let start = Instant::now();
+                for _ in 0..iters {
+                    pipeline.enqueue([pair.left.clone(), pair.right.clone()]);
+                    while pipeline.try_dequeue().is_some() {}
+                }
+                while pipeline.in_flight() > 0 {
+                    pipeline.dequeue();
+                }
+                start.elapsed()
             })
         });
     }

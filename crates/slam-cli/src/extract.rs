@@ -7,6 +7,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use slam::dataset_io::{self, Settings};
+use slam::gpu_kernels::graph::gpu_orb_graph;
 use slam::gpu_kernels::{GpuContext, GpuOrbExtractor};
 use slam::orb_features::{Features, GrayFrame, ImageView, OrbExtractor, OrbGraph, OrbParams};
 use slam::vx_graph::{Executor, Pipeline, Profiler, Target};
@@ -51,8 +52,9 @@ pub(crate) struct ExtractArgs {
     /// Where extraction runs: `gpu` uses a Vulkan GPU and writes the same files as `cpu`.
     #[arg(long, value_enum, default_value = "cpu")]
     backend: Backend,
-    /// Run the extraction as a dataflow graph (65 nodes) on a worker pool.
-    #[arg(long, conflicts_with = "backend")]
+    /// Run the extraction as a dataflow graph on a worker pool (65 CPU nodes; with --backend gpu,
+    /// two GPU nodes and one CPU selection per level).
+    #[arg(long)]
     graph: bool,
     /// With --graph: images in flight at once.
     #[arg(long, default_value_t = 2, requires = "graph")]
@@ -129,22 +131,49 @@ fn run_graph(args: &ExtractArgs, params: OrbParams) -> Result<()> {
     };
     let first = load(&args.images[0])?;
     let (width, height) = (first.width, first.height);
-    let slam::orb_features::graph::BuiltOrbGraph { graph, input, output } =
-        OrbGraph::new(params, width, height)?.build(Target::Cpu)?;
     let threads = args.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let profiler = Arc::new(Profiler::new(args.trace.is_some()));
-    let executor = Executor::new(threads, false, Arc::clone(&profiler))?;
-    let nodes = graph.node_count();
-    let mut pipeline: Pipeline<GrayFrame, Features> = Pipeline::new(
-        graph,
-        executor,
-        args.pipeline,
-        move |instance, frame| {
-            *instance.write(input).ok_or("graph input")? = frame;
-            Ok(())
-        },
-        move |instance| Ok(instance.read(output).ok_or("graph output")?.clone()),
-    );
+    let (mut pipeline, nodes): (Pipeline<GrayFrame, Features>, usize) = match args.backend {
+        Backend::Cpu => {
+            let slam::orb_features::graph::BuiltOrbGraph { graph, input, output } =
+                OrbGraph::new(params, width, height)?.build(Target::Cpu)?;
+            let executor = Executor::new(threads, false, Arc::clone(&profiler))?;
+            let nodes = graph.node_count();
+            let pipeline = Pipeline::new(
+                graph,
+                executor,
+                args.pipeline,
+                move |instance, frame| {
+                    *instance.write(input).ok_or("graph input")? = frame;
+                    Ok(())
+                },
+                move |instance| Ok(instance.read(output).ok_or("graph output")?.clone()),
+            );
+            (pipeline, nodes)
+        }
+        Backend::Gpu => {
+            let ctx = GpuContext::new().context("--backend gpu")?;
+            println!("GPU: {}", ctx.name());
+            let built = gpu_orb_graph(&ctx, params, (width, height), 1, Some(Arc::clone(&profiler)))
+                .with_context(|| format!("{}", args.images[0].display()))?;
+            let (input, output) = (built.inputs[0], built.output);
+            let executor = Executor::new(threads, true, Arc::clone(&profiler))?;
+            let nodes = built.graph.node_count();
+            let pipeline = Pipeline::new(
+                built.graph,
+                executor,
+                args.pipeline,
+                move |instance, frame| {
+                    *instance.write(input).ok_or("graph input")? = frame;
+                    Ok(())
+                },
+                move |instance| {
+                    Ok(instance.read(output).ok_or("graph output")?.first().cloned().unwrap_or_default())
+                },
+            );
+            (pipeline, nodes)
+        }
+    };
     let start = Instant::now();
     let mut written = 0;
     let write = |features: Features, path: &PathBuf| -> Result<()> {

@@ -111,28 +111,41 @@ fn graph_mode_writes_the_same_files_and_a_trace() {
     assert_eq!(trace.matches("\"ph\":\"X\"").count(), 3 * 65);
 }
 
-/// `--backend gpu` writes the same files as the CPU, byte for byte (any Vulkan adapter; lavapipe
-/// in CI). Skips where there is none.
+/// `--backend gpu`, plain and as a pipelined graph, writes the same files as the CPU, byte for
+/// byte (any Vulkan adapter; lavapipe in CI), and the graph's trace shows the GPU nodes. Skips
+/// where there is no adapter.
 #[test]
 fn gpu_backend_writes_the_same_files() {
-    let Some(image) = test_data::shared_data("kitti/00/image_0/000000.png") else { return };
+    let Some(kitti) = test_data::shared_data("kitti/00") else { return };
     if let Err(e) = slam::gpu_kernels::GpuContext::new() {
         eprintln!("skipping: {e}");
         return;
     }
-    let (cpu, gpu) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
-    for (backend, dir) in [("cpu", &cpu), ("gpu", &gpu)] {
-        let (ok, stdout, stderr) = slam(&[
-            "extract",
-            image.to_str().unwrap(),
-            "--backend",
-            backend,
-            "--out",
-            dir.path().to_str().unwrap(),
-        ]);
-        assert!(ok, "{stderr}");
-        assert!(stdout.contains("median"), "{stdout}");
+    let images: Vec<String> =
+        (0..2).map(|i| kitti.join(format!("image_0/{i:06}.png")).to_str().unwrap().to_string()).collect();
+    let dirs: Vec<tempfile::TempDir> = (0..3).map(|_| tempfile::tempdir().unwrap()).collect();
+    let trace = dirs[2].path().join("trace.json");
+    let variants: [&[&str]; 3] = [
+        &["--backend", "cpu"],
+        &["--backend", "gpu"],
+        &["--backend", "gpu", "--graph", "--pipeline", "2", "--trace", trace.to_str().unwrap()],
+    ];
+    for (variant, dir) in variants.iter().zip(&dirs) {
+        let mut args: Vec<&str> = vec!["extract"];
+        args.extend(images.iter().map(String::as_str));
+        args.extend_from_slice(variant);
+        args.extend_from_slice(&["--out", dir.path().to_str().unwrap()]);
+        let (ok, stdout, stderr) = slam(&args);
+        assert!(ok, "{variant:?}: {stderr}");
+        assert!(stdout.contains("images"), "{stdout}");
     }
-    let read = |dir: &tempfile::TempDir| std::fs::read(dir.path().join("000000.txt")).unwrap();
-    assert_eq!(read(&cpu), read(&gpu));
+    for i in 0..2 {
+        let name = format!("{i:06}.txt");
+        let cpu = std::fs::read(dirs[0].path().join(&name)).unwrap();
+        for dir in &dirs[1..] {
+            assert_eq!(cpu, std::fs::read(dir.path().join(&name)).unwrap(), "{name}");
+        }
+    }
+    let trace = std::fs::read_to_string(trace).unwrap();
+    assert_eq!(trace.matches("gpu/describe").count(), 2, "one describe node per image");
 }
