@@ -674,7 +674,7 @@ impl GpuOrbExtractor {
     /// built for, each of its size) into `out` (resized to match, each cleared first): the same
     /// keypoints, in the same order, with the same descriptors as [`OrbExtractor::extract`].
     /// The three stages in a row: [`detect`](Self::detect), [`LevelPlan::select`] for every
-    /// level, [`describe`](Self::describe).
+    /// level (each image's levels on a thread of their own), [`describe`](Self::describe).
     ///
     /// [`OrbExtractor::extract`]: orb_features::OrbExtractor::extract
     pub fn extract(&mut self, images: &[ImageView<'_>], out: &mut Vec<Features>) -> Result<(), GpuError> {
@@ -685,9 +685,26 @@ impl GpuOrbExtractor {
             let detected = std::time::Instant::now();
             let plans = self.plans();
             selections.resize_with(found.len(), LevelSelection::default);
-            for (i, (f, s)) in found.iter().zip(selections.iter_mut()).enumerate() {
-                plans[i % plans.len()].select(f, &mut self.kept, s);
-            }
+            // One thread per image (a stereo pair's two selections side by side).
+            let n = plans.len();
+            std::thread::scope(|scope| {
+                let mut chunks = found.chunks(n).zip(selections.chunks_mut(n));
+                let first = chunks.next();
+                for (f, s) in chunks {
+                    let plans = &plans;
+                    scope.spawn(move || {
+                        let mut kept = Vec::new();
+                        for ((plan, f), s) in plans.iter().zip(f).zip(s) {
+                            plan.select(f, &mut kept, s);
+                        }
+                    });
+                }
+                if let Some((f, s)) = first {
+                    for ((plan, f), s) in plans.iter().zip(f).zip(s) {
+                        plan.select(f, &mut self.kept, s);
+                    }
+                }
+            });
             let selected = std::time::Instant::now();
             self.describe(&selections, out)?;
             let ms = |a: std::time::Instant, b: std::time::Instant| (b - a).as_secs_f64() * 1e3;
