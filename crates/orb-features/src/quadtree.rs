@@ -16,13 +16,16 @@ pub struct Candidate {
     pub response: f32,
 }
 
-#[derive(Clone, Debug, Default)]
+/// A node of the tree: its corners and its points, `keys[start..start + len]` of the list's one
+/// key buffer (a node's children partition its range in place, keeping the points' order).
+#[derive(Clone, Copy, Debug, Default)]
 struct Node {
     ul: (i32, i32),
     ur: (i32, i32),
     bl: (i32, i32),
     br: (i32, i32),
-    keys: Vec<u32>,
+    start: u32,
+    len: u32,
     no_more: bool,
     prev: usize,
     next: usize,
@@ -36,6 +39,9 @@ const NIL: usize = usize::MAX;
 #[derive(Default)]
 struct NodeList {
     nodes: Vec<Node>,
+    /// The points of every node, each node's in one range.
+    keys: Vec<u32>,
+    scratch: Vec<u32>,
     head: usize,
     tail: usize,
     len: usize,
@@ -91,50 +97,70 @@ impl NodeList {
             self.tail = prev;
         }
         self.nodes[id].alive = false;
-        self.nodes[id].keys = Vec::new();
         self.len -= 1;
         next
     }
-}
 
-fn divide(node: &Node, points: &[Candidate]) -> [Node; 4] {
-    let half_x = ((node.ur.0 - node.ul.0) as f32 / 2.0).ceil() as i32;
-    let half_y = ((node.br.1 - node.ul.1) as f32 / 2.0).ceil() as i32;
-    let mut n = [Node::default(), Node::default(), Node::default(), Node::default()];
-    n[0].ul = node.ul;
-    n[0].ur = (node.ul.0 + half_x, node.ul.1);
-    n[0].bl = (node.ul.0, node.ul.1 + half_y);
-    n[0].br = (node.ul.0 + half_x, node.ul.1 + half_y);
-    n[1].ul = n[0].ur;
-    n[1].ur = node.ur;
-    n[1].bl = n[0].br;
-    n[1].br = (node.ur.0, node.ul.1 + half_y);
-    n[2].ul = n[0].bl;
-    n[2].ur = n[0].br;
-    n[2].bl = node.bl;
-    n[2].br = (n[0].br.0, node.bl.1);
-    n[3].ul = n[2].ur;
-    n[3].ur = n[1].br;
-    n[3].bl = n[2].br;
-    n[3].br = node.br;
-    for child in &mut n {
-        child.keys.reserve(node.keys.len());
+    fn keys(&self, node: &Node) -> &[u32] {
+        &self.keys[node.start as usize..(node.start + node.len) as usize]
     }
-    let (split_x, split_y) = (n[0].ur.0 as f32, n[0].br.1 as f32);
-    for &k in &node.keys {
-        let p = &points[k as usize];
-        let which = match (p.x < split_x, p.y < split_y) {
-            (true, true) => 0,
-            (true, false) => 2,
-            (false, true) => 1,
-            (false, false) => 3,
+
+    /// The four children of node `id`, its range partitioned among them in place (stable).
+    fn divide(&mut self, id: usize, points: &[Candidate]) -> [Node; 4] {
+        let node = self.nodes[id];
+        let half_x = ((node.ur.0 - node.ul.0) as f32 / 2.0).ceil() as i32;
+        let half_y = ((node.br.1 - node.ul.1) as f32 / 2.0).ceil() as i32;
+        let mut n = [Node::default(); 4];
+        n[0].ul = node.ul;
+        n[0].ur = (node.ul.0 + half_x, node.ul.1);
+        n[0].bl = (node.ul.0, node.ul.1 + half_y);
+        n[0].br = (node.ul.0 + half_x, node.ul.1 + half_y);
+        n[1].ul = n[0].ur;
+        n[1].ur = node.ur;
+        n[1].bl = n[0].br;
+        n[1].br = (node.ur.0, node.ul.1 + half_y);
+        n[2].ul = n[0].bl;
+        n[2].ur = n[0].br;
+        n[2].bl = node.bl;
+        n[2].br = (n[0].br.0, node.bl.1);
+        n[3].ul = n[2].ur;
+        n[3].ur = n[1].br;
+        n[3].bl = n[2].br;
+        n[3].br = node.br;
+        let (split_x, split_y) = (n[0].ur.0 as f32, n[0].br.1 as f32);
+        let quadrant = |k: u32| {
+            let p = &points[k as usize];
+            match (p.x < split_x, p.y < split_y) {
+                (true, true) => 0,
+                (true, false) => 2,
+                (false, true) => 1,
+                (false, false) => 3,
+            }
         };
-        n[which].keys.push(k);
+        let range = node.start as usize..(node.start + node.len) as usize;
+        let mut counts = [0u32; 4];
+        for &k in &self.keys[range.clone()] {
+            counts[quadrant(k)] += 1;
+        }
+        let mut at = [0u32; 4];
+        let mut start = node.start;
+        for q in 0..4 {
+            n[q].start = start;
+            n[q].len = counts[q];
+            n[q].no_more = counts[q] == 1;
+            at[q] = start - node.start;
+            start += counts[q];
+        }
+        self.scratch.clear();
+        self.scratch.resize(range.len(), 0);
+        for &k in &self.keys[range.clone()] {
+            let q = quadrant(k);
+            self.scratch[at[q] as usize] = k;
+            at[q] += 1;
+        }
+        self.keys[range].copy_from_slice(&self.scratch);
+        n
     }
-    for child in &mut n {
-        child.no_more = child.keys.len() == 1;
-    }
-    n
 }
 
 /// Distributes `points` inside `[0, width) × [0, height)` into at least `wanted` nodes (when there
@@ -147,21 +173,39 @@ pub fn distribute(points: &[Candidate], width: i32, height: i32, wanted: usize) 
     let n_initial = ((width as f32 / height as f32).round() as i32).max(1);
     let h_x = width as f32 / n_initial as f32;
     let mut list = NodeList::new();
-    let mut initial = Vec::with_capacity(n_initial as usize);
+    let which = |p: &Candidate| ((p.x / h_x) as usize).min(n_initial as usize - 1);
+    let mut counts = vec![0u32; n_initial as usize];
+    for p in points {
+        counts[which(p)] += 1;
+    }
+    let mut starts = Vec::with_capacity(counts.len());
+    let mut start = 0u32;
     for i in 0..n_initial {
         let x0 = (h_x * i as f32) as i32;
         let x1 = (h_x * (i + 1) as f32) as i32;
-        let node =
-            Node { ul: (x0, 0), ur: (x1, 0), bl: (x0, height), br: (x1, height), ..Default::default() };
-        initial.push(list.push(node, false));
+        let n = counts[i as usize];
+        let node = Node {
+            ul: (x0, 0),
+            ur: (x1, 0),
+            bl: (x0, height),
+            br: (x1, height),
+            start,
+            len: n,
+            ..Default::default()
+        };
+        starts.push(start);
+        start += n;
+        list.push(node, false);
     }
+    list.keys.resize(points.len(), 0);
     for (k, p) in points.iter().enumerate() {
-        let i = ((p.x / h_x) as usize).min(initial.len() - 1);
-        list.nodes[initial[i]].keys.push(k as u32);
+        let i = which(p);
+        list.keys[starts[i] as usize] = k as u32;
+        starts[i] += 1;
     }
     let mut it = list.head;
     while it != NIL {
-        let size = list.nodes[it].keys.len();
+        let size = list.nodes[it].len;
         if size == 1 {
             list.nodes[it].no_more = true;
             it = list.nodes[it].next;
@@ -184,9 +228,9 @@ pub fn distribute(points: &[Candidate], width: i32, height: i32, wanted: usize) 
                 it = list.nodes[it].next;
                 continue;
             }
-            let children = divide(&list.nodes[it], points);
+            let children = list.divide(it, points);
             for child in children {
-                let size = child.keys.len();
+                let size = child.len as usize;
                 if size > 0 {
                     let id = list.push(child, true);
                     if size > 1 {
@@ -206,9 +250,9 @@ pub fn distribute(points: &[Candidate], width: i32, height: i32, wanted: usize) 
                 // ORB-SLAM2 sorts (size, address) pairs ascending and walks them from the back.
                 previous.sort_by_key(|&(size, id)| (size, list.nodes[id].created));
                 for &(_, id) in previous.iter().rev() {
-                    let children = divide(&list.nodes[id], points);
+                    let children = list.divide(id, points);
                     for child in children {
-                        let size = child.keys.len();
+                        let size = child.len as usize;
                         if size > 0 {
                             let child_id = list.push(child, true);
                             if size > 1 {
@@ -232,8 +276,9 @@ pub fn distribute(points: &[Candidate], width: i32, height: i32, wanted: usize) 
     let mut it = list.head;
     while it != NIL {
         let node = &list.nodes[it];
-        let mut best = node.keys[0] as usize;
-        for &k in &node.keys[1..] {
+        let keys = list.keys(node);
+        let mut best = keys[0] as usize;
+        for &k in &keys[1..] {
             if points[k as usize].response > points[best].response {
                 best = k as usize;
             }
