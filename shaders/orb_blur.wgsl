@@ -5,13 +5,6 @@
 //
 // One invocation writes one word (four consecutive pixels, tightly packed).
 
-struct Level {
-    offset: u32,
-    width: u32,
-    height: u32,
-    pad: u32,
-}
-
 struct Params {
     // Q8 taps, tap k at taps[k / 4][k % 4].
     taps: array<vec4<u32>, 2>,
@@ -106,16 +99,6 @@ fn blur4(level: Level, x: u32, y: u32) -> u32 {
     }
     let v = min((acc + vec4<u32>(32768u)) >> vec4<u32>(16u), vec4<u32>(255u));
     return v.x | (v.y << 8u) | (v.z << 16u) | (v.w << 24u);
-}
-
-// The level holding global word `word` (levels are laid out one after the other).
-fn level_of(word: u32) -> u32 {
-    var k = 0u;
-    let n = arrayLength(&levels);
-    while (k + 1u < n && levels[k + 1u].offset <= word) {
-        k++;
-    }
-    return k;
 }
 
 @compute @workgroup_size(64)

@@ -13,13 +13,6 @@
 // Moments (`m_10`, `m_01`) are the sums over the radius-15 circular patch of the unblurred level
 // (`orb_features::orientation::ic_angle_deg`); the angle itself is computed on the CPU.
 
-struct Level {
-    offset: u32,
-    width: u32,
-    height: u32,
-    pad: u32,
-}
-
 struct Cell {
     level: u32, // index into `levels`
     x0: u32,

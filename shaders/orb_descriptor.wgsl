@@ -13,13 +13,6 @@
 //
 // Eight invocations per keypoint, one descriptor word (32 tests) each.
 
-struct Level {
-    offset: u32,
-    width: u32,
-    height: u32,
-    pad: u32,
-}
-
 struct Keypoint {
     level: u32, // index into `levels`
     xy: u32,    // x | y << 16, level pixels

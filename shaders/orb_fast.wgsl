@@ -5,13 +5,6 @@
 //
 // One invocation writes one word (four consecutive pixels, tightly packed) of the score buffer.
 
-struct Level {
-    offset: u32,
-    width: u32,
-    height: u32,
-    pad: u32,
-}
-
 struct Params {
     threshold: u32,
 }
@@ -199,16 +192,6 @@ fn score(level: Level, x: u32, y: u32) -> u32 {
     let brightest = strongest_arc(p0 - v, p1 - v, p2 - v, p3 - v, p4 - v, p5 - v, p6 - v, p7 - v, p8 - v, p9 - v, p10 - v, p11 - v, p12 - v, p13 - v, p14 - v, p15 - v);
     let best = max(max(darkest, brightest), t);
     return u32(best - 1);
-}
-
-// The level holding global word `word` (levels are laid out one after the other).
-fn level_of(word: u32) -> u32 {
-    var k = 0u;
-    let n = arrayLength(&levels);
-    while (k + 1u < n && levels[k + 1u].offset <= word) {
-        k++;
-    }
-    return k;
 }
 
 @compute @workgroup_size(64)

@@ -2,15 +2,7 @@
 // (11-bit weights, horizontal sums in i32, vertical `((b0·(S0>>4))>>16 + (b1·(S1>>4))>>16 + 2)>>2`),
 // the same arithmetic as `orb_features::pyramid::resize_linear`.
 //
-// Images are tightly packed bytes, four to a u32 word, every level starting on a word.
 // One invocation writes one word (four consecutive pixels) of the destination level.
-
-struct Level {
-    offset: u32, // first word of the level in the image buffers
-    width: u32,
-    height: u32,
-    pad: u32,
-}
 
 struct Params {
     dst: u32,      // index of the destination level in `levels`, for image 0
