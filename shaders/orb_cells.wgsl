@@ -132,8 +132,12 @@ fn workgroup_sum(t: u32, n: u32) -> u32 {
 }
 
 @compute @workgroup_size(64)
-fn main(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
-    let cell_index = wid.x + wid.y * 65535u;
+fn main(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+    @builtin(num_workgroups) groups: vec3<u32>,
+) {
+    let cell_index = workgroup_index(wid, groups);
     let valid = cell_index < arrayLength(&cells);
     // Uniform per workgroup: every invocation of the group takes the same branches below.
     let cell = cells[min(cell_index, arrayLength(&cells) - 1u)];

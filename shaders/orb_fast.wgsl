@@ -200,14 +200,14 @@ fn main(
     @builtin(local_invocation_id) lid: vec3<u32>,
     @builtin(num_workgroups) groups: vec3<u32>,
 ) {
-    // One invocation per word of all levels of all images, the grid folded into 2-D when long.
-    let global = (wid.y * groups.x + wid.x) * 64u + lid.x;
-    let level = levels[level_of(global)];
-    let n = level.width * level.height;
-    if (global < level.offset || global >= level.offset + (n + 3u) / 4u) {
+    // One invocation per word of all levels of all images.
+    let at = level_word(workgroup_index(wid, groups) * 64u + lid.x);
+    if (!at.valid) {
         return;
     }
-    let word = global - level.offset;
+    let level = at.level;
+    let word = at.word;
+    let n = level.width * level.height;
     var packed = 0u;
     for (var k = 0u; k < 4u; k++) {
         let i = word * 4u + k;

@@ -110,6 +110,11 @@ impl LevelLayout {
     }
 }
 
+/// `groups` workgroups as a grid of at most 65535 in x (the kernels unfold `y · groups.x + x`).
+fn folded(groups: u32) -> (u32, u32) {
+    (groups.min(65535), groups.div_ceil(65535))
+}
+
 fn words_to_bytes(words: &[u32]) -> Vec<u8> {
     words.iter().flat_map(|w| w.to_le_bytes()).collect()
 }
@@ -654,20 +659,26 @@ impl GpuOrbExtractor {
 
     /// Workgroups of 64 covering every word of every level, folded into 2-D past 65535.
     fn all_words_grid(&self) -> (u32, u32) {
-        let groups = self.total_words.div_ceil(64).max(1);
-        (groups.min(65535), groups.div_ceil(65535))
+        folded(self.total_words.div_ceil(64).max(1))
     }
 
     fn candidates_at(&self) -> u64 {
         (CELLS_AT + self.cell_count.max(1) as u64 * 8).next_multiple_of(256)
     }
 
-    fn timestamp_writes(&self, pass: u32) -> Option<wgpu::ComputePassTimestampWrites<'_>> {
-        self.queries.as_ref().map(|(set, ..)| wgpu::ComputePassTimestampWrites {
+    /// A compute pass whose GPU time lands in timestamp slot `pass` (when there are timestamps).
+    fn begin_pass<'e>(
+        &self,
+        encoder: &'e mut wgpu::CommandEncoder,
+        label: &str,
+        pass: u32,
+    ) -> wgpu::ComputePass<'e> {
+        let timestamp_writes = self.queries.as_ref().map(|(set, ..)| wgpu::ComputePassTimestampWrites {
             query_set: set,
             beginning_of_pass_write_index: Some(2 * pass),
             end_of_pass_write_index: Some(2 * pass + 1),
-        })
+        });
+        encoder.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(label), timestamp_writes })
     }
 
     /// Extracts keypoints and descriptors of each of `images` (as many as the extractor was
@@ -792,10 +803,7 @@ impl GpuOrbExtractor {
         let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
         encoder.clear_buffer(&self.counter, 0, None);
         {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("resize"),
-                timestamp_writes: self.timestamp_writes(0),
-            });
+            let mut pass = self.begin_pass(&mut encoder, "resize", 0);
             pass.set_pipeline(&self.resize_pipeline);
             for level in 1..n_levels {
                 pass.set_bind_group(0, &self.resize_groups[level - 1], &[]);
@@ -803,30 +811,21 @@ impl GpuOrbExtractor {
             }
         }
         {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("fast"),
-                timestamp_writes: self.timestamp_writes(1),
-            });
+            let mut pass = self.begin_pass(&mut encoder, "fast", 1);
             pass.set_pipeline(&self.fast_pipeline);
             pass.set_bind_group(0, &self.fast_group, &[]);
             let (x, y) = self.all_words_grid();
             pass.dispatch_workgroups(x, y, 1);
         }
         {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("cells"),
-                timestamp_writes: self.timestamp_writes(2),
-            });
+            let mut pass = self.begin_pass(&mut encoder, "cells", 2);
             pass.set_pipeline(&self.cells_pipeline);
             pass.set_bind_group(0, &self.grow.cells_group, &[]);
-            let n = self.cell_count.max(1) as u32;
-            pass.dispatch_workgroups(n.min(65535), n.div_ceil(65535), 1);
+            let (x, y) = folded(self.cell_count.max(1) as u32);
+            pass.dispatch_workgroups(x, y, 1);
         }
         {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("blur"),
-                timestamp_writes: self.timestamp_writes(3),
-            });
+            let mut pass = self.begin_pass(&mut encoder, "blur", 3);
             pass.set_pipeline(&self.blur_pipeline);
             pass.set_bind_group(0, &self.blur_group, &[]);
             let (x, y) = self.all_words_grid();
@@ -961,10 +960,7 @@ impl GpuOrbExtractor {
         self.ctx.queue.write_buffer(&self.descriptor_params, 0, &words_to_bytes(&[n as u32, 0]));
         let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
         {
-            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some("descriptors"),
-                timestamp_writes: self.timestamp_writes(4),
-            });
+            let mut pass = self.begin_pass(&mut encoder, "descriptors", 4);
             pass.set_pipeline(&self.descriptor_pipeline);
             pass.set_bind_group(0, &self.grow.descriptor_group, &[]);
             pass.dispatch_workgroups(((n * 8) as u32).div_ceil(64).max(1), 1, 1);
