@@ -6,13 +6,18 @@
 //! another parent). [`SharedMap`] wraps it in a `parking_lot::RwLock` for the tracking, local
 //! mapping and loop closing threads, which take the lock for short critical sections only.
 //! Features are stored as plain data ([`Feature`], 32-byte descriptors) so the map depends on no
-//! extractor.
+//! extractor. Each keyframe may carry its bag of words ([`bow`]); the map keeps the inverted file
+//! over them (ORB-SLAM2's `KeyFrameDatabase`) and answers relocalization and loop queries.
+
+pub mod bow;
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 
 use geometry::Se3;
 use geometry::nalgebra::Point3;
+
+use crate::bow::{BowVector, FeatureVector, WordId};
 
 /// Identifier of a keyframe; never reused.
 pub type KeyFrameId = u64;
@@ -56,6 +61,8 @@ pub struct KeyFrame {
     ordered: Vec<(KeyFrameId, usize)>,
     parent: Option<KeyFrameId>,
     children: BTreeSet<KeyFrameId>,
+    bow: BowVector,
+    feature_vector: FeatureVector,
 }
 
 impl KeyFrame {
@@ -79,7 +86,32 @@ impl KeyFrame {
             ordered: Vec::new(),
             parent: None,
             children: BTreeSet::new(),
+            bow: BowVector::default(),
+            feature_vector: FeatureVector::default(),
         }
+    }
+
+    /// The same keyframe with its bag of words and direct index (before it enters the map, which
+    /// indexes its words then; afterwards use [`Map::set_bow`]).
+    pub fn with_bow(mut self, bow: BowVector, feature_vector: FeatureVector) -> Self {
+        self.bow = bow;
+        self.feature_vector = feature_vector;
+        self
+    }
+
+    /// Its bag of words (empty without a vocabulary).
+    pub fn bow(&self) -> &BowVector {
+        &self.bow
+    }
+
+    /// Its direct index (empty without a vocabulary).
+    pub fn feature_vector(&self) -> &FeatureVector {
+        &self.feature_vector
+    }
+
+    /// Every keyframe it shares a point with (ORB-SLAM2's `GetConnectedKeyFrames`).
+    pub fn connected(&self) -> impl Iterator<Item = KeyFrameId> + '_ {
+        self.weights.keys().copied()
     }
 
     /// The map point observed by keypoint `index`.
@@ -155,6 +187,8 @@ pub struct Map {
     points: BTreeMap<MapPointId, MapPoint>,
     next_keyframe: KeyFrameId,
     next_point: MapPointId,
+    /// The inverted file: for each word, the keyframes whose bag of words has it, oldest first.
+    inverted: BTreeMap<WordId, Vec<KeyFrameId>>,
 }
 
 impl Map {
@@ -167,8 +201,42 @@ impl Map {
     pub fn add_keyframe(&mut self, keyframe: KeyFrame) -> KeyFrameId {
         let id = self.next_keyframe;
         self.next_keyframe += 1;
+        self.index_words(id, &keyframe.bow);
         self.keyframes.insert(id, keyframe);
         id
+    }
+
+    /// Sets a keyframe's bag of words and direct index, and re-indexes its words.
+    pub fn set_bow(
+        &mut self,
+        id: KeyFrameId,
+        bow: BowVector,
+        feature_vector: FeatureVector,
+    ) -> Result<(), MapError> {
+        let kf = self.keyframes.get_mut(&id).ok_or(MapError::UnknownKeyFrame(id))?;
+        let old = std::mem::replace(&mut kf.bow, bow);
+        kf.feature_vector = feature_vector;
+        let new = kf.bow.clone();
+        self.unindex_words(id, &old);
+        self.index_words(id, &new);
+        Ok(())
+    }
+
+    fn index_words(&mut self, id: KeyFrameId, bow: &BowVector) {
+        for &(word, _) in bow.entries() {
+            self.inverted.entry(word).or_default().push(id);
+        }
+    }
+
+    fn unindex_words(&mut self, id: KeyFrameId, bow: &BowVector) {
+        for &(word, _) in bow.entries() {
+            if let Some(list) = self.inverted.get_mut(&word) {
+                list.retain(|&k| k != id);
+                if list.is_empty() {
+                    self.inverted.remove(&word);
+                }
+            }
+        }
     }
 
     /// Adds a point created by `reference` and returns its id.
@@ -367,6 +435,7 @@ impl Map {
             return Ok(());
         }
         let kf = self.keyframes.remove(&keyframe).ok_or(MapError::UnknownKeyFrame(keyframe))?;
+        self.unindex_words(keyframe, &kf.bow);
         for (_, p) in kf.points() {
             if let Some(mp) = self.points.get_mut(&p) {
                 mp.observations.remove(&keyframe);
@@ -431,6 +500,81 @@ impl Map {
     /// Every keyframe id, in creation order.
     pub fn keyframe_ids(&self) -> impl Iterator<Item = KeyFrameId> + '_ {
         self.keyframes.keys().copied()
+    }
+
+    /// Keyframes that look like the place a lost frame sees (ORB-SLAM2's
+    /// `DetectRelocalizationCandidates`): those sharing more than 80 % of the most words any
+    /// keyframe shares with `bow`, each group of covisible keyframes scored together, and the best
+    /// keyframe of every group scoring over 75 % of the best group.
+    pub fn relocalization_candidates(&self, bow: &BowVector) -> Vec<KeyFrameId> {
+        self.bow_candidates(bow, &BTreeSet::new(), None)
+    }
+
+    /// Keyframes that may close a loop with `keyframe` (ORB-SLAM2's `DetectLoopCandidates`): as
+    /// [`Map::relocalization_candidates`], leaving out the keyframes connected to it and those
+    /// scoring below `min_score` (the lowest score of its covisible neighbours, in ORB-SLAM2).
+    pub fn loop_candidates(&self, keyframe: KeyFrameId, min_score: f64) -> Vec<KeyFrameId> {
+        let Some(kf) = self.keyframes.get(&keyframe) else { return Vec::new() };
+        let mut exclude: BTreeSet<KeyFrameId> = kf.connected().collect();
+        exclude.insert(keyframe);
+        self.bow_candidates(&kf.bow, &exclude, Some(min_score))
+    }
+
+    fn bow_candidates(
+        &self,
+        bow: &BowVector,
+        exclude: &BTreeSet<KeyFrameId>,
+        min_score: Option<f64>,
+    ) -> Vec<KeyFrameId> {
+        // Words shared with each keyframe, in the order keyframes are met (ties follow it).
+        let mut order: Vec<KeyFrameId> = Vec::new();
+        let mut common: BTreeMap<KeyFrameId, usize> = BTreeMap::new();
+        for (word, _) in bow.entries() {
+            for &k in self.inverted.get(word).map_or(&[][..], Vec::as_slice) {
+                if exclude.contains(&k) {
+                    continue;
+                }
+                let c = common.entry(k).or_insert_with(|| {
+                    order.push(k);
+                    0
+                });
+                *c += 1;
+            }
+        }
+        let Some(&max_common) = common.values().max() else { return Vec::new() };
+        let min_common = 0.8 * max_common as f64;
+        // Scores of every keyframe with enough shared words; those under `min_score` still
+        // count towards their neighbours' groups, as in ORB-SLAM2.
+        let mut scores: BTreeMap<KeyFrameId, f64> = BTreeMap::new();
+        let mut scored: Vec<(f64, KeyFrameId)> = Vec::new();
+        for &k in &order {
+            if common[&k] as f64 > min_common {
+                let score = bow.score(&self.keyframes[&k].bow);
+                scores.insert(k, score);
+                if min_score.is_none_or(|m| score >= m) {
+                    scored.push((score, k));
+                }
+            }
+        }
+        let mut groups: Vec<(f64, KeyFrameId)> = Vec::new();
+        let mut best_group = 0.0f64;
+        for &(score, k) in &scored {
+            let (mut accumulated, mut best, mut best_kf) = (score, score, k);
+            for n in self.covisible(k, 10) {
+                if let Some(&s) = scores.get(&n) {
+                    accumulated += s;
+                    if s > best {
+                        best = s;
+                        best_kf = n;
+                    }
+                }
+            }
+            groups.push((accumulated, best_kf));
+            best_group = best_group.max(accumulated);
+        }
+        let retain = 0.75 * best_group;
+        let mut taken = BTreeSet::new();
+        groups.into_iter().filter(|&(acc, k)| acc > retain && taken.insert(k)).map(|(_, k)| k).collect()
     }
 }
 
@@ -503,6 +647,38 @@ mod tests {
         assert!(map.keyframe(a).is_some(), "the first keyframe anchors the map");
         assert_eq!(map.add_observation(points[1], 99, 0), Err(MapError::UnknownKeyFrame(99)));
         assert_eq!(map.add_observation(points[1], a, 999), Err(MapError::NoSuchKeypoint(a, 999)));
+    }
+
+    fn words(range: std::ops::Range<u32>) -> BowVector {
+        BowVector::from_weights(range.map(|w| (w, 1.0)))
+    }
+
+    #[test]
+    fn bag_of_words_queries() {
+        let (mut map, [a, b, c], _) = three();
+        map.set_bow(a, words(0..10), FeatureVector::default()).unwrap();
+        map.set_bow(b, words(2..10), FeatureVector::default()).unwrap();
+        map.set_bow(c, words(100..110), FeatureVector::default()).unwrap();
+        // `a` has every word of the query, `b` 8 of 10 (not over 80 %), `c` none.
+        assert_eq!(map.relocalization_candidates(&words(0..10)), vec![a]);
+        assert_eq!(map.relocalization_candidates(&words(100..108)), vec![c]);
+        assert!(map.relocalization_candidates(&words(500..510)).is_empty());
+        // `b` is connected to `a` and `c`: no loop candidate; a far keyframe with `a`'s words is one.
+        assert_eq!(map.loop_candidates(b, 0.0), Vec::<KeyFrameId>::new());
+        let d = map.add_keyframe(keyframe(3).with_bow(words(0..10), FeatureVector::default()));
+        assert_eq!(map.loop_candidates(b, 0.0), vec![d]);
+        assert_eq!(map.loop_candidates(d, 0.5), vec![a]);
+        assert_eq!(map.loop_candidates(d, 1.01), Vec::<KeyFrameId>::new());
+        map.erase_keyframe(b).unwrap();
+        map.set_bow(c, words(0..10), FeatureVector::default()).unwrap();
+        // Equal scores, no covisibility left between them: each is its own group, in index order.
+        assert_eq!(map.relocalization_candidates(&words(0..10)), vec![a, d, c]);
+        map.erase_keyframe(d).unwrap();
+        assert_eq!(
+            map.relocalization_candidates(&words(0..10)),
+            vec![a, c],
+            "erased keyframes leave the index"
+        );
     }
 
     #[test]

@@ -1,0 +1,837 @@
+//! The visual vocabulary: DBoW2's tree of binary words over ORB descriptors.
+//!
+//! A [`Vocabulary`] is a tree of `k`-way clusters `L` levels deep (ORB-SLAM2: k = 10, L = 6);
+//! its leaves are the words, each with an inverse-document-frequency weight. A descriptor
+//! descends from the root to the nearest child (Hamming distance, the first of equals) until a
+//! leaf; an image becomes the L1-normalized sum of its words' weights ([`map::bow::BowVector`])
+//! and, for matching, the list of its keypoints under each node `levels_up` above the leaves
+//! ([`map::bow::FeatureVector`]).
+//!
+//! Three ways to get one: [`Vocabulary::train`] (hierarchical k-medians with k-means++ seeding,
+//! deterministic from a seed), [`Vocabulary::from_text`] (ORB-SLAM2's `ORBvoc.txt` format:
+//! a `k L scoring weighting` line, then `parent isLeaf d0 … d31 weight` per node in id order)
+//! and [`Vocabulary::from_binary`] (this crate's compact form, written by
+//! [`Vocabulary::to_binary`]: fixed-size arrays and a checksum, loaded with one read and no
+//! parsing). Only DBoW2's L1 scoring with TF-IDF or TF weighting is supported, which is what
+//! ORB-SLAM2 uses.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use map::bow::{BowEncoder, BowVector, FeatureVector, NodeId, WordId};
+
+/// A 256-bit ORB descriptor.
+pub type Descriptor = [u8; 32];
+
+const NO_WORD: u32 = u32::MAX;
+const MAGIC: &[u8; 8] = b"DFORBVOC";
+const BINARY_VERSION: u32 = 1;
+
+/// Why a vocabulary could not be read or built.
+#[derive(Debug, thiserror::Error)]
+pub enum VocabularyError {
+    /// The file could not be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A text vocabulary is malformed.
+    #[error("{path}:{line}: {problem}")]
+    Text {
+        /// The file (or `<text>`).
+        path: String,
+        /// 1-based line.
+        line: usize,
+        /// What is wrong.
+        problem: String,
+    },
+    /// A binary vocabulary is malformed.
+    #[error("{path}: {problem}")]
+    Binary {
+        /// The file (or `<bytes>`).
+        path: String,
+        /// What is wrong.
+        problem: String,
+    },
+    /// Training was asked for something it cannot do.
+    #[error("vocabulary training: {0}")]
+    Training(String),
+}
+
+/// DBoW2's weighting of words.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Weighting {
+    /// Term frequency × inverse document frequency (DBoW2 code 0, ORB-SLAM2's).
+    TfIdf,
+    /// Term frequency only (DBoW2 code 1; every word weighs 1).
+    Tf,
+}
+
+impl Weighting {
+    fn code(self) -> u32 {
+        match self {
+            Weighting::TfIdf => 0,
+            Weighting::Tf => 1,
+        }
+    }
+
+    fn from_code(code: u32) -> Result<Self, String> {
+        match code {
+            0 => Ok(Weighting::TfIdf),
+            1 => Ok(Weighting::Tf),
+            2 | 3 => {
+                Err(format!("weighting {code} (IDF/binary) is not supported, only TF-IDF (0) and TF (1)"))
+            }
+            _ => Err(format!("unknown weighting {code}")),
+        }
+    }
+}
+
+/// DBoW2's L1 scoring, the only one supported (code 0).
+const SCORING_L1: u32 = 0;
+
+/// How [`Vocabulary::train`] builds the tree.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TrainParams {
+    /// Branching factor (ORB-SLAM2: 10).
+    pub k: usize,
+    /// Depth (ORB-SLAM2: 6).
+    pub levels: usize,
+    /// Seed of the k-means++ draws; the same seed and images give the same vocabulary.
+    pub seed: u64,
+    /// Cap on the k-medians iterations of one node (DBoW2 iterates until no assignment changes,
+    /// which this reaches first on all but pathological inputs).
+    pub max_iterations: usize,
+}
+
+impl Default for TrainParams {
+    fn default() -> Self {
+        Self { k: 10, levels: 6, seed: 1, max_iterations: 100 }
+    }
+}
+
+/// The vocabulary tree. Node 0 is the root; word `w` is the `w`-th leaf in node order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Vocabulary {
+    k: u32,
+    levels: u32,
+    weighting: Weighting,
+    /// Parent of each node (`u32::MAX` for the root).
+    parents: Vec<u32>,
+    descriptors: Vec<Descriptor>,
+    /// Word weight of each node (0 for inner nodes).
+    weights: Vec<f64>,
+    /// Word of each node (`NO_WORD` for inner nodes).
+    word_of: Vec<u32>,
+    /// Children of node `n`: `children[child_start[n]..child_start[n + 1]]`, in id order.
+    child_start: Vec<u32>,
+    children: Vec<u32>,
+    /// Levels above the leaves of the direct index (ORB-SLAM2: 4).
+    levels_up: u32,
+}
+
+fn distance(a: &Descriptor, b: &Descriptor) -> u32 {
+    a.iter().zip(b).map(|(x, y)| (x ^ y).count_ones()).sum()
+}
+
+impl Vocabulary {
+    /// Builds a vocabulary from `parents` (node 0 the root, each parent before its children),
+    /// `descriptors`, `weights` and the leaf flags, checking that the tree is well formed.
+    fn from_nodes(
+        k: u32,
+        levels: u32,
+        weighting: Weighting,
+        parents: Vec<u32>,
+        descriptors: Vec<Descriptor>,
+        weights: Vec<f64>,
+        leaf: &[bool],
+    ) -> Result<Self, String> {
+        let n = parents.len();
+        if n == 0 || parents[0] != u32::MAX {
+            return Err("the tree has no root".into());
+        }
+        let mut counts = vec![0u32; n + 1];
+        for (id, &p) in parents.iter().enumerate().skip(1) {
+            if p as usize >= id {
+                return Err(format!("node {id} has parent {p}, which does not come before it"));
+            }
+            if leaf[p as usize] {
+                return Err(format!("node {id} has parent {p}, which is a leaf"));
+            }
+            counts[p as usize + 1] += 1;
+        }
+        let mut child_start = counts;
+        for i in 1..=n {
+            child_start[i] += child_start[i - 1];
+        }
+        let mut fill = child_start.clone();
+        let mut children = vec![0u32; n.saturating_sub(1)];
+        for (id, &p) in parents.iter().enumerate().skip(1) {
+            children[fill[p as usize] as usize] = id as u32;
+            fill[p as usize] += 1;
+        }
+        let mut word_of = vec![NO_WORD; n];
+        let mut words = 0u32;
+        for id in 0..n {
+            let has_children = child_start[id + 1] > child_start[id];
+            if leaf[id] {
+                word_of[id] = words;
+                words += 1;
+            } else if !has_children {
+                return Err(format!("node {id} is not a leaf but has no children"));
+            }
+        }
+        if words == 0 {
+            return Err("the tree has no words".into());
+        }
+        Ok(Self {
+            k,
+            levels,
+            weighting,
+            parents,
+            descriptors,
+            weights,
+            word_of,
+            child_start,
+            children,
+            levels_up: 4,
+        })
+    }
+
+    /// The same vocabulary with the direct index `levels_up` levels above the leaves (ORB-SLAM2
+    /// uses 4; a level at or above the root indexes everything under the root).
+    pub fn with_levels_up(mut self, levels_up: u32) -> Self {
+        self.levels_up = levels_up;
+        self
+    }
+
+    /// Branching factor.
+    pub fn k(&self) -> u32 {
+        self.k
+    }
+
+    /// Depth.
+    pub fn levels(&self) -> u32 {
+        self.levels
+    }
+
+    /// Word weighting.
+    pub fn weighting(&self) -> Weighting {
+        self.weighting
+    }
+
+    /// Number of nodes, the root included.
+    pub fn node_count(&self) -> usize {
+        self.parents.len()
+    }
+
+    /// Number of words (leaves).
+    pub fn word_count(&self) -> usize {
+        self.word_of.iter().filter(|&&w| w != NO_WORD).count()
+    }
+
+    fn node_children(&self, node: usize) -> &[u32] {
+        &self.children[self.child_start[node] as usize..self.child_start[node + 1] as usize]
+    }
+
+    /// The word of a descriptor with its weight, and the node of the direct index it falls
+    /// under (DBoW2's `transform` of one feature).
+    pub fn word(&self, descriptor: &Descriptor) -> (WordId, f64, NodeId) {
+        let index_level = self.levels as i64 - i64::from(self.levels_up);
+        let mut node = 0usize;
+        let mut index_node = 0u32;
+        let mut level = 0i64;
+        loop {
+            let children = self.node_children(node);
+            let Some((&first, rest)) = children.split_first() else { break };
+            level += 1;
+            let mut best = first as usize;
+            let mut best_d = distance(descriptor, &self.descriptors[best]);
+            for &c in rest {
+                let d = distance(descriptor, &self.descriptors[c as usize]);
+                if d < best_d {
+                    best_d = d;
+                    best = c as usize;
+                }
+            }
+            node = best;
+            if level <= index_level {
+                // The deepest node at or above the index level (DBoW2 leaves it unset on a
+                // branch that ends higher; the node reached is the natural choice).
+                index_node = node as u32;
+            }
+        }
+        (self.word_of[node], self.weights[node], index_node)
+    }
+
+    /// The bag of words and the direct index of an image's descriptors (DBoW2's `transform`
+    /// with `levelsup`): words of zero weight are left out.
+    pub fn transform(&self, descriptors: &[Descriptor]) -> (BowVector, FeatureVector) {
+        let mut weights = Vec::with_capacity(descriptors.len());
+        let mut index = Vec::with_capacity(descriptors.len());
+        for (i, d) in descriptors.iter().enumerate() {
+            let (word, w, node) = self.word(d);
+            if w > 0.0 {
+                weights.push((word, w));
+                index.push((node, i as u32));
+            }
+        }
+        (BowVector::from_weights(weights), FeatureVector::from_assignments(index))
+    }
+
+    /// Reads a vocabulary file: this crate's binary form when it starts with its magic bytes,
+    /// else ORB-SLAM2's text format.
+    pub fn load(path: &Path) -> Result<Self, VocabularyError> {
+        let bytes = std::fs::read(path)
+            .map_err(|source| VocabularyError::Io { path: path.display().to_string(), source })?;
+        let name = path.display().to_string();
+        if bytes.starts_with(MAGIC) {
+            Self::parse_binary(&bytes, &name)
+        } else {
+            let text = String::from_utf8(bytes).map_err(|e| VocabularyError::Text {
+                path: name.clone(),
+                line: 0,
+                problem: format!("neither a binary vocabulary nor text: {e}"),
+            })?;
+            Self::parse_text(&text, &name)
+        }
+    }
+
+    /// Parses ORB-SLAM2's text format.
+    pub fn from_text(text: &str) -> Result<Self, VocabularyError> {
+        Self::parse_text(text, "<text>")
+    }
+
+    fn parse_text(text: &str, path: &str) -> Result<Self, VocabularyError> {
+        let err = |line: usize, problem: String| VocabularyError::Text { path: path.into(), line, problem };
+        let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
+        let Some((h, header)) = lines.next() else { return Err(err(1, "the file is empty".into())) };
+        let fields: Vec<&str> = header.split_whitespace().collect();
+        let numbers: Vec<u32> = fields.iter().filter_map(|f| f.parse().ok()).collect();
+        if fields.len() != 4 || numbers.len() != 4 {
+            return Err(err(h + 1, format!("expected `k L scoring weighting`, found {header:?}")));
+        }
+        let (k, levels, scoring, weighting) = (numbers[0], numbers[1], numbers[2], numbers[3]);
+        if k < 2 || levels < 1 {
+            return Err(err(h + 1, format!("k = {k} and L = {levels}: need k ≥ 2 and L ≥ 1")));
+        }
+        if scoring != SCORING_L1 {
+            return Err(err(h + 1, format!("scoring {scoring} is not supported, only L1 (0)")));
+        }
+        let weighting = Weighting::from_code(weighting).map_err(|p| err(h + 1, p))?;
+        let mut parents = vec![u32::MAX];
+        let mut descriptors = vec![[0u8; 32]];
+        let mut weights = vec![0.0];
+        let mut leaf = vec![false];
+        for (i, line) in lines {
+            let mut f = line.split_whitespace();
+            let id = parents.len();
+            let parent: u32 = f
+                .next()
+                .and_then(|s| s.parse().ok())
+                .ok_or_else(|| err(i + 1, format!("node {id}: expected a parent id")))?;
+            if parent as usize >= id {
+                return Err(err(i + 1, format!("node {id}: parent {parent} does not come before it")));
+            }
+            if leaf[parent as usize] {
+                return Err(err(i + 1, format!("node {id}: parent {parent} is a leaf")));
+            }
+            let is_leaf = match f.next() {
+                Some("0") => false,
+                Some("1") => true,
+                other => return Err(err(i + 1, format!("node {id}: leaf flag {other:?}, expected 0 or 1"))),
+            };
+            let mut d = [0u8; 32];
+            for (b, byte) in d.iter_mut().enumerate() {
+                *byte = f.next().and_then(|s| s.parse().ok()).ok_or_else(|| {
+                    err(i + 1, format!("node {id}: descriptor byte {b} missing or not in 0..=255"))
+                })?;
+            }
+            let weight: f64 = f
+                .next()
+                .and_then(|s| s.parse().ok())
+                .filter(|w: &f64| w.is_finite() && *w >= 0.0)
+                .ok_or_else(|| err(i + 1, format!("node {id}: expected a finite weight ≥ 0")))?;
+            if f.next().is_some() {
+                return Err(err(i + 1, format!("node {id}: extra fields after the weight")));
+            }
+            parents.push(parent);
+            descriptors.push(d);
+            weights.push(weight);
+            leaf.push(is_leaf);
+        }
+        Self::from_nodes(k, levels, weighting, parents, descriptors, weights, &leaf)
+            .map_err(|p| err(text.lines().count(), p))
+    }
+
+    /// ORB-SLAM2's text format (readable by ORB-SLAM2's `loadFromTextFile`).
+    pub fn to_text(&self) -> String {
+        let mut s = String::with_capacity(self.node_count() * 110);
+        let _ = writeln!(s, "{} {} {} {}", self.k, self.levels, SCORING_L1, self.weighting.code());
+        for id in 1..self.node_count() {
+            let _ = write!(s, "{} {} ", self.parents[id], u8::from(self.word_of[id] != NO_WORD));
+            for b in self.descriptors[id] {
+                let _ = write!(s, "{b} ");
+            }
+            // Shortest text that reads back to the same f64.
+            let _ = writeln!(s, "{}", self.weights[id]);
+        }
+        s
+    }
+
+    /// The compact binary form: magic `DFORBVOC`, version, k, L, weighting, node count, then the
+    /// parents (u32), leaf flags (u8), descriptors (32 B) and weights (f64) of every node, and an
+    /// FNV-1a checksum of all that; little-endian.
+    pub fn to_binary(&self) -> Vec<u8> {
+        let n = self.node_count();
+        let mut out = Vec::with_capacity(32 + n * 45 + 8);
+        out.extend_from_slice(MAGIC);
+        for v in [BINARY_VERSION, self.k, self.levels, self.weighting.code(), n as u32] {
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+        for &p in &self.parents {
+            out.extend_from_slice(&p.to_le_bytes());
+        }
+        out.extend(self.word_of.iter().map(|&w| u8::from(w != NO_WORD)));
+        for d in &self.descriptors {
+            out.extend_from_slice(d);
+        }
+        for w in &self.weights {
+            out.extend_from_slice(&w.to_le_bytes());
+        }
+        let checksum = fnv1a(&out);
+        out.extend_from_slice(&checksum.to_le_bytes());
+        out
+    }
+
+    /// Reads the binary form of [`Vocabulary::to_binary`].
+    pub fn from_binary(bytes: &[u8]) -> Result<Self, VocabularyError> {
+        Self::parse_binary(bytes, "<bytes>")
+    }
+
+    fn parse_binary(bytes: &[u8], path: &str) -> Result<Self, VocabularyError> {
+        let err = |problem: String| VocabularyError::Binary { path: path.into(), problem };
+        if !bytes.starts_with(MAGIC) {
+            return Err(err("not a binary vocabulary (bad magic bytes)".into()));
+        }
+        let word = |at: usize| -> Result<u32, VocabularyError> {
+            bytes
+                .get(at..at + 4)
+                .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .ok_or_else(|| err("truncated header".into()))
+        };
+        let (version, k, levels, weighting, n) =
+            (word(8)?, word(12)?, word(16)?, word(20)?, word(24)? as usize);
+        if version != BINARY_VERSION {
+            return Err(err(format!("version {version}, this build reads version {BINARY_VERSION}")));
+        }
+        let weighting = Weighting::from_code(weighting).map_err(err)?;
+        let body = 28 + n * (4 + 1 + 32 + 8);
+        if bytes.len() != body + 8 {
+            return Err(err(format!(
+                "{} bytes, {n} nodes need {} (truncated or corrupt)",
+                bytes.len(),
+                body + 8
+            )));
+        }
+        let stored = u64::from_le_bytes(bytes[body..body + 8].try_into().unwrap_or([0; 8]));
+        if fnv1a(&bytes[..body]) != stored {
+            return Err(err("checksum mismatch (corrupt file)".into()));
+        }
+        let mut at = 28;
+        let parents: Vec<u32> = bytes[at..at + 4 * n]
+            .chunks_exact(4)
+            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        at += 4 * n;
+        let leaf: Vec<bool> = bytes[at..at + n].iter().map(|&b| b != 0).collect();
+        at += n;
+        let descriptors: Vec<Descriptor> =
+            bytes[at..at + 32 * n].chunks_exact(32).map(|b| b.try_into().unwrap_or([0; 32])).collect();
+        at += 32 * n;
+        let weights: Vec<f64> = bytes[at..at + 8 * n]
+            .chunks_exact(8)
+            .map(|b| f64::from_le_bytes(b.try_into().unwrap_or([0; 8])))
+            .collect();
+        Self::from_nodes(k, levels, weighting, parents, descriptors, weights, &leaf).map_err(err)
+    }
+
+    /// Trains a vocabulary on the descriptors of `images` as DBoW2's `create` does:
+    /// hierarchical k-medians (k-means++ seeding, bitwise-majority centres, iterated until no
+    /// assignment changes), nodes numbered depth-first by creation, then word weights
+    /// `ln(N / Nᵢ)` from the number of images `Nᵢ` (of `N`) in which each word appears.
+    pub fn train(images: &[Vec<Descriptor>], params: TrainParams) -> Result<Self, VocabularyError> {
+        let TrainParams { k, levels, seed, max_iterations } = params;
+        if k < 2 || levels < 1 || levels > 16 {
+            return Err(VocabularyError::Training(format!(
+                "k = {k}, L = {levels}: need k ≥ 2 and 1 ≤ L ≤ 16"
+            )));
+        }
+        let all: Vec<Descriptor> = images.iter().flatten().copied().collect();
+        if all.is_empty() {
+            return Err(VocabularyError::Training("no descriptors to train on".into()));
+        }
+        let mut tree = Tree {
+            k,
+            levels,
+            max_iterations,
+            rng: SplitMix(seed),
+            parents: vec![u32::MAX],
+            descriptors: vec![[0; 32]],
+            has_children: vec![false],
+        };
+        let indices: Vec<u32> = (0..all.len() as u32).collect();
+        tree.split(0, &all, indices, 1);
+        let leaf: Vec<bool> = tree.has_children.iter().map(|&c| !c).collect();
+        let n = tree.parents.len();
+        let mut vocabulary = Self::from_nodes(
+            k as u32,
+            levels as u32,
+            Weighting::TfIdf,
+            tree.parents,
+            tree.descriptors,
+            vec![1.0; n],
+            &leaf,
+        )
+        .map_err(VocabularyError::Training)?;
+        // Inverse document frequency of every word over the training images.
+        let mut images_with = vec![0u32; n];
+        let mut last_image = vec![usize::MAX; n];
+        for (i, image) in images.iter().enumerate() {
+            for d in image {
+                let node = vocabulary.leaf_of(d);
+                if last_image[node] != i {
+                    last_image[node] = i;
+                    images_with[node] += 1;
+                }
+            }
+        }
+        let total = images.len() as f64;
+        for (id, w) in vocabulary.weights.iter_mut().enumerate() {
+            *w = if vocabulary.word_of[id] != NO_WORD && images_with[id] > 0 {
+                (total / f64::from(images_with[id])).ln()
+            } else {
+                0.0
+            };
+        }
+        Ok(vocabulary)
+    }
+
+    fn leaf_of(&self, descriptor: &Descriptor) -> usize {
+        let mut node = 0usize;
+        loop {
+            let children = self.node_children(node);
+            let Some((&first, rest)) = children.split_first() else { return node };
+            let mut best = first as usize;
+            let mut best_d = distance(descriptor, &self.descriptors[best]);
+            for &c in rest {
+                let d = distance(descriptor, &self.descriptors[c as usize]);
+                if d < best_d {
+                    best_d = d;
+                    best = c as usize;
+                }
+            }
+            node = best;
+        }
+    }
+}
+
+impl BowEncoder for Vocabulary {
+    fn encode(&self, descriptors: &[[u8; 32]]) -> (BowVector, FeatureVector) {
+        self.transform(descriptors)
+    }
+}
+
+fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+/// SplitMix64: a small, seedable generator (the draws of training, nothing cryptographic).
+struct SplitMix(u64);
+
+impl SplitMix {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in `[0, 1)`.
+    fn unit(&mut self) -> f64 {
+        (self.next() >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// The tree while it is trained.
+struct Tree {
+    k: usize,
+    levels: usize,
+    max_iterations: usize,
+    rng: SplitMix,
+    parents: Vec<u32>,
+    descriptors: Vec<Descriptor>,
+    has_children: Vec<bool>,
+}
+
+impl Tree {
+    /// DBoW2's `HKmeansStep`: clusters `members` into the children of `parent` (at `level`),
+    /// then recurses into every child with more than one member while `level < L`.
+    fn split(&mut self, parent: usize, all: &[Descriptor], members: Vec<u32>, level: usize) {
+        if members.is_empty() {
+            return;
+        }
+        let (centres, groups) = if members.len() <= self.k {
+            // Trivial case: one cluster per descriptor.
+            let centres = members.iter().map(|&m| all[m as usize]).collect();
+            let groups = members.iter().map(|&m| vec![m]).collect();
+            (centres, groups)
+        } else {
+            self.k_medians(all, &members)
+        };
+        let first_child = self.parents.len();
+        for centre in &centres {
+            self.parents.push(parent as u32);
+            self.descriptors.push(*centre);
+            self.has_children.push(false);
+        }
+        self.has_children[parent] = true;
+        if level < self.levels {
+            for (c, group) in groups.into_iter().enumerate() {
+                if group.len() > 1 {
+                    self.split(first_child + c, all, group, level + 1);
+                }
+            }
+        }
+    }
+
+    fn k_medians(&mut self, all: &[Descriptor], members: &[u32]) -> (Vec<Descriptor>, Vec<Vec<u32>>) {
+        let mut centres = self.seed_centres(all, members);
+        let mut assignment: Vec<u32> = Vec::new();
+        let mut groups: Vec<Vec<u32>> = Vec::new();
+        for iteration in 0..self.max_iterations.max(1) {
+            if iteration > 0 {
+                for (c, group) in groups.iter().enumerate() {
+                    // An emptied cluster keeps its centre.
+                    if !group.is_empty() {
+                        centres[c] = majority(all, group);
+                    }
+                }
+            }
+            let next: Vec<u32> = members
+                .iter()
+                .map(|&m| {
+                    let d = &all[m as usize];
+                    let mut best = 0;
+                    let mut best_d = distance(d, &centres[0]);
+                    for (c, centre) in centres.iter().enumerate().skip(1) {
+                        let dist = distance(d, centre);
+                        if dist < best_d {
+                            best_d = dist;
+                            best = c;
+                        }
+                    }
+                    best as u32
+                })
+                .collect();
+            let changed = next != assignment;
+            assignment = next;
+            groups = vec![Vec::new(); centres.len()];
+            for (&m, &c) in members.iter().zip(&assignment) {
+                groups[c as usize].push(m);
+            }
+            if !changed {
+                break;
+            }
+        }
+        (centres, groups)
+    }
+
+    /// k-means++ seeding (DBoW2's `initiateClustersKMpp`): the first centre uniformly, each next
+    /// one with probability proportional to the distance to the nearest centre so far.
+    fn seed_centres(&mut self, all: &[Descriptor], members: &[u32]) -> Vec<Descriptor> {
+        let first = members[(self.rng.next() % members.len() as u64) as usize];
+        let mut centres = vec![all[first as usize]];
+        let mut nearest: Vec<u32> =
+            members.iter().map(|&m| distance(&all[m as usize], &centres[0])).collect();
+        while centres.len() < self.k {
+            let total: f64 = nearest.iter().map(|&d| f64::from(d)).sum();
+            if total == 0.0 {
+                // Every member equals a centre already: no more distinct centres to draw.
+                break;
+            }
+            let cut = self.rng.unit() * total;
+            let mut running = 0.0;
+            let mut pick = members.len() - 1;
+            for (i, &d) in nearest.iter().enumerate() {
+                running += f64::from(d);
+                if d > 0 && running >= cut {
+                    pick = i;
+                    break;
+                }
+            }
+            let centre = all[members[pick] as usize];
+            for (n, &m) in nearest.iter_mut().zip(members) {
+                *n = (*n).min(distance(&all[m as usize], &centre));
+            }
+            centres.push(centre);
+        }
+        centres
+    }
+}
+
+/// Bitwise majority of a group (DBoW2's `FORB::meanValue`: a bit is set when at least half the
+/// descriptors, rounded up, have it), counted per byte value and then per bit.
+fn majority(all: &[Descriptor], group: &[u32]) -> Descriptor {
+    let mut histogram = vec![[0u32; 256]; 32];
+    for &m in group {
+        for (h, &b) in histogram.iter_mut().zip(&all[m as usize]) {
+            h[b as usize] += 1;
+        }
+    }
+    let half = group.len().div_ceil(2) as u32;
+    let mut out = [0u8; 32];
+    for (byte, h) in out.iter_mut().zip(&histogram) {
+        for bit in 0..8 {
+            let ones: u32 = (0..256).filter(|v| v >> bit & 1 == 1).map(|v| h[v]).sum();
+            if ones >= half {
+                *byte |= 1 << bit;
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Descriptors around `centres`, each with a few bits flipped (deterministic).
+    fn clustered(centres: &[Descriptor], per: usize, seed: u64) -> Vec<Descriptor> {
+        let mut rng = SplitMix(seed);
+        let mut out = Vec::new();
+        for c in centres {
+            for _ in 0..per {
+                let mut d = *c;
+                for _ in 0..8 {
+                    let bit = (rng.next() % 256) as usize;
+                    d[bit / 8] ^= 1 << (bit % 8);
+                }
+                out.push(d);
+            }
+        }
+        out
+    }
+
+    fn random_descriptors(n: usize, seed: u64) -> Vec<Descriptor> {
+        let mut rng = SplitMix(seed);
+        (0..n)
+            .map(|_| {
+                let mut d = [0u8; 32];
+                for chunk in d.chunks_exact_mut(8) {
+                    chunk.copy_from_slice(&rng.next().to_le_bytes());
+                }
+                d
+            })
+            .collect()
+    }
+
+    #[test]
+    fn majority_rounds_half_up() {
+        let all = [[0b0000_0011u8; 32], [0b0000_0001; 32], [0b0000_0000; 32], [0b0000_0010; 32]];
+        // Bit 0: 2 of 4, bit 1: 2 of 4 — both reach ⌈4/2⌉ = 2.
+        assert_eq!(majority(&all, &[0, 1, 2, 3])[0], 0b11);
+        assert_eq!(majority(&all, &[0, 1, 2])[0], 0b01);
+    }
+
+    #[test]
+    fn training_separates_clusters_and_is_deterministic() {
+        // Three well separated clusters, k = 3: level 1 finds them, level 2 splits each.
+        let centres = random_descriptors(3, 7);
+        let images: Vec<Vec<Descriptor>> =
+            (0..3).map(|i| clustered(&centres[i..(i + 2).min(3)], 40, i as u64)).collect();
+        let params = TrainParams { k: 3, levels: 2, seed: 3, max_iterations: 100 };
+        let voc = Vocabulary::train(&images, params).unwrap().with_levels_up(1);
+        assert_eq!(
+            voc,
+            Vocabulary::train(&images, params).unwrap().with_levels_up(1),
+            "same seed, same vocabulary"
+        );
+        let node = |d: &Descriptor| voc.word(d).2;
+        for (c, centre) in centres.iter().enumerate() {
+            let fresh = clustered(std::slice::from_ref(centre), 10, 100 + c as u64);
+            assert!(fresh.iter().all(|d| node(d) == node(centre)), "cluster {c} split at level 1");
+        }
+        assert_ne!(node(&centres[0]), node(&centres[1]));
+        assert_ne!(node(&centres[1]), node(&centres[2]));
+        assert_ne!(node(&centres[0]), node(&centres[2]));
+        // Image 2 has only cluster 2, which images 1 and 2 share: its words have weight ln(3/2).
+        let (bow, fv) = voc.transform(&images[2]);
+        assert!(!bow.is_empty());
+        assert!((bow.entries().iter().map(|e| e.1).sum::<f64>() - 1.0).abs() < 1e-12);
+        assert!(images[2].iter().all(|d| voc.word(d).1 == 0.0
+            || (voc.word(d).1 - 1.5f64.ln()).abs() < 1e-12
+            || voc.word(d).1 == 3f64.ln()));
+        assert_eq!(fv.entries().len(), 1, "one level-1 node: cluster 2");
+        // Images sharing a cluster score higher than images sharing none.
+        let (b0, _) = voc.transform(&images[0]);
+        let (b1, _) = voc.transform(&images[1]);
+        assert!(b1.score(&bow) > b0.score(&bow), "{} vs {}", b1.score(&bow), b0.score(&bow));
+        assert_eq!(b0.score(&bow), 0.0);
+        assert!((bow.score(&bow) - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn text_and_binary_round_trip() {
+        let images: Vec<Vec<Descriptor>> = (0..4).map(|i| random_descriptors(300, i)).collect();
+        let voc = Vocabulary::train(&images, TrainParams { levels: 3, ..TrainParams::default() }).unwrap();
+        assert!(voc.node_count() > 100);
+        let text = voc.to_text();
+        assert!(text.starts_with("10 3 0 0\n"));
+        let from_text = Vocabulary::from_text(&text).unwrap();
+        assert_eq!(from_text, voc);
+        let bin = voc.to_binary();
+        assert_eq!(Vocabulary::from_binary(&bin).unwrap(), voc);
+        let mut corrupt = bin.clone();
+        corrupt[100] ^= 1;
+        let e = Vocabulary::from_binary(&corrupt).unwrap_err().to_string();
+        assert!(e.contains("checksum"), "{e}");
+        let e = Vocabulary::from_binary(&bin[..bin.len() - 3]).unwrap_err().to_string();
+        assert!(e.contains("truncated"), "{e}");
+    }
+
+    #[test]
+    fn text_format_errors_name_the_line() {
+        let ok = format!("2 1 0 0\n0 1 {} 0.5\n0 1 {} 0.25\n", ["1"; 32].join(" "), ["2"; 32].join(" "));
+        let voc = Vocabulary::from_text(&ok).unwrap();
+        assert_eq!((voc.node_count(), voc.word_count()), (3, 2));
+        // DBoW2's transform: the nearest child, then its weight.
+        let (word, weight, _) = voc.word(&[2; 32]);
+        assert_eq!((word, weight), (1, 0.25));
+        for (text, needle) in [
+            ("", ":1: the file is empty"),
+            ("10 6 0\n", ":1: expected `k L scoring weighting`"),
+            ("10 6 2 0\n", "scoring 2 is not supported"),
+            ("10 6 0 3\n", "weighting 3"),
+            (&ok.replace("0.25", "x") as &str, ":3: node 2: expected a finite weight"),
+            (&ok.replace("0 1 2 2", "0 1 2 256") as &str, ":3: node 2: descriptor byte 1"),
+            (&format!("2 1 0 0\n5 1 {} 0.5\n", ["1"; 32].join(" ")) as &str, ":2: node 1: parent 5"),
+            (
+                &format!("2 1 0 0\n0 0 {} 0.5\n", ["1"; 32].join(" ")) as &str,
+                "not a leaf but has no children",
+            ),
+        ] {
+            let e = Vocabulary::parse_text(text, "voc.txt").unwrap_err().to_string();
+            assert!(e.starts_with("voc.txt:") && e.contains(needle), "{e:?} lacks {needle:?}");
+        }
+    }
+}
