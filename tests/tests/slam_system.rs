@@ -2,15 +2,16 @@
 //! exact ground truth, and on the real KITTI frames of the shared data.
 #![allow(clippy::print_stderr)] // the tests print the figures they check
 
-use std::path::PathBuf;
-use std::sync::Arc;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, OnceLock};
 
 use dataset_io::{DatasetFormat, Sequence, Settings, TrajectoryFormat};
 use metrics::{AlignMode, Delta, EvalOptions, Evaluation, evaluate};
+use slam::loop_closing::Vocabulary;
 use slam::mapping::MappingConfig;
 use slam::synth::{Layout, SynthConfig, builtin_trajectory, cached_sequence};
 use slam::system::{Backend, Mode, RunReport, SequenceSetup, SystemConfig, run_sequence};
-use slam::tracking::tracker::TrackerConfig;
+use slam::tracking::tracker::{TrackerConfig, TrackingState};
 
 /// Renders (once, cached under the target folder) a synthetic sequence along `poses`.
 fn synthetic(poses: Vec<geometry::Se3>, layout: Layout) -> PathBuf {
@@ -19,6 +20,16 @@ fn synthetic(poses: Vec<geometry::Se3>, layout: Layout) -> PathBuf {
     let cache = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("synth-cache");
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     cached_sequence(&cache, &config, layout, threads, &|_| {}).expect("render the sequence").0
+}
+
+/// The built-in vocabulary (trained once, cached under the target folder), as `slam run` uses it.
+fn vocabulary() -> Arc<Vocabulary> {
+    static VOCABULARY: OnceLock<Arc<Vocabulary>> = OnceLock::new();
+    Arc::clone(VOCABULARY.get_or_init(|| {
+        let cache = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("synth-cache");
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        Arc::new(slam::vocabulary::builtin(&cache, threads, &|_| {}).expect("built-in vocabulary").0)
+    }))
 }
 
 fn config(mode: Mode, pipeline: bool, max_frames: Option<usize>) -> SystemConfig {
@@ -31,6 +42,7 @@ fn config(mode: Mode, pipeline: bool, max_frames: Option<usize>) -> SystemConfig
         realtime_rate_hz: None,
         max_frames,
         mapping_thread: false,
+        vocabulary: Some(vocabulary()),
     }
 }
 
@@ -253,17 +265,8 @@ fn euroc_clip_is_rectified_and_tracked_without_drift() {
 #[test]
 fn broken_and_missing_images_do_not_stop_the_run() {
     let source = synthetic(builtin_trajectory(60), Layout::KittiStereo);
-    let dir = tempfile::tempdir().expect("temporary folder");
-    for sub in ["image_0", "image_1"] {
-        std::fs::create_dir_all(dir.path().join(sub)).expect("folder");
-        for entry in std::fs::read_dir(source.join(sub)).expect("images") {
-            let path = entry.expect("entry").path();
-            std::fs::copy(&path, dir.path().join(sub).join(path.file_name().expect("name"))).expect("copy");
-        }
-    }
-    for file in ["calib.txt", "times.txt", "poses.txt", "settings.yaml"] {
-        std::fs::copy(source.join(file), dir.path().join(file)).expect("copy");
-    }
+    let dir = copy_sequence(&source);
+    std::fs::remove_file(dir.path().join("image_0/000020.png")).expect("unlink");
     std::fs::write(dir.path().join("image_0/000020.png"), b"not a png").expect("corrupt");
     std::fs::remove_file(dir.path().join("image_1/000025.png")).expect("remove");
     let (_, report) = run(dir.path(), DatasetFormat::Kitti, Mode::Stereo, true, None);
@@ -273,6 +276,69 @@ fn broken_and_missing_images_do_not_stop_the_run() {
     assert!(report.frames[20].dropped && report.frames[20].warnings[0].contains("000020.png"));
     assert!(report.frames[25].camera_from_world.is_some(), "tracked from the left image");
     assert_eq!(report.tracked(), 59);
+}
+
+/// A copy of a KITTI-layout sequence in a temporary folder, to damage (images hard-linked where
+/// the file system allows: a damaged image is replaced, never written through).
+fn copy_sequence(source: &Path) -> tempfile::TempDir {
+    let dir = tempfile::tempdir_in(env!("CARGO_TARGET_TMPDIR")).expect("temporary folder");
+    for sub in ["image_0", "image_1"] {
+        std::fs::create_dir_all(dir.path().join(sub)).expect("folder");
+        for entry in std::fs::read_dir(source.join(sub)).expect("images") {
+            let path = entry.expect("entry").path();
+            let to = dir.path().join(sub).join(path.file_name().expect("name"));
+            if std::fs::hard_link(&path, &to).is_err() {
+                std::fs::copy(&path, &to).expect("copy");
+            }
+        }
+    }
+    for file in ["calib.txt", "times.txt", "poses.txt", "settings.yaml"] {
+        std::fs::copy(source.join(file), dir.path().join(file)).expect("copy");
+    }
+    dir
+}
+
+/// Twenty black frames while the route comes back into its first street (the camera goes on
+/// moving): tracking is lost on them, and when the images return it relocalizes against the
+/// keyframes of the first pass (bag of words, EPnP RANSAC, guided search) and goes on as
+/// accurately as before. (Blind for 20 frames in a street never seen, there is nothing to
+/// relocalize against: ORB-SLAM2 stays lost there too.)
+#[test]
+fn relocalizes_after_twenty_blank_frames() {
+    let source = synthetic(builtin_trajectory(800), Layout::KittiStereo);
+    let dir = copy_sequence(&source);
+    let blank = dataset_io::GrayImage::new(1241, 376);
+    let gap = 640..660;
+    for i in gap.clone() {
+        for sub in ["image_0", "image_1"] {
+            let path = dir.path().join(format!("{sub}/{i:06}.png"));
+            std::fs::remove_file(&path).expect("unlink");
+            blank.save(&path).expect("blank frame");
+        }
+    }
+    let (sequence, report) = run(dir.path(), DatasetFormat::Kitti, Mode::Stereo, true, Some(700));
+    let lost: Vec<usize> =
+        report.frames.iter().filter(|f| f.state == TrackingState::Lost).map(|f| f.index).collect();
+    let back =
+        report.frames[gap.end..].iter().position(|f| f.camera_from_world.is_some()).map(|p| p + gap.end);
+    let e = score(&sequence, &report);
+    let ate_percent = 100.0 * e.ape_translation.rmse / e.path_length_m;
+    eprintln!(
+        "blank {gap:?}: lost on {} frames ({:?} to {:?}), tracked again from {back:?} ({} relocalizations), ATE {:.3} m ({ate_percent:.3} % of {:.0} m) over {} tracked frames",
+        lost.len(),
+        lost.first(),
+        lost.last(),
+        report.relocalizations,
+        e.ape_translation.rmse,
+        e.path_length_m,
+        report.tracked()
+    );
+    assert!(lost.first() == Some(&gap.start) && lost.len() >= gap.len(), "lost on {lost:?}");
+    assert_eq!(report.relocalizations, 1);
+    let back = back.expect("tracked again");
+    assert!(back <= gap.end + 5, "relocalized at {back}");
+    assert!(report.frames[back..].iter().all(|f| f.camera_from_world.is_some()), "lost again after {back}");
+    assert!(ate_percent <= 0.1, "ATE {ate_percent} % of the path");
 }
 
 /// Local mapping on its own thread (ORB-SLAM2's layout): not bit-reproducible, but as accurate,

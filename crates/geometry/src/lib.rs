@@ -5,12 +5,14 @@
 //!
 //! Camera models ([`Pinhole`], [`StereoRig`], radial-tangential [`RadTan`] distortion and
 //! [`StereoRectification`] of a calibrated pair) and the SE(3) exponential ([`se3_exp`],
-//! [`se3_log`], twists `(ω, υ)` with left perturbations as g2o) are here; triangulation and PnP
-//! are still to come.
+//! [`se3_log`], twists `(ω, υ)` with left perturbations as g2o) are here, and camera pose from
+//! 3-D–2-D correspondences ([`pnp`]: EPnP and its RANSAC); triangulation and Sim(3) are still to
+//! come.
 
 mod align;
 mod camera;
 mod lie;
+pub mod pnp;
 mod rectify;
 mod rotation;
 mod trajectory;

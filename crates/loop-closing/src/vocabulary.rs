@@ -114,7 +114,7 @@ impl Default for TrainParams {
 }
 
 /// The vocabulary tree. Node 0 is the root; word `w` is the `w`-th leaf in node order.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, PartialEq)]
 pub struct Vocabulary {
     k: u32,
     levels: u32,
@@ -122,6 +122,8 @@ pub struct Vocabulary {
     /// Parent of each node (`u32::MAX` for the root).
     parents: Vec<u32>,
     descriptors: Vec<Descriptor>,
+    /// The descriptors as four words each, for the distances of [`Vocabulary::word`].
+    packed: Vec<[u64; 4]>,
     /// Word weight of each node (0 for inner nodes).
     weights: Vec<f64>,
     /// Word of each node (`NO_WORD` for inner nodes).
@@ -133,8 +135,29 @@ pub struct Vocabulary {
     levels_up: u32,
 }
 
-fn distance(a: &Descriptor, b: &Descriptor) -> u32 {
-    a.iter().zip(b).map(|(x, y)| (x ^ y).count_ones()).sum()
+impl std::fmt::Debug for Vocabulary {
+    /// Its shape, not its million nodes.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Vocabulary")
+            .field("k", &self.k)
+            .field("levels", &self.levels)
+            .field("weighting", &self.weighting)
+            .field("nodes", &self.node_count())
+            .field("words", &self.word_count())
+            .field("levels_up", &self.levels_up)
+            .finish()
+    }
+}
+
+fn pack(d: &Descriptor) -> [u64; 4] {
+    std::array::from_fn(|k| u64::from_le_bytes(d[8 * k..8 * k + 8].try_into().unwrap_or([0; 8])))
+}
+
+fn distance64(a: &[u64; 4], b: &[u64; 4]) -> u32 {
+    (a[0] ^ b[0]).count_ones()
+        + (a[1] ^ b[1]).count_ones()
+        + (a[2] ^ b[2]).count_ones()
+        + (a[3] ^ b[3]).count_ones()
 }
 
 impl Vocabulary {
@@ -187,12 +210,14 @@ impl Vocabulary {
         if words == 0 {
             return Err("the tree has no words".into());
         }
+        let packed = descriptors.iter().map(pack).collect();
         Ok(Self {
             k,
             levels,
             weighting,
             parents,
             descriptors,
+            packed,
             weights,
             word_of,
             child_start,
@@ -240,6 +265,7 @@ impl Vocabulary {
     /// The word of a descriptor with its weight, and the node of the direct index it falls
     /// under (DBoW2's `transform` of one feature).
     pub fn word(&self, descriptor: &Descriptor) -> (WordId, f64, NodeId) {
+        let query = pack(descriptor);
         let index_level = self.levels as i64 - i64::from(self.levels_up);
         let mut node = 0usize;
         let mut index_node = 0u32;
@@ -249,9 +275,9 @@ impl Vocabulary {
             let Some((&first, rest)) = children.split_first() else { break };
             level += 1;
             let mut best = first as usize;
-            let mut best_d = distance(descriptor, &self.descriptors[best]);
+            let mut best_d = distance64(&query, &self.packed[best]);
             for &c in rest {
-                let d = distance(descriptor, &self.descriptors[c as usize]);
+                let d = distance64(&query, &self.packed[c as usize]);
                 if d < best_d {
                     best_d = d;
                     best = c as usize;
@@ -465,7 +491,7 @@ impl Vocabulary {
     /// `ln(N / Nᵢ)` from the number of images `Nᵢ` (of `N`) in which each word appears.
     pub fn train(images: &[Vec<Descriptor>], params: TrainParams) -> Result<Self, VocabularyError> {
         let TrainParams { k, levels, seed, max_iterations } = params;
-        if k < 2 || levels < 1 || levels > 16 {
+        if k < 2 || !(1..=16).contains(&levels) {
             return Err(VocabularyError::Training(format!(
                 "k = {k}, L = {levels}: need k ≥ 2 and 1 ≤ L ≤ 16"
             )));
@@ -479,6 +505,7 @@ impl Vocabulary {
             levels,
             max_iterations,
             rng: SplitMix(seed),
+            packed: all.iter().map(pack).collect(),
             parents: vec![u32::MAX],
             descriptors: vec![[0; 32]],
             has_children: vec![false],
@@ -521,14 +548,15 @@ impl Vocabulary {
     }
 
     fn leaf_of(&self, descriptor: &Descriptor) -> usize {
+        let query = pack(descriptor);
         let mut node = 0usize;
         loop {
             let children = self.node_children(node);
             let Some((&first, rest)) = children.split_first() else { return node };
             let mut best = first as usize;
-            let mut best_d = distance(descriptor, &self.descriptors[best]);
+            let mut best_d = distance64(&query, &self.packed[best]);
             for &c in rest {
-                let d = distance(descriptor, &self.descriptors[c as usize]);
+                let d = distance64(&query, &self.packed[c as usize]);
                 if d < best_d {
                     best_d = d;
                     best = c as usize;
@@ -578,6 +606,8 @@ struct Tree {
     levels: usize,
     max_iterations: usize,
     rng: SplitMix,
+    /// Every training descriptor as four words.
+    packed: Vec<[u64; 4]>,
     parents: Vec<u32>,
     descriptors: Vec<Descriptor>,
     has_children: Vec<bool>,
@@ -627,14 +657,15 @@ impl Tree {
                     }
                 }
             }
+            let packed_centres: Vec<[u64; 4]> = centres.iter().map(pack).collect();
             let next: Vec<u32> = members
                 .iter()
                 .map(|&m| {
-                    let d = &all[m as usize];
+                    let d = &self.packed[m as usize];
                     let mut best = 0;
-                    let mut best_d = distance(d, &centres[0]);
-                    for (c, centre) in centres.iter().enumerate().skip(1) {
-                        let dist = distance(d, centre);
+                    let mut best_d = distance64(d, &packed_centres[0]);
+                    for (c, centre) in packed_centres.iter().enumerate().skip(1) {
+                        let dist = distance64(d, centre);
                         if dist < best_d {
                             best_d = dist;
                             best = c;
@@ -661,8 +692,9 @@ impl Tree {
     fn seed_centres(&mut self, all: &[Descriptor], members: &[u32]) -> Vec<Descriptor> {
         let first = members[(self.rng.next() % members.len() as u64) as usize];
         let mut centres = vec![all[first as usize]];
+        let packed_first = self.packed[first as usize];
         let mut nearest: Vec<u32> =
-            members.iter().map(|&m| distance(&all[m as usize], &centres[0])).collect();
+            members.iter().map(|&m| distance64(&self.packed[m as usize], &packed_first)).collect();
         while centres.len() < self.k {
             let total: f64 = nearest.iter().map(|&d| f64::from(d)).sum();
             if total == 0.0 {
@@ -680,8 +712,9 @@ impl Tree {
                 }
             }
             let centre = all[members[pick] as usize];
+            let packed_centre = self.packed[members[pick] as usize];
             for (n, &m) in nearest.iter_mut().zip(members) {
-                *n = (*n).min(distance(&all[m as usize], &centre));
+                *n = (*n).min(distance64(&self.packed[m as usize], &packed_centre));
             }
             centres.push(centre);
         }
@@ -690,22 +723,42 @@ impl Tree {
 }
 
 /// Bitwise majority of a group (DBoW2's `FORB::meanValue`: a bit is set when at least half the
-/// descriptors, rounded up, have it), counted per byte value and then per bit.
+/// descriptors, rounded up, have it). Small groups count bits directly; large ones count byte
+/// values first, then bits per value.
 fn majority(all: &[Descriptor], group: &[u32]) -> Descriptor {
-    let mut histogram = vec![[0u32; 256]; 32];
-    for &m in group {
-        for (h, &b) in histogram.iter_mut().zip(&all[m as usize]) {
-            h[b as usize] += 1;
+    let mut ones = [0u32; 256];
+    if group.len() < 256 {
+        for &m in group {
+            for (byte, &b) in all[m as usize].iter().enumerate() {
+                let mut bits = b;
+                while bits != 0 {
+                    ones[8 * byte + bits.trailing_zeros() as usize] += 1;
+                    bits &= bits - 1;
+                }
+            }
+        }
+    } else {
+        let mut histogram = vec![[0u32; 256]; 32];
+        for &m in group {
+            for (h, &b) in histogram.iter_mut().zip(&all[m as usize]) {
+                h[b as usize] += 1;
+            }
+        }
+        for (byte, h) in histogram.iter().enumerate() {
+            for (value, &count) in h.iter().enumerate().filter(|(_, c)| **c > 0) {
+                for bit in 0..8 {
+                    if value >> bit & 1 == 1 {
+                        ones[8 * byte + bit] += count;
+                    }
+                }
+            }
         }
     }
     let half = group.len().div_ceil(2) as u32;
     let mut out = [0u8; 32];
-    for (byte, h) in out.iter_mut().zip(&histogram) {
-        for bit in 0..8 {
-            let ones: u32 = (0..256).filter(|v| v >> bit & 1 == 1).map(|v| h[v]).sum();
-            if ones >= half {
-                *byte |= 1 << bit;
-            }
+    for (i, &n) in ones.iter().enumerate() {
+        if n >= half {
+            out[i / 8] |= 1 << (i % 8);
         }
     }
     out
@@ -751,6 +804,16 @@ mod tests {
         // Bit 0: 2 of 4, bit 1: 2 of 4 — both reach ⌈4/2⌉ = 2.
         assert_eq!(majority(&all, &[0, 1, 2, 3])[0], 0b11);
         assert_eq!(majority(&all, &[0, 1, 2])[0], 0b01);
+        // The large-group path agrees with the small-group one.
+        let many: Vec<Descriptor> =
+            (0..600u32).map(|i| std::array::from_fn(|b| (i * 31 + b as u32 * 7) as u8)).collect();
+        let idx: Vec<u32> = (0..600).collect();
+        let small: Vec<Descriptor> = many.iter().take(255).copied().collect();
+        let direct = majority(&small, &idx[..255]);
+        assert_eq!(majority(&many, &idx[..255]), direct);
+        let mut twice = small.clone();
+        twice.extend_from_slice(&small);
+        assert_eq!(majority(&twice, &(0..510).collect::<Vec<u32>>()), direct, "doubling keeps the majority");
     }
 
     #[test]

@@ -6,6 +6,7 @@ mod extract;
 mod progress;
 mod run_cmd;
 mod synth_cmd;
+mod vocab_cmd;
 
 use clap::{Parser, Subcommand};
 
@@ -27,6 +28,8 @@ enum Command {
     Run(run_cmd::RunArgs),
     /// Render a synthetic stereo, monocular or RGB-D sequence with exact ground truth.
     Synth(synth_cmd::SynthArgs),
+    /// Train, convert or write out a bag-of-words vocabulary.
+    Vocab(vocab_cmd::VocabArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -36,6 +39,7 @@ fn main() -> std::process::ExitCode {
         Command::Run(args) => run_cmd::run(&args),
         Command::Synth(args) => synth_cmd::run(&args),
         Command::Extract(args) => extract::run(&args),
+        Command::Vocab(args) => vocab_cmd::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

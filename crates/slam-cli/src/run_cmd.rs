@@ -9,11 +9,13 @@ use clap::{Args, ValueEnum};
 use serde_json::{Value, json};
 use slam::dataset_io::{self, DatasetFormat, Sequence, Settings, TrajectoryFormat};
 use slam::geometry::Trajectory;
+use slam::loop_closing::Vocabulary;
 use slam::mapping::MappingConfig;
 use slam::metrics::{self, AlignMode, Delta, EvalOptions, Evaluation, plot};
 use slam::synth::{Layout, SynthConfig, builtin_trajectory, cached_sequence};
 use slam::system::{Backend, FrameReport, Mode, RunReport, SequenceSetup, SystemConfig, run_sequence};
 use slam::tracking::tracker::{TrackerConfig, TrackingState};
+use slam::vocabulary;
 
 use crate::progress::Progress;
 
@@ -80,9 +82,14 @@ pub(crate) struct RunArgs {
     /// Process only the first N frames (for the built-in sequence: render N frames).
     #[arg(long)]
     frames: Option<usize>,
-    /// Where the built-in sequence is rendered and kept between runs.
+    /// Where the built-in sequence and the built-in vocabulary are made and kept between runs.
     #[arg(long)]
     cache: Option<PathBuf>,
+    /// Bag-of-words vocabulary for relocalization and keyframe matching: `builtin` (trained by
+    /// this project on its synthetic frames, built once into --cache), `none`, or a file
+    /// (ORB-SLAM2's `ORBvoc.txt` or a binary from `slam vocab`).
+    #[arg(long, default_value = "builtin")]
+    vocabulary: String,
     /// Output folder.
     #[arg(long, default_value = "out/run")]
     out: PathBuf,
@@ -90,6 +97,32 @@ pub(crate) struct RunArgs {
 
 /// The built-in sequence: the synthetic route of `slam synth`, seed 1.
 const BUILTIN_FRAMES: usize = 800;
+
+fn cache_dir(args: &RunArgs) -> PathBuf {
+    args.cache.clone().unwrap_or_else(|| std::env::temp_dir().join("dataflow-orb-slam-synth"))
+}
+
+/// The vocabulary of `--vocabulary`, with a line saying which.
+fn load_vocabulary(args: &RunArgs) -> Result<(Option<Arc<Vocabulary>>, String)> {
+    match args.vocabulary.as_str() {
+        "none" => Ok((None, "none".into())),
+        "builtin" => {
+            let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+            let progress =
+                Progress::new("training the built-in vocabulary", vocabulary::BUILTIN_TRAINING_FRAMES);
+            let (v, path, built) = vocabulary::builtin(&cache_dir(args), threads, &|d| progress.update(d))
+                .context("building the built-in vocabulary")?;
+            if !built {
+                eprintln!("built-in vocabulary: {} (cached)", path.display());
+            }
+            Ok((Some(Arc::new(v)), format!("builtin ({})", path.display())))
+        }
+        file => {
+            let v = Vocabulary::load(Path::new(file))?;
+            Ok((Some(Arc::new(v)), file.to_string()))
+        }
+    }
+}
 
 fn open_dataset(args: &RunArgs) -> Result<(Arc<Sequence>, Option<PathBuf>)> {
     let (root, format) = match &args.dataset {
@@ -113,8 +146,7 @@ fn open_dataset(args: &RunArgs) -> Result<(Arc<Sequence>, Option<PathBuf>)> {
                 ModeArg::Stereo => (Layout::KittiStereo, DatasetFormat::Kitti),
                 ModeArg::Rgbd => (Layout::TumRgbd, DatasetFormat::Tum),
             };
-            let cache =
-                args.cache.clone().unwrap_or_else(|| std::env::temp_dir().join("dataflow-orb-slam-synth"));
+            let cache = cache_dir(args);
             let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
             let progress = Progress::new("rendering the built-in sequence", frames);
             let (dir, rendered) = cached_sequence(&cache, &config, layout, threads, &|d| progress.update(d))
@@ -159,6 +191,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
         Some(r) => r,
         None => rate_of(&sequence),
     };
+    let (vocabulary, vocabulary_name) = load_vocabulary(args)?;
     let config = SystemConfig {
         mode,
         backend: match args.backend {
@@ -171,6 +204,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
         realtime_rate_hz: args.realtime.then_some(rate),
         max_frames: args.frames,
         mapping_thread: args.mapping_thread && !args.deterministic,
+        vocabulary,
     };
     let total = args.frames.map_or(sequence.len(), |n| n.min(sequence.len()));
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
@@ -194,7 +228,8 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
     )?;
     dataset_io::write_trajectory(&args.out.join("trajectory_tum.txt"), &estimate, TrajectoryFormat::Tum)?;
     let evaluation = sequence.ground_truth().and_then(|gt| evaluate(gt, &estimate, &sequence));
-    let summary = summary_json(args, &sequence, &config, &report, evaluation.as_ref());
+    let mut summary = summary_json(args, &sequence, &config, &report, evaluation.as_ref());
+    summary["vocabulary"] = json!(vocabulary_name);
     let text = serde_json::to_string_pretty(&summary)?;
     dataset_io::write_atomically(&args.out.join("summary.json"), format!("{text}\n").as_bytes())?;
     dataset_io::write_atomically(&args.out.join("frames.csv"), frames_csv(&report).as_bytes())?;
@@ -319,6 +354,7 @@ fn summary_json(
         "tracked": report.tracked(),
         "dropped": dropped,
         "lost": lost,
+        "relocalizations": report.relocalizations,
         "keyframes": report.keyframes,
         "map_points": report.map_points,
         "wall_s": report.wall_s,

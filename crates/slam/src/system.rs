@@ -11,6 +11,7 @@ use std::time::{Duration, Instant};
 use dataset_io::{Calibration, DatasetFormat, Sequence, Settings};
 use geometry::{CalibratedCamera, Pinhole, RadTan, Se3, StereoRectification, StereoRig, Trajectory};
 use gpu_kernels::{GpuContext, GpuOrbExtractor};
+use loop_closing::Vocabulary;
 use map::KeyFrameId;
 use mapping::{LocalMapper, MapperCamera, MappingConfig, MappingReport};
 use orb_features::{ExtractError, Features, ImageView, OrbExtractor, OrbParams};
@@ -40,7 +41,7 @@ pub enum Backend {
 }
 
 /// How the system runs.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct SystemConfig {
     /// Sensor.
     pub mode: Mode,
@@ -62,6 +63,9 @@ pub struct SystemConfig {
     /// lock-step after each keyframe. Faster where cores are free, but the trajectory then
     /// depends on thread timing (lock-step is the deterministic mode).
     pub mapping_thread: bool,
+    /// The bag-of-words vocabulary for reference-keyframe tracking, keyframe indexing and
+    /// relocalization ([`crate::vocabulary`]); `None` tracks without (no relocalization).
+    pub vocabulary: Option<Arc<Vocabulary>>,
 }
 
 /// Why a run could not start or stopped.
@@ -70,6 +74,9 @@ pub enum SystemError {
     /// Reading the dataset failed.
     #[error(transparent)]
     Dataset(#[from] dataset_io::Error),
+    /// A vocabulary could not be read or trained.
+    #[error(transparent)]
+    Vocabulary(#[from] loop_closing::VocabularyError),
     /// The extractor refused its parameters or an image.
     #[error(transparent)]
     Extract(#[from] ExtractError),
@@ -237,6 +244,8 @@ pub struct RunReport {
     /// Where extraction started: `cpu`, or `gpu (<adapter>)`; a fallback to the CPU mid-run is
     /// in the warnings of the frame where it happened.
     pub backend: String,
+    /// Times tracking was lost and found its place again by relocalization.
+    pub relocalizations: usize,
 }
 
 impl RunReport {
@@ -574,6 +583,9 @@ pub fn run_sequence(
     let mut extraction = Extraction::new(setup.clone(), config.mode, config.backend)?;
     let backend = extraction.backend.clone();
     let mut tracker = Tracker::new(config.tracker);
+    if let Some(v) = &config.vocabulary {
+        tracker = tracker.with_vocabulary(Arc::clone(v) as Arc<dyn map::bow::BowEncoder>);
+    }
     let scales: Vec<f32> = (0..setup.orb.n_levels).map(|l| setup.orb.scale_factor.powi(l as i32)).collect();
     let mut mapper = config.mapping.map(|c| {
         let rig = setup.camera.rig;
@@ -684,6 +696,7 @@ pub fn run_sequence(
         background_mapping,
         wall_s: start.elapsed().as_secs_f64(),
         backend,
+        relocalizations: tracker.relocalizations(),
     })
 }
 

@@ -4,6 +4,7 @@
 use bundle_adjust::pose::{Measurement, Observation};
 use geometry::nalgebra::{Point3, Vector2};
 use geometry::{Pinhole, Se3, StereoRig};
+use map::bow::{BowVector, FeatureVector};
 use orb_features::matching::FeatureGrid;
 use orb_features::{Features, ImageView};
 
@@ -40,6 +41,9 @@ pub struct Frame {
     pub grid: FeatureGrid,
     /// The pose once estimated, `camera_from_world`.
     pub camera_from_world: Option<Se3>,
+    /// Its bag of words and direct index, once the tracker computed them (it does when it needs
+    /// them: reference-keyframe tracking, relocalization, a new keyframe).
+    pub bow: Option<(BowVector, FeatureVector)>,
 }
 
 impl Frame {
@@ -61,6 +65,7 @@ impl Frame {
             setup,
             grid,
             camera_from_world: None,
+            bow: None,
         }
     }
 

@@ -5,8 +5,15 @@
 //!
 //! What ORB-SLAM2 does in its local mapping thread (triangulation between keyframes, local BA,
 //! point and keyframe culling) is not here: tracking only adds keyframes and their stereo points.
-//! The reference-keyframe fallback matches descriptors exhaustively (ratio 0.7, rotation check)
-//! instead of by bag-of-words, which arrives with the loop closing issue.
+//!
+//! With a vocabulary ([`Tracker::with_vocabulary`]) tracking is ORB-SLAM2's: the reference
+//! keyframe is matched through the bag-of-words direct index (ratio 0.7), every keyframe gets its
+//! bag of words (so the map's inverted file finds it), and a lost tracker relocalizes — the
+//! map's relocalization candidates, bag-of-words matches (ratio 0.75, at least 15), EPnP in
+//! RANSAC on each candidate in turn (5 sets at a time), pose optimization and guided searches
+//! until 50 inliers — then tracks the local map, needing 50 inliers and inserting no keyframe for
+//! [`TrackerConfig::relocalization_frames`] frames. Without one, the reference keyframe is matched
+//! exhaustively (ratio 0.7, rotation check) and a lost tracker only retries from its last pose.
 //!
 //! Known limits of this version (tests pin what works): without local mapping, keyframes are
 //! inserted almost every frame and the points of a keyframe keep the noise of its single stereo
@@ -14,16 +21,19 @@
 //! path.
 
 use std::collections::BTreeSet;
-
-use bundle_adjust::pose::{Observation, optimize_pose};
-use geometry::{Se3, se3_exp, se3_log};
 use std::sync::Arc;
 
+use bundle_adjust::pose::{Observation, optimize_pose};
+use geometry::nalgebra::Vector2;
+use geometry::pnp::{Correspondence, PnpRansac, RansacParams};
+use geometry::{Se3, se3_exp, se3_log};
+use map::bow::BowEncoder;
 use map::{Feature, KeyFrame, KeyFrameId, Map, MapPointId, SharedMap};
+use orb_features::matching::TH_HIGH;
 use parking_lot::{RwLockReadGuard, RwLockWriteGuard};
 
 use crate::frame::Frame;
-use crate::search::{ProjectedPoint, SearchParams, search_by_projection};
+use crate::search::{ProjectedPoint, SearchParams, search_by_bow, search_by_projection};
 
 /// Tracking state after a frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -58,11 +68,14 @@ pub struct TrackerConfig {
     pub min_motion_matches: usize,
     /// Inliers a tracked frame needs (ORB-SLAM2: 30 after the local map).
     pub min_inliers: usize,
+    /// Frames after a relocalization during which the local map needs 50 inliers and no
+    /// keyframe is inserted (ORB-SLAM2: the camera rate in frames per second; 10 for KITTI).
+    pub relocalization_frames: usize,
 }
 
 impl Default for TrackerConfig {
     fn default() -> Self {
-        Self { min_initial_points: 500, min_motion_matches: 20, min_inliers: 30 }
+        Self { min_initial_points: 500, min_motion_matches: 20, min_inliers: 30, relocalization_frames: 10 }
     }
 }
 
@@ -87,6 +100,10 @@ pub struct Tracker {
     /// The last frame's pose relative to its reference keyframe, `last_from_reference`: local
     /// mapping may move the keyframe, and the last frame moves with it.
     last_relative: Option<(KeyFrameId, Se3)>,
+    vocabulary: Option<Arc<dyn BowEncoder>>,
+    /// Sequence index of the last relocalized frame.
+    last_relocalization: Option<usize>,
+    relocalizations: usize,
 }
 
 impl Tracker {
@@ -101,6 +118,30 @@ impl Tracker {
             velocity: None,
             reference: None,
             last_relative: None,
+            vocabulary: None,
+            last_relocalization: None,
+            relocalizations: 0,
+        }
+    }
+
+    /// The same tracker using `vocabulary` for bag-of-words matching, keyframe indexing and
+    /// relocalization.
+    pub fn with_vocabulary(mut self, vocabulary: Arc<dyn BowEncoder>) -> Self {
+        self.vocabulary = Some(vocabulary);
+        self
+    }
+
+    /// How many times the tracker relocalized after being lost.
+    pub fn relocalizations(&self) -> usize {
+        self.relocalizations
+    }
+
+    /// Computes the frame's bag of words once, when there is a vocabulary.
+    fn compute_bow(&self, frame: &mut Frame) {
+        if frame.bow.is_none()
+            && let Some(v) = &self.vocabulary
+        {
+            frame.bow = Some(v.encode(&frame.features.descriptors));
         }
     }
 
@@ -153,13 +194,12 @@ impl Tracker {
                 stereo: s.map(|m| (m.u_right, m.depth_m)),
             })
             .collect();
-        let id = self.map.add_keyframe(KeyFrame::new(
-            frame.index,
-            frame.timestamp_s,
-            pose,
-            features,
-            frame.features.descriptors.clone(),
-        ));
+        let mut keyframe =
+            KeyFrame::new(frame.index, frame.timestamp_s, pose, features, frame.features.descriptors.clone());
+        if let Some((bow, index)) = &frame.bow {
+            keyframe = keyframe.with_bow(bow.clone(), index.clone());
+        }
+        let id = self.map.add_keyframe(keyframe);
         let mut observed = vec![false; frame.len()];
         for &(i, p) in matched {
             if self.map.add_observation(p, id, i).is_ok() {
@@ -284,6 +324,7 @@ impl Tracker {
                 };
             }
             let pose = Se3::identity();
+            self.compute_bow(&mut frame);
             self.insert_keyframe(&frame, pose, &[], true);
             let id = self.reference.unwrap_or(0);
             let matched: Vec<(usize, MapPointId)> =
@@ -317,37 +358,24 @@ impl Tracker {
         }
         let last_pose = last_frame.camera_from_world.unwrap_or_else(Se3::identity);
 
-        // 1. Motion model: the last frame's tracked points, in a window of 7 (then 14) × scale.
-        let mut inliers = Vec::new();
-        let mut pose = last_pose;
-        if let Some((velocity, dt)) = self.velocity {
-            // Constant velocity in time, not per frame: when frames were dropped in between, the
-            // motion is extrapolated over the real gap (ORB-SLAM2 assumes one frame).
-            let gap = frame.timestamp_s - last_frame.timestamp_s;
-            let factor = if dt > 0.0 && gap > 0.0 { gap / dt } else { 1.0 };
-            let mut motion =
-                if (factor - 1.0).abs() < 1e-6 { velocity } else { se3_exp(&(se3_log(&velocity) * factor)) };
-            motion.rotation.renormalize();
-            let predicted = motion * last_pose;
-            let (points, ids) = self.projected(last_matches.iter().map(|&(i, p)| {
-                let kp = &last_frame.features.keypoints[i];
-                (p, kp.octave, kp.angle_deg)
-            }));
-            let mut params = SearchParams { radius_factor: 7.0, ratio: None, check_rotation: true };
-            (pose, inliers) = self.search_and_optimize(&frame, predicted, &points, &ids, params, &[]);
-            if inliers.len() < self.config.min_motion_matches {
-                params.radius_factor = 14.0;
-                (pose, inliers) = self.search_and_optimize(&frame, predicted, &points, &ids, params, &[]);
+        let relocalizing = self.state == TrackingState::Lost && self.vocabulary.is_some();
+        let (mut pose, mut inliers) = if relocalizing {
+            match self.relocalize(&mut frame) {
+                Some(found) => found,
+                None => return self.lost(last_frame, last_matches),
             }
+        } else {
+            match self.track_from_last(&mut frame, &last_frame, &last_matches, last_pose) {
+                Some(found) => found,
+                None => return self.lost(last_frame, last_matches),
+            }
+        };
+        if relocalizing {
+            self.last_relocalization = Some(frame.index);
+            self.relocalizations += 1;
         }
-        // 2. Without a velocity, or when it fails: the reference keyframe, matched by descriptor
-        //    alone (ratio 0.7 and rotation consistency, standing in for ORB-SLAM2's BoW search).
-        if inliers.len() < self.config.min_motion_matches {
-            (pose, inliers) = self.track_reference_keyframe(&frame, last_pose);
-        }
-        if inliers.len() < self.config.min_motion_matches {
-            return self.lost(last_frame, last_matches);
-        }
+        let recently_relocalized =
+            self.last_relocalization.is_some_and(|r| frame.index < r + self.config.relocalization_frames);
 
         // 3. Local map: the points of the keyframes that see the tracked points, and their neighbours.
         let mut local: BTreeSet<KeyFrameId> = BTreeSet::new();
@@ -372,10 +400,16 @@ impl Tracker {
             }
         }
         let (points, ids) = self.projected(sources.into_iter());
-        let local_params = SearchParams { radius_factor: 3.0, ratio: Some(0.8), check_rotation: false };
+        let local_params = SearchParams {
+            radius_factor: 3.0,
+            ratio: Some(0.8),
+            check_rotation: false,
+            max_distance: TH_HIGH,
+        };
         let (local_pose, local_inliers) =
             self.search_and_optimize(&frame, pose, &points, &ids, local_params, &inliers);
-        if local_inliers.len() < self.config.min_inliers {
+        let min_inliers = if recently_relocalized { 50 } else { self.config.min_inliers };
+        if local_inliers.len() < min_inliers {
             return self.lost(last_frame, last_matches);
         }
         pose = local_pose;
@@ -387,7 +421,8 @@ impl Tracker {
         // norm would otherwise grow geometrically from frame to frame (≈ 2.4× per frame).
         let mut velocity = pose * last_pose.inverse();
         velocity.rotation.renormalize();
-        self.velocity = Some((velocity, frame.timestamp_s - last_frame.timestamp_s));
+        // After a relocalization the last frame is the one before the loss: no velocity.
+        self.velocity = (!relocalizing).then_some((velocity, frame.timestamp_s - last_frame.timestamp_s));
 
         // 4. Keyframe decision (ORB-SLAM2's stereo criteria; local mapping is always idle here).
         let tracked: BTreeSet<usize> = inliers.iter().map(|&(i, _)| i).collect();
@@ -408,8 +443,11 @@ impl Tracker {
         let n = inliers.len() as f64;
         // ORB-SLAM2 inserts when (c1a: max frames passed ∨ c1b: local mapping idle ∨ c1c: weak
         // tracking) ∧ c2. Local mapping runs in lock-step here, so it is always idle and c1 holds.
-        let new_keyframe = (n < reference_matches as f64 * ratio || need_close) && n > 15.0;
+        // No keyframe right after a relocalization (once the map has more than that many).
+        let blocked = recently_relocalized && self.map.keyframe_count() > self.config.relocalization_frames;
+        let new_keyframe = (n < reference_matches as f64 * ratio || need_close) && n > 15.0 && !blocked;
         if new_keyframe {
+            self.compute_bow(&mut frame);
             self.insert_keyframe(&frame, pose, &inliers, false);
         }
         let tracked_points = inliers.len();
@@ -419,6 +457,49 @@ impl Tracker {
         self.last = Some((frame, inliers));
         self.state = TrackingState::Ok;
         TrackResult { state: self.state, camera_from_world: Some(pose), tracked_points, new_keyframe }
+    }
+
+    /// Steps 1 and 2 of tracking: the motion model from the last frame, else the reference
+    /// keyframe; `None` when neither gives enough matches.
+    fn track_from_last(
+        &self,
+        frame: &mut Frame,
+        last_frame: &Frame,
+        last_matches: &[(usize, MapPointId)],
+        last_pose: Se3,
+    ) -> Option<(Se3, Vec<(usize, MapPointId)>)> {
+        // 1. Motion model: the last frame's tracked points, in a window of 7 (then 14) × scale.
+        let mut inliers = Vec::new();
+        let mut pose = last_pose;
+        if let Some((velocity, dt)) = self.velocity {
+            // Constant velocity in time, not per frame: when frames were dropped in between, the
+            // motion is extrapolated over the real gap (ORB-SLAM2 assumes one frame).
+            let gap = frame.timestamp_s - last_frame.timestamp_s;
+            let factor = if dt > 0.0 && gap > 0.0 { gap / dt } else { 1.0 };
+            let mut motion =
+                if (factor - 1.0).abs() < 1e-6 { velocity } else { se3_exp(&(se3_log(&velocity) * factor)) };
+            motion.rotation.renormalize();
+            let predicted = motion * last_pose;
+            let (points, ids) = self.projected(last_matches.iter().map(|&(i, p)| {
+                let kp = &last_frame.features.keypoints[i];
+                (p, kp.octave, kp.angle_deg)
+            }));
+            let mut params =
+                SearchParams { radius_factor: 7.0, ratio: None, check_rotation: true, max_distance: TH_HIGH };
+            (pose, inliers) = self.search_and_optimize(frame, predicted, &points, &ids, params, &[]);
+            if inliers.len() < self.config.min_motion_matches {
+                params.radius_factor = 14.0;
+                (pose, inliers) = self.search_and_optimize(frame, predicted, &points, &ids, params, &[]);
+            }
+        }
+        // 2. Without a velocity, or when it fails: the reference keyframe, by bag-of-words matches
+        //    with a vocabulary, else by exhaustive descriptor matching (ratio 0.7 and rotation
+        //    consistency in both).
+        if inliers.len() < self.config.min_motion_matches {
+            self.compute_bow(frame);
+            (pose, inliers) = self.track_reference_keyframe(frame, last_pose);
+        }
+        (inliers.len() >= self.config.min_motion_matches).then_some((pose, inliers))
     }
 
     /// ORB-SLAM2's visible / found counters: every local point in view of the tracked frame was
@@ -464,6 +545,16 @@ impl Tracker {
         let Some(kf) = self.reference.and_then(|r| self.map.keyframe(r)) else {
             return (last_pose, Vec::new());
         };
+        if let Some((_, index)) = &frame.bow
+            && !kf.feature_vector().entries().is_empty()
+        {
+            // ORB-SLAM2's `TrackReferenceKeyFrame`: at least 15 bag-of-words matches.
+            let pairs = search_by_bow(&self.map, kf, frame, index, 0.7, true);
+            if pairs.len() < 15 {
+                return (last_pose, Vec::new());
+            }
+            return self.optimize_matches(frame, last_pose, pairs);
+        }
         let with_points: Vec<(usize, MapPointId)> = kf.points().collect();
         let descriptors: Vec<[u8; 32]> = with_points.iter().map(|&(i, _)| kf.descriptors[i]).collect();
         let raw = orb_features::matching::match_brute_force(
@@ -494,6 +585,86 @@ impl Tracker {
             .map(|m| (m.train, with_points[m.query].1))
             .collect();
         self.optimize_matches(frame, last_pose, pairs)
+    }
+
+    /// ORB-SLAM2's `Relocalization`: candidates from the inverted file, bag-of-words matches,
+    /// EPnP RANSAC on each candidate in turn, then pose optimization and guided searches in the
+    /// candidate's points until 50 inliers.
+    fn relocalize(&self, frame: &mut Frame) -> Option<(Se3, Vec<(usize, MapPointId)>)> {
+        self.compute_bow(frame);
+        let frame: &Frame = frame;
+        let (bow, index) = frame.bow.as_ref()?;
+        let camera = *frame.camera();
+        let mut solvers = Vec::new();
+        for k in self.map.relocalization_candidates(bow) {
+            let Some(kf) = self.map.keyframe(k) else { continue };
+            let matches = search_by_bow(&self.map, kf, frame, index, 0.75, true);
+            if matches.len() < 15 {
+                continue;
+            }
+            let data = matches
+                .iter()
+                .filter_map(|&(i, p)| {
+                    let kp = &frame.features.keypoints[i];
+                    let s = f64::from(frame.scales[kp.octave as usize]);
+                    self.map.point(p).map(|mp| Correspondence {
+                        point_in_world: mp.position,
+                        pixel: Vector2::new(f64::from(kp.x), f64::from(kp.y)),
+                        max_error2: 5.991 * s * s,
+                    })
+                })
+                .collect();
+            // Seeded by frame and keyframe: the same run relocalizes the same way every time.
+            let seed = (frame.index as u64) << 32 ^ k;
+            solvers.push((k, matches, PnpRansac::new(camera, data, RansacParams::default(), seed)));
+        }
+        while solvers.iter().any(|(_, _, s)| !s.exhausted()) {
+            for (k, matches, solver) in &mut solvers {
+                if solver.exhausted() {
+                    continue;
+                }
+                let Some(found) = solver.iterate(5) else { continue };
+                let pairs: Vec<(usize, MapPointId)> =
+                    matches.iter().zip(&found.inliers).filter(|(_, ok)| **ok).map(|(m, _)| *m).collect();
+                let (mut pose, mut good) = self.optimize_matches(frame, found.camera_from_world, pairs);
+
+                if good.len() < 10 {
+                    continue;
+                }
+                if good.len() < 50 {
+                    (pose, good) = self.search_keyframe(frame, *k, pose, &good, 10.0, TH_HIGH);
+                    if good.len() > 30 && good.len() < 50 {
+                        (pose, good) = self.search_keyframe(frame, *k, pose, &good, 3.0, 64);
+                    }
+                }
+                if good.len() >= 50 {
+                    return Some((pose, good));
+                }
+            }
+        }
+        None
+    }
+
+    /// Searches the points of keyframe `k` not matched yet around their projections (rotation
+    /// check, no ratio test), then optimizes the pose on all matches.
+    fn search_keyframe(
+        &self,
+        frame: &Frame,
+        k: KeyFrameId,
+        pose: Se3,
+        already: &[(usize, MapPointId)],
+        radius_factor: f32,
+        max_distance: u32,
+    ) -> (Se3, Vec<(usize, MapPointId)>) {
+        let Some(kf) = self.map.keyframe(k) else { return (pose, already.to_vec()) };
+        let known: BTreeSet<MapPointId> = already.iter().map(|&(_, p)| p).collect();
+        let (points, ids) = self.projected(
+            kf.points()
+                .filter(|(_, p)| !known.contains(p))
+                .map(|(i, p)| (p, kf.features[i].octave, kf.features[i].angle_deg)),
+        );
+        let params = SearchParams { radius_factor, ratio: None, check_rotation: true, max_distance };
+        self.search_and_optimize(frame, pose, &points, &ids, params, already)
     }
 
     fn lost(&mut self, last_frame: Frame, last_matches: Vec<(usize, MapPointId)>) -> TrackResult {

@@ -5,6 +5,7 @@
 use bundle_adjust::pose::{Observation, optimize_pose};
 use geometry::Se3;
 use geometry::nalgebra::{Translation3, UnitQuaternion};
+use orb_features::matching::TH_HIGH;
 use orb_features::{OrbExtractor, OrbParams};
 use synth::{Scene, SynthConfig};
 
@@ -36,7 +37,8 @@ fn stereo_points_track_into_a_later_frame() {
         })
         .collect();
     let mut taken = vec![false; second.len()];
-    let params = SearchParams { radius_factor: 7.0, ratio: None, check_rotation: true };
+    let params =
+        SearchParams { radius_factor: 7.0, ratio: None, check_rotation: true, max_distance: TH_HIGH };
     let matches = search_by_projection(&second, &poses[b], &points, params, &mut taken);
     let matched: Vec<(usize, usize)> =
         matches.iter().enumerate().filter_map(|(p, m)| m.map(|i| (p, i))).collect();
