@@ -5,8 +5,12 @@
 //! - [`ba::solve`]: poses and points together (local and global BA), Levenberg–Marquardt with the
 //!   Schur complement, fixed poses anchoring the window.
 //!
-//! Still to come: the Sim(3) pose graph. The crate knows nothing of the map: callers pass points,
-//! observations and poses and read the result back.
+//! - [`pose_graph::optimize`]: SE(3) pose graphs (the essential graph, g2o files), cost as
+//!   GTSAM's `BetweenFactor<Pose3>`, Levenberg–Marquardt with faer's sparse Cholesky.
+//!
+//! Still to come: Sim(3) vertices for monocular loops. The crate knows nothing of the map:
+//! callers pass points, observations and poses and read the result back.
 
 pub mod ba;
 pub mod pose;
+pub mod pose_graph;

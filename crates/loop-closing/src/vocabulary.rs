@@ -121,8 +121,8 @@ pub struct Vocabulary {
     weighting: Weighting,
     /// Parent of each node (`u32::MAX` for the root).
     parents: Vec<u32>,
-    descriptors: Vec<Descriptor>,
-    /// The descriptors as four words each, for the distances of [`Vocabulary::word`].
+    /// Node descriptors as four little-endian words each (the distances of [`Vocabulary::word`]
+    /// need no conversion).
     packed: Vec<[u64; 4]>,
     /// Word weight of each node (0 for inner nodes).
     weights: Vec<f64>,
@@ -149,6 +149,14 @@ impl std::fmt::Debug for Vocabulary {
     }
 }
 
+fn unpack(p: &[u64; 4]) -> Descriptor {
+    let mut d = [0u8; 32];
+    for (chunk, w) in d.chunks_exact_mut(8).zip(p) {
+        chunk.copy_from_slice(&w.to_le_bytes());
+    }
+    d
+}
+
 fn pack(d: &Descriptor) -> [u64; 4] {
     std::array::from_fn(|k| u64::from_le_bytes(d[8 * k..8 * k + 8].try_into().unwrap_or([0; 8])))
 }
@@ -168,7 +176,7 @@ impl Vocabulary {
         levels: u32,
         weighting: Weighting,
         parents: Vec<u32>,
-        descriptors: Vec<Descriptor>,
+        packed: Vec<[u64; 4]>,
         weights: Vec<f64>,
         leaf: &[bool],
     ) -> Result<Self, String> {
@@ -210,13 +218,11 @@ impl Vocabulary {
         if words == 0 {
             return Err("the tree has no words".into());
         }
-        let packed = descriptors.iter().map(pack).collect();
         Ok(Self {
             k,
             levels,
             weighting,
             parents,
-            descriptors,
             packed,
             weights,
             word_of,
@@ -349,7 +355,7 @@ impl Vocabulary {
         }
         let weighting = Weighting::from_code(weighting).map_err(|p| err(h + 1, p))?;
         let mut parents = vec![u32::MAX];
-        let mut descriptors = vec![[0u8; 32]];
+        let mut descriptors = vec![[0u64; 4]];
         let mut weights = vec![0.0];
         let mut leaf = vec![false];
         for (i, line) in lines {
@@ -385,7 +391,7 @@ impl Vocabulary {
                 return Err(err(i + 1, format!("node {id}: extra fields after the weight")));
             }
             parents.push(parent);
-            descriptors.push(d);
+            descriptors.push(pack(&d));
             weights.push(weight);
             leaf.push(is_leaf);
         }
@@ -399,7 +405,7 @@ impl Vocabulary {
         let _ = writeln!(s, "{} {} {} {}", self.k, self.levels, SCORING_L1, self.weighting.code());
         for id in 1..self.node_count() {
             let _ = write!(s, "{} {} ", self.parents[id], u8::from(self.word_of[id] != NO_WORD));
-            for b in self.descriptors[id] {
+            for b in unpack(&self.packed[id]) {
                 let _ = write!(s, "{b} ");
             }
             // Shortest text that reads back to the same f64.
@@ -409,8 +415,8 @@ impl Vocabulary {
     }
 
     /// The compact binary form: magic `DFORBVOC`, version, k, L, weighting, node count, then the
-    /// parents (u32), leaf flags (u8), descriptors (32 B) and weights (f64) of every node, and an
-    /// FNV-1a checksum of all that; little-endian.
+    /// parents (u32), leaf flags (u8), descriptors (32 B) and weights (f64) of every node, and a
+    /// 64-bit checksum of all that; little-endian.
     pub fn to_binary(&self) -> Vec<u8> {
         let n = self.node_count();
         let mut out = Vec::with_capacity(32 + n * 45 + 8);
@@ -422,13 +428,15 @@ impl Vocabulary {
             out.extend_from_slice(&p.to_le_bytes());
         }
         out.extend(self.word_of.iter().map(|&w| u8::from(w != NO_WORD)));
-        for d in &self.descriptors {
-            out.extend_from_slice(d);
+        for d in &self.packed {
+            for w in d {
+                out.extend_from_slice(&w.to_le_bytes());
+            }
         }
         for w in &self.weights {
             out.extend_from_slice(&w.to_le_bytes());
         }
-        let checksum = fnv1a(&out);
+        let checksum = checksum(&out);
         out.extend_from_slice(&checksum.to_le_bytes());
         out
     }
@@ -464,7 +472,7 @@ impl Vocabulary {
             )));
         }
         let stored = u64::from_le_bytes(bytes[body..body + 8].try_into().unwrap_or([0; 8]));
-        if fnv1a(&bytes[..body]) != stored {
+        if checksum(&bytes[..body]) != stored {
             return Err(err("checksum mismatch (corrupt file)".into()));
         }
         let mut at = 28;
@@ -475,8 +483,12 @@ impl Vocabulary {
         at += 4 * n;
         let leaf: Vec<bool> = bytes[at..at + n].iter().map(|&b| b != 0).collect();
         at += n;
-        let descriptors: Vec<Descriptor> =
-            bytes[at..at + 32 * n].chunks_exact(32).map(|b| b.try_into().unwrap_or([0; 32])).collect();
+        let descriptors: Vec<[u64; 4]> = bytes[at..at + 32 * n]
+            .chunks_exact(32)
+            .map(|b| {
+                std::array::from_fn(|k| u64::from_le_bytes(b[8 * k..8 * k + 8].try_into().unwrap_or([0; 8])))
+            })
+            .collect();
         at += 32 * n;
         let weights: Vec<f64> = bytes[at..at + 8 * n]
             .chunks_exact(8)
@@ -519,7 +531,7 @@ impl Vocabulary {
             levels as u32,
             Weighting::TfIdf,
             tree.parents,
-            tree.descriptors,
+            tree.descriptors.iter().map(pack).collect(),
             vec![1.0; n],
             &leaf,
         )
@@ -573,11 +585,18 @@ impl BowEncoder for Vocabulary {
     }
 }
 
-fn fnv1a(bytes: &[u8]) -> u64 {
+/// A 64-bit checksum over 8-byte words (FNV-style multiply and rotate; the tail byte by byte):
+/// fast enough not to show in the load time, and any flipped bit changes it.
+fn checksum(bytes: &[u8]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bytes {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    let mut words = bytes.chunks_exact(8);
+    for w in &mut words {
+        h = (h ^ u64::from_le_bytes(w.try_into().unwrap_or([0; 8])))
+            .wrapping_mul(0x0000_0100_0000_01b3)
+            .rotate_left(23);
+    }
+    for &b in words.remainder() {
+        h = (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3).rotate_left(23);
     }
     h
 }

@@ -3,6 +3,7 @@
 
 mod eval;
 mod extract;
+mod posegraph_cmd;
 mod progress;
 mod run_cmd;
 mod synth_cmd;
@@ -24,6 +25,8 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Extract ORB features (ORB-SLAM2's extractor) from images into text files.
     Extract(extract::ExtractArgs),
+    /// Optimize a 3-D g2o pose graph; prints the initial and final cost (½ Σ eᵀ Ω e) and time.
+    Posegraph(posegraph_cmd::PoseGraphArgs),
     /// Run SLAM on a dataset folder, or on the built-in synthetic sequence.
     Run(run_cmd::RunArgs),
     /// Render a synthetic stereo, monocular or RGB-D sequence with exact ground truth.
@@ -40,6 +43,7 @@ fn main() -> std::process::ExitCode {
         Command::Synth(args) => synth_cmd::run(&args),
         Command::Extract(args) => extract::run(&args),
         Command::Vocab(args) => vocab_cmd::run(&args),
+        Command::Posegraph(args) => posegraph_cmd::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
