@@ -43,6 +43,7 @@ fn config(mode: Mode, pipeline: bool, max_frames: Option<usize>) -> SystemConfig
         max_frames,
         mapping_thread: false,
         vocabulary: Some(vocabulary()),
+        loop_correction: true,
     }
 }
 
@@ -131,6 +132,49 @@ fn stereo_on_the_builtin_sequence() {
     let dir = synthetic(builtin_trajectory(800), Layout::KittiStereo);
     let (sequence, report) = run(&dir, DatasetFormat::Kitti, Mode::Stereo, true, None);
     check_accuracy("built-in stereo", &sequence, &report, 0.1, 0.3);
+    // The route goes round twice: the second lap revisits the first from frame ~310 on. Once
+    // corrected, the two laps share their points and the rest of the revisit is tracked
+    // against the first lap's map: no further loop to detect.
+    check_loops("built-in stereo", &sequence, &report, 1);
+    assert_eq!(report.frames.iter().filter(|f| f.loop_correction.is_some()).count(), 1);
+    // Without correction every revisited stretch is detected again, and the ATE is higher.
+    let (_, detect_only) = run_with(
+        &dir,
+        DatasetFormat::Kitti,
+        &SystemConfig { loop_correction: false, ..config(Mode::Stereo, true, None) },
+    );
+    check_loops("built-in stereo, detection only", &sequence, &detect_only, 10);
+    let (with, without) = (score(&sequence, &report), score(&sequence, &detect_only));
+    eprintln!(
+        "built-in stereo: ATE {:.3} m with loop correction, {:.3} m without",
+        with.ape_translation.rmse, without.ape_translation.rmse
+    );
+    assert!(
+        with.ape_translation.rmse <= 0.5 * without.ape_translation.rmse,
+        "loop correction halves the ATE"
+    );
+}
+
+/// Every detected loop joins two frames that the ground truth puts within 3 m and 20° of each
+/// other (no false loop), and there are at least `min_loops`.
+fn check_loops(name: &str, sequence: &Sequence, report: &RunReport, min_loops: usize) {
+    let truth = sequence.ground_truth().expect("ground truth");
+    let loops: Vec<_> = report.frames.iter().filter_map(|f| f.loop_closure.as_ref()).collect();
+    for l in &loops {
+        let (a, b) = (truth.poses()[l.frames.0], truth.poses()[l.frames.1]);
+        let relative = a.inverse() * b;
+        let (metres, degrees) = (relative.translation.vector.norm(), relative.rotation.angle().to_degrees());
+        eprintln!(
+            "{name}: loop {} → {} ({} inliers, {} matches): {metres:.2} m, {degrees:.1}° apart",
+            l.frames.0, l.frames.1, l.inliers, l.matches
+        );
+        assert!(metres < 3.0 && degrees < 20.0, "{name}: false loop {} → {}", l.frames.0, l.frames.1);
+    }
+    assert!(
+        loops.len() >= min_loops,
+        "{name}: {} loops detected, expected at least {min_loops}",
+        loops.len()
+    );
 }
 
 #[test]
@@ -140,6 +184,8 @@ fn stereo_on_a_replay_of_kitti_06() {
     let dir = synthetic(poses.poses().to_vec(), Layout::KittiStereo);
     let (sequence, report) = run(&dir, DatasetFormat::Kitti, Mode::Stereo, true, None);
     check_accuracy("KITTI 06 replay", &sequence, &report, 0.2, 0.5);
+    // KITTI 06 drives its loop twice over: the revisit closes it once.
+    check_loops("KITTI 06 replay", &sequence, &report, 1);
 }
 
 #[test]

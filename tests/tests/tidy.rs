@@ -48,7 +48,8 @@ const ALLOWED: &[(&str, &[&str])] = &[
     ("bundle-adjust", &["geometry"]),
     ("tracking", &["geometry", "map", "bundle-adjust", "orb-features"]),
     ("mapping", &["geometry", "map", "bundle-adjust"]),
-    ("loop-closing", &["geometry", "map", "bundle-adjust"]),
+    // orb-features for its descriptor matching helpers only (ARCHITECTURE.md says why).
+    ("loop-closing", &["geometry", "map", "bundle-adjust", "orb-features"]),
     ("dataset-io", &["geometry"]),
     ("synth", &["geometry", "dataset-io"]),
     ("metrics", &["geometry"]),

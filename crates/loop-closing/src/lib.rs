@@ -5,9 +5,20 @@
 //! keyframe database use). The keyframe database itself (the inverted file and its queries)
 //! lives in the map, which owns the keyframes it indexes.
 //!
-//! Planned (the loop closing issue): loop detection with covisibility consistency, Sim(3)
-//! estimation, loop fusion, essential-graph optimization and global bundle adjustment.
+//! Built: loop [`detect`]ion — bag-of-words candidates with covisibility consistency, verified by
+//! a rigid motion (stereo: SE(3)) found by RANSAC on keyframe-to-keyframe matches and a guided
+//! projection of the candidate's neighbourhood.
+//!
+//! Built: loop [`correct`]ion — the loop's group moved, matched points fused, the essential
+//! graph optimized (`bundle_adjust::pose_graph`), points following their keyframes.
+//!
+//! Planned (the loop closing issue): the neighbourhood-wide fusion pass and global bundle
+//! adjustment after a loop; Sim(3) for monocular loops.
 
+pub mod correct;
+pub mod detect;
 pub mod vocabulary;
 
+pub use correct::{LoopCorrection, LoopCorrector};
+pub use detect::{DetectedLoop, LoopConfig, LoopDetector};
 pub use vocabulary::{TrainParams, Vocabulary, VocabularyError, Weighting};

@@ -15,7 +15,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;
 
 use geometry::Se3;
-use geometry::nalgebra::Point3;
+use geometry::nalgebra::{Point3, Vector3};
 
 use crate::bow::{BowVector, FeatureVector, WordId};
 
@@ -163,6 +163,30 @@ impl MapPoint {
     }
 }
 
+/// From where a map point can be matched: ORB-SLAM2's mean viewing direction and the range of
+/// distances over which its descriptor stays valid (`UpdateNormalAndDepth`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PointViewing {
+    /// Mean of the unit vectors from the observing cameras' centres to the point, normalized.
+    pub normal: Vector3<f64>,
+    /// Distance at which it was seen by its reference keyframe times that keypoint's level
+    /// scale, metres (the farthest it can be matched from is 1.2 times that).
+    pub max_distance_m: f64,
+    /// `max_distance_m` over the coarsest level's scale (the nearest is 0.8 times that).
+    pub min_distance_m: f64,
+}
+
+impl PointViewing {
+    /// ORB-SLAM2's `PredictScale`: the pyramid level a point `distance_m` away should be found
+    /// at, for level `scales`.
+    pub fn predicted_level(&self, distance_m: f64, scales: &[f32]) -> usize {
+        let top = scales.len().saturating_sub(1);
+        let factor = scales.get(1).map_or(1.2, |s| f64::from(*s));
+        let ratio = self.max_distance_m / distance_m;
+        ((ratio.ln() / factor.ln()).ceil().max(0.0) as usize).min(top)
+    }
+}
+
 /// Shared points above which two keyframes are covisibility neighbours (ORB-SLAM2: 15).
 pub const COVISIBILITY_THRESHOLD: usize = 15;
 
@@ -189,6 +213,10 @@ pub struct Map {
     next_point: MapPointId,
     /// The inverted file: for each word, the keyframes whose bag of words has it, oldest first.
     inverted: BTreeMap<WordId, Vec<KeyFrameId>>,
+    /// Erased keyframes: their spanning-tree parent then and `erased_from_parent`, so a frame
+    /// whose reference keyframe was culled still has a pose (ORB-SLAM2 keeps bad keyframes'
+    /// `Tcp` for the same reason).
+    erased: BTreeMap<KeyFrameId, (KeyFrameId, Se3)>,
 }
 
 impl Map {
@@ -345,6 +373,31 @@ impl Map {
         })
     }
 
+    /// A point's viewing direction and distance range, from its observations (`scales`: the
+    /// extractor's level scale factors); `None` for an unknown or unobserved point.
+    pub fn viewing(&self, point: MapPointId, scales: &[f32]) -> Option<PointViewing> {
+        let mp = self.points.get(&point)?;
+        let mut normal = Vector3::zeros();
+        for kf in mp.observations.keys().filter_map(|k| self.keyframes.get(k)) {
+            let centre = kf.camera_from_world.inverse().translation.vector;
+            normal += (mp.position.coords - centre).normalize();
+        }
+        let (reference, index) = match mp.observations.get(&mp.reference) {
+            Some(&i) => (mp.reference, i),
+            None => mp.observations.iter().next().map(|(k, i)| (*k, *i))?,
+        };
+        let kf = self.keyframes.get(&reference)?;
+        let distance = (mp.position.coords - kf.camera_from_world.inverse().translation.vector).norm();
+        let level = kf.features.get(index).map_or(0, |f| f.octave as usize);
+        let scale = |l: usize| f64::from(scales.get(l).copied().unwrap_or(1.0));
+        let max_distance_m = distance * scale(level);
+        Some(PointViewing {
+            normal: normal.try_normalize(1e-12).unwrap_or(normal),
+            max_distance_m,
+            min_distance_m: max_distance_m / scale(scales.len().saturating_sub(1)),
+        })
+    }
+
     /// Counts a tracked frame that had `point` in view (`found`: and matched it).
     pub fn count_sighting(&mut self, point: MapPointId, found: bool) {
         if let Some(p) = self.points.get_mut(&point) {
@@ -448,6 +501,9 @@ impl Map {
             }
         }
         if let Some(parent) = kf.parent {
+            if let Some(p) = self.keyframes.get(&parent) {
+                self.erased.insert(keyframe, (parent, kf.camera_from_world * p.camera_from_world.inverse()));
+            }
             if let Some(p) = self.keyframes.get_mut(&parent) {
                 p.children.remove(&keyframe);
                 p.children.extend(kf.children.iter().copied());
@@ -464,6 +520,22 @@ impl Map {
     /// A keyframe.
     pub fn keyframe(&self, id: KeyFrameId) -> Option<&KeyFrame> {
         self.keyframes.get(&id)
+    }
+
+    /// The current pose (`camera_from_world`) of a keyframe, or of an erased one through the
+    /// parents it hung from when erased.
+    pub fn keyframe_pose(&self, id: KeyFrameId) -> Option<Se3> {
+        let mut relative = Se3::identity();
+        let mut k = id;
+        for _ in 0..=self.erased.len() {
+            if let Some(kf) = self.keyframes.get(&k) {
+                return Some(relative * kf.camera_from_world);
+            }
+            let &(parent, from_parent) = self.erased.get(&k)?;
+            relative *= from_parent;
+            k = parent;
+        }
+        None
     }
 
     /// A keyframe, mutably (its pose and features; observations go through the map's methods).
@@ -638,8 +710,14 @@ mod tests {
         assert_eq!(map.keyframe(a).unwrap().point(0), None);
         assert_eq!(map.keyframe(b).unwrap().point(0), None);
         assert_eq!(map.point_count(), 40);
+        map.keyframe_mut(b).unwrap().camera_from_world = Se3::translation(1.0, 0.0, 0.0);
         map.erase_keyframe(b).unwrap();
         assert_eq!(map.keyframe(c).unwrap().parent(), Some(a), "the child is handed to the grandparent");
+        // An erased keyframe's pose follows its parent's.
+        map.keyframe_mut(a).unwrap().camera_from_world = Se3::translation(0.0, 2.0, 0.0);
+        let t = map.keyframe_pose(b).unwrap().translation.vector;
+        assert!((t - geometry::nalgebra::Vector3::new(1.0, 2.0, 0.0)).norm() < 1e-12, "{t:?}");
+        assert_eq!(map.keyframe_pose(99), None);
         assert!(map.keyframe(a).unwrap().children().contains(&c));
         assert_eq!(map.keyframe(a).unwrap().weight(b), 0);
         assert!(map.point(points[25]).unwrap().observations().keys().all(|&k| k != b));

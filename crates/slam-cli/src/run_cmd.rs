@@ -90,6 +90,9 @@ pub(crate) struct RunArgs {
     /// (ORB-SLAM2's `ORBvoc.txt` or a binary from `slam vocab`).
     #[arg(long, default_value = "builtin")]
     vocabulary: String,
+    /// Report detected loops without correcting the map.
+    #[arg(long)]
+    no_loop_correction: bool,
     /// Output folder.
     #[arg(long, default_value = "out/run")]
     out: PathBuf,
@@ -205,6 +208,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
         max_frames: args.frames,
         mapping_thread: args.mapping_thread && !args.deterministic,
         vocabulary,
+        loop_correction: !args.no_loop_correction,
     };
     let total = args.frames.map_or(sequence.len(), |n| n.min(sequence.len()));
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
@@ -355,6 +359,16 @@ fn summary_json(
         "dropped": dropped,
         "lost": lost,
         "relocalizations": report.relocalizations,
+        // Loops detected: frame of the new keyframe, frame of the keyframe it matched, RANSAC
+        // inliers, matches after projection; then what each correction did.
+        "loops": report.frames.iter().filter_map(|f| f.loop_closure.as_ref()).map(|l| json!({
+            "frame": l.frames.0, "matched_frame": l.frames.1, "inliers": l.inliers, "matches": l.matches,
+        })).collect::<Vec<_>>(),
+        "loop_corrections": report.frames.iter().filter_map(|f| f.loop_correction.as_ref()).map(|c| json!({
+            "keyframes_moved": c.corrected_keyframes, "fused_points": c.fused_points,
+            "graph_vertices": c.graph_vertices, "graph_edges": c.graph_edges,
+            "cost_before": c.cost.0, "cost_after": c.cost.1, "ms": c.ms,
+        })).collect::<Vec<_>>(),
         "keyframes": report.keyframes,
         "map_points": report.map_points,
         "wall_s": report.wall_s,
@@ -435,6 +449,22 @@ fn table(report: &RunReport, evaluation: Option<&Evaluation>) -> String {
         median(&mut t.track_ms),
         median(&mut t.mapping_ms)
     );
+    let loops: Vec<String> = report
+        .frames
+        .iter()
+        .filter_map(|f| f.loop_closure.as_ref())
+        .map(|l| format!("{}→{} ({} matches)", l.frames.0, l.frames.1, l.matches))
+        .collect();
+    let corrected = report.frames.iter().filter(|f| f.loop_correction.is_some()).count();
+    if report.relocalizations > 0 || !loops.is_empty() {
+        out += &format!(
+            "places relocalized {}   loops detected {}{}{}, {corrected} corrected\n",
+            report.relocalizations,
+            loops.len(),
+            if loops.is_empty() { "" } else { ": frames " },
+            loops.join(", ")
+        );
+    }
     if let Some(e) = evaluation {
         out += &format!(
             "ATE    {:.3} m ({:.3} % of {:.0} m, SE(3)-aligned)   rotation {:.3}°\n",

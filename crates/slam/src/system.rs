@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use dataset_io::{Calibration, DatasetFormat, Sequence, Settings};
 use geometry::{CalibratedCamera, Pinhole, RadTan, Se3, StereoRectification, StereoRig, Trajectory};
 use gpu_kernels::{GpuContext, GpuOrbExtractor};
-use loop_closing::Vocabulary;
+use loop_closing::{DetectedLoop, LoopConfig, LoopCorrection, LoopCorrector, LoopDetector, Vocabulary};
 use map::KeyFrameId;
 use mapping::{LocalMapper, MapperCamera, MappingConfig, MappingReport};
 use orb_features::{ExtractError, Features, ImageView, OrbExtractor, OrbParams};
@@ -66,6 +66,9 @@ pub struct SystemConfig {
     /// The bag-of-words vocabulary for reference-keyframe tracking, keyframe indexing and
     /// relocalization ([`crate::vocabulary`]); `None` tracks without (no relocalization).
     pub vocabulary: Option<Arc<Vocabulary>>,
+    /// Correct the map when a loop is detected (detection needs a vocabulary and lock-step
+    /// mapping); `false` only reports the loops.
+    pub loop_correction: bool,
 }
 
 /// Why a run could not start or stopped.
@@ -211,7 +214,9 @@ pub struct FrameReport {
     pub dropped: bool,
     /// Tracking state after it (`NotInitialized` for a dropped frame before the map exists).
     pub state: TrackingState,
-    /// Its pose when tracked, `camera_from_world` (world = the first keyframe's camera).
+    /// Its pose, `camera_from_world` (world = the first keyframe's camera): where tracking put
+    /// it in the per-frame callback; in the [`RunReport`], the final estimate, recomposed from its
+    /// reference keyframe's final pose as ORB-SLAM2 writes trajectories.
     pub camera_from_world: Option<Se3>,
     /// Map points it tracked.
     pub tracked_points: usize,
@@ -225,6 +230,14 @@ pub struct FrameReport {
     pub mapping: Option<MappingReport>,
     /// Problems with its input that the run went on from (a missing right image, say).
     pub warnings: Vec<String>,
+    /// A loop this frame's keyframe closes, when loop detection found one (detection only: the
+    /// map is corrected when the configuration asks for it: see `loop_correction`).
+    pub loop_closure: Option<DetectedLoop>,
+    /// What the loop correction did, when it ran.
+    pub loop_correction: Option<LoopCorrection>,
+    /// Its reference keyframe and `frame_from_reference` when tracked: at the end of the run
+    /// `camera_from_world` is recomposed from them and the keyframe's final pose.
+    pub reference: Option<(KeyFrameId, Se3)>,
 }
 
 /// The result of a whole run.
@@ -587,6 +600,12 @@ pub fn run_sequence(
         tracker = tracker.with_vocabulary(Arc::clone(v) as Arc<dyn map::bow::BowEncoder>);
     }
     let scales: Vec<f32> = (0..setup.orb.n_levels).map(|l| setup.orb.scale_factor.powi(l as i32)).collect();
+    // Loop detection after each keyframe is mapped (lock-step mode, with a vocabulary).
+    let mut loops = config
+        .vocabulary
+        .as_ref()
+        .filter(|_| !config.mapping_thread)
+        .map(|_| LoopDetector::new(LoopConfig::default(), setup.camera.rig.camera, scales.clone()));
     let mut mapper = config.mapping.map(|c| {
         let rig = setup.camera.rig;
         LocalMapper::new(
@@ -606,6 +625,7 @@ pub fn run_sequence(
             geometry::nalgebra::UnitQuaternion::from_rotation_matrix(&r.rectified_from_left.inverse()),
         )
     });
+    let mut corrector = LoopCorrector::new();
     let mut reports = Vec::with_capacity(count);
     let mut background_mapping = Vec::new();
     std::thread::scope(|scope| -> Result<(), SystemError> {
@@ -652,6 +672,14 @@ pub fn run_sequence(
                 } else if let Some(mapper) = mapper.as_mut() {
                     report.mapping = Some(mapper.process(&mut tracker.map_mut(), kf));
                 }
+                if let Some(detector) = loops.as_mut() {
+                    report.loop_closure = detector.detect(&tracker.map(), kf);
+                    if config.loop_correction
+                        && let Some(found) = &report.loop_closure
+                    {
+                        report.loop_correction = Some(corrector.correct(&mut tracker.map_mut(), found));
+                    }
+                }
             }
             on_frame(&report);
             reports.push(report);
@@ -689,6 +717,20 @@ pub fn run_sequence(
         Ok(())
     })?;
     let map = tracker.map();
+    // ORB-SLAM2's final trajectory: every tracked frame where its reference keyframe ended up
+    // (after local BA and loop corrections), not where tracking first put it.
+    for report in &mut reports {
+        if let Some((k, frame_from_reference)) = report.reference
+            && let Some(reference) = map.keyframe_pose(k)
+        {
+            let mut pose = frame_from_reference * reference;
+            pose.rotation.renormalize();
+            report.camera_from_world = Some(match raw_from_rectified {
+                Some(raw_from_rectified) => raw_from_rectified * pose,
+                None => pose,
+            });
+        }
+    }
     Ok(RunReport {
         frames: reports,
         keyframes: map.keyframe_count(),
@@ -713,6 +755,9 @@ fn dropped_report(index: usize, timestamp_s: f64, state: TrackingState) -> Frame
         track_ms: 0.0,
         mapping: None,
         warnings: Vec::new(),
+        loop_closure: None,
+        loop_correction: None,
+        reference: None,
     }
 }
 
@@ -721,6 +766,7 @@ fn track(tracker: &mut Tracker, extracted: Extracted) -> FrameReport {
     let (index, timestamp_s) = (frame.index, frame.timestamp_s);
     let start = Instant::now();
     let result = tracker.track(frame);
+    let reference = result.camera_from_world.and(tracker.last_reference());
     FrameReport {
         index,
         timestamp_s,
@@ -733,5 +779,8 @@ fn track(tracker: &mut Tracker, extracted: Extracted) -> FrameReport {
         track_ms: start.elapsed().as_secs_f64() * 1e3,
         mapping: None,
         warnings,
+        loop_closure: None,
+        loop_correction: None,
+        reference,
     }
 }

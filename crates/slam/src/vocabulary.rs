@@ -22,8 +22,9 @@ pub const BUILTIN_WORLD_SEED: u64 = 2;
 pub const BUILTIN_TRAINING_FRAMES: usize = 150;
 /// Spacing of the training frames along the route.
 pub const BUILTIN_FRAME_STEP: usize = 4;
-/// Bumped whenever the recipe changes, so an old cached file is not taken for the new one.
-const BUILTIN_RECIPE: u32 = 1;
+/// Bumped whenever the recipe changes (the extractor, the training parameters or the synthetic
+/// world's generator), so an old cached file is not taken for the new one.
+const BUILTIN_RECIPE: u32 = 2;
 
 /// Tree shape of the built-in vocabulary: ORB-SLAM2's k = 10, L = 6.
 pub fn builtin_params() -> TrainParams {

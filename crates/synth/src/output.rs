@@ -14,7 +14,7 @@ use crate::rng::hash;
 use crate::{Scene, SynthConfig};
 
 /// Bumped whenever the generator's output changes, so that caches are rebuilt.
-const GENERATOR_VERSION: u32 = 3;
+const GENERATOR_VERSION: u32 = 4;
 const COMPLETE_MARKER: &str = ".synth-complete";
 
 /// Which folder layout to write.

@@ -463,7 +463,26 @@ impl World {
             while s < length {
                 if rng.chance(0.45) {
                     let tone = rng.range(0.3, 1.6) as f32;
-                    layout.try_place(&small(s, 4.9, (2.15, 0.9), (1.5, -0.05), Material::Car, tone, 3.9));
+                    // Every car its own size and parking offset, as on a real street: identical
+                    // cars at identical offsets make places look alike to place recognition.
+                    // Drawn from a hash of the car's place, not the layout's generator, so the
+                    // rest of the street stays where it was.
+                    let draw = |k: u64, lo: f32, hi: f32| {
+                        lo + (hi - lo) * crate::rng::hash_unit(&[seed, side_index as u64, s.to_bits(), k])
+                    };
+                    let half_length = draw(0, 1.9, 2.45);
+                    let half_width = draw(1, 0.82, 1.0);
+                    let height = draw(2, 1.4, 1.9);
+                    let lateral = 4.9 + f64::from(draw(3, -0.25, 0.25));
+                    layout.try_place(&small(
+                        s,
+                        lateral,
+                        (half_length, half_width),
+                        (height, -0.05),
+                        Material::Car,
+                        tone,
+                        3.9,
+                    ));
                 }
                 s += rng.range(5.5, 9.0);
             }

@@ -131,6 +131,13 @@ impl Tracker {
         self
     }
 
+    /// The last tracked frame's reference keyframe and its pose relative to it,
+    /// `frame_from_reference` (ORB-SLAM2 keeps this per frame to write the final trajectory:
+    /// keyframes move after tracking — local BA, loop correction — and frames move with them).
+    pub fn last_reference(&self) -> Option<(KeyFrameId, Se3)> {
+        self.last_relative
+    }
+
     /// How many times the tracker relocalized after being lost.
     pub fn relocalizations(&self) -> usize {
         self.relocalizations
@@ -327,6 +334,7 @@ impl Tracker {
             self.compute_bow(&mut frame);
             self.insert_keyframe(&frame, pose, &[], true);
             let id = self.reference.unwrap_or(0);
+            self.last_relative = Some((id, Se3::identity()));
             let matched: Vec<(usize, MapPointId)> =
                 self.map.keyframe(id).map(|k| k.points().collect()).unwrap_or_default();
             frame.camera_from_world = Some(pose);

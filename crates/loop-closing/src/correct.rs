@@ -1,0 +1,212 @@
+//! Loop correction as ORB-SLAM2's `LoopClosing::CorrectLoop` for stereo / RGB-D (SE(3), the
+//! scale fixed): the current keyframe and its covisible neighbours move to where the loop puts
+//! them, their points with them; the loop's matched points are fused into the current keyframe;
+//! then the essential graph — spanning tree, strong covisibility (≥ 100 shared points), earlier
+//! loop edges and the new loop connections — is optimized with the loop keyframe fixed, and
+//! every point follows its reference keyframe.
+//!
+//! Not yet: the second fusion pass over the whole neighbourhood (`SearchAndFuse`) and the global
+//! bundle adjustment that ORB-SLAM2 runs afterwards in its own thread.
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use bundle_adjust::pose_graph::{PoseEdge, PoseGraph, PoseGraphOptions, optimize};
+use geometry::Se3;
+use geometry::nalgebra::Matrix6;
+use map::{KeyFrameId, Map, MapPointId};
+
+use crate::detect::DetectedLoop;
+
+/// Covisibility weight from which an edge enters the essential graph (ORB-SLAM2: 100).
+pub const ESSENTIAL_WEIGHT: usize = 100;
+
+/// What a correction did.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LoopCorrection {
+    /// Keyframes moved directly by the loop (the current one and its neighbours).
+    pub corrected_keyframes: usize,
+    /// Matched points fused into the current keyframe.
+    pub fused_points: usize,
+    /// Vertices and edges of the essential graph.
+    pub graph_vertices: usize,
+    /// Edges of the essential graph.
+    pub graph_edges: usize,
+    /// Essential-graph cost before and after.
+    pub cost: (f64, f64),
+    /// Wall time, milliseconds.
+    pub ms: f64,
+}
+
+/// Keeps the loop edges between corrections (they enter every later essential graph).
+#[derive(Clone, Debug, Default)]
+pub struct LoopCorrector {
+    loop_edges: BTreeSet<(KeyFrameId, KeyFrameId)>,
+}
+
+fn centre_relative(a: &Se3, b: &Se3) -> Se3 {
+    // `a_from_b` for two `camera_from_world` poses.
+    a * b.inverse()
+}
+
+impl LoopCorrector {
+    /// A corrector with no loop edges yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Corrects `map` for a detected loop (see the module documentation).
+    pub fn correct(&mut self, map: &mut Map, found: &DetectedLoop) -> LoopCorrection {
+        let start = std::time::Instant::now();
+        let mut report = LoopCorrection::default();
+        let current = found.current;
+        let Some(current_pose) = map.keyframe(current).map(|k| k.camera_from_world) else { return report };
+        // 1. The current keyframe's group moves rigidly with it.
+        let mut group: Vec<KeyFrameId> = map.covisible(current, usize::MAX);
+        group.push(current);
+        let before: BTreeMap<KeyFrameId, Se3> =
+            map.keyframe_ids().filter_map(|k| map.keyframe(k).map(|kf| (k, kf.camera_from_world))).collect();
+        let mut corrected: BTreeMap<KeyFrameId, Se3> = BTreeMap::new();
+        for &k in &group {
+            if let Some(&pose) = before.get(&k) {
+                // T_iw' = T_ic · T_cw'.
+                let mut p = centre_relative(&pose, &current_pose) * found.corrected_camera_from_world;
+                p.rotation.renormalize();
+                corrected.insert(k, p);
+            }
+        }
+        let mut moved: BTreeSet<MapPointId> = BTreeSet::new();
+        for &k in &group {
+            let (Some(&old), Some(&new)) = (before.get(&k), corrected.get(&k)) else { continue };
+            let points: Vec<MapPointId> =
+                map.keyframe(k).map(|kf| kf.points().map(|(_, p)| p).collect()).unwrap_or_default();
+            for p in points {
+                if moved.insert(p)
+                    && let Some(mp) = map.point(p)
+                {
+                    let position = new.inverse() * (old * mp.position);
+                    let _ = map.set_position(p, position);
+                }
+            }
+        }
+        for (&k, &pose) in &corrected {
+            if let Some(kf) = map.keyframe_mut(k) {
+                kf.camera_from_world = pose;
+            }
+        }
+        report.corrected_keyframes = corrected.len();
+        // 2. The loop's points replace the current keyframe's duplicates of them.
+        for &(index, loop_point) in &found.matched_points {
+            if map.point(loop_point).is_none() {
+                continue;
+            }
+            match map.keyframe(current).and_then(|kf| kf.point(index)) {
+                Some(own) if own != loop_point => {
+                    if map.replace_point(own, loop_point).is_ok() {
+                        report.fused_points += 1;
+                    }
+                }
+                Some(_) => {}
+                None => {
+                    if map.add_observation(loop_point, current, index).is_ok() {
+                        report.fused_points += 1;
+                    }
+                }
+            }
+        }
+        // 3. New connections made by the loop (the group's links to outside it).
+        let group_set: BTreeSet<KeyFrameId> = group.iter().copied().collect();
+        let mut loop_connections: BTreeSet<(KeyFrameId, KeyFrameId)> = BTreeSet::new();
+        for &k in &group {
+            let previous: BTreeSet<KeyFrameId> =
+                map.keyframe(k).map(|kf| kf.connected().collect()).unwrap_or_default();
+            let _ = map.update_connections(k);
+            if let Some(kf) = map.keyframe(k) {
+                for other in kf.connected() {
+                    if !previous.contains(&other) && !group_set.contains(&other) {
+                        loop_connections.insert((k.min(other), k.max(other)));
+                    }
+                }
+            }
+        }
+        self.loop_edges.insert((found.matched.min(current), found.matched.max(current)));
+        // 4. The essential graph.
+        let ids: Vec<KeyFrameId> = map.keyframe_ids().collect();
+        let index: BTreeMap<KeyFrameId, usize> = ids.iter().enumerate().map(|(i, k)| (*k, i)).collect();
+        // Vertex poses `world_from_camera`, the group at its corrected place.
+        let poses: Vec<Se3> = ids
+            .iter()
+            .map(|k| map.keyframe(*k).map_or(Se3::identity(), |kf| kf.camera_from_world.inverse()))
+            .collect();
+        // Measurements between keyframes from the poses before the loop (for the group) — the
+        // relative motions tracking and mapping estimated — except across the loop itself,
+        // where they come from the corrected poses.
+        let unchanged =
+            |k: KeyFrameId| -> Se3 { before.get(&k).copied().unwrap_or_else(Se3::identity).inverse() };
+        let corrected_pose = |k: KeyFrameId| -> Se3 { poses[index[&k]] };
+        let mut pairs: BTreeMap<(KeyFrameId, KeyFrameId), bool> = BTreeMap::new(); // pair → across the loop
+        for &(a, b) in &loop_connections {
+            pairs.insert((a, b), true);
+        }
+        for &k in &ids {
+            let Some(kf) = map.keyframe(k) else { continue };
+            if let Some(parent) = kf.parent() {
+                pairs.entry((parent.min(k), parent.max(k))).or_insert(false);
+            }
+            for other in kf.connected() {
+                if kf.weight(other) >= ESSENTIAL_WEIGHT && index.contains_key(&other) {
+                    pairs.entry((other.min(k), other.max(k))).or_insert(false);
+                }
+            }
+        }
+        for &(a, b) in &self.loop_edges {
+            pairs.entry((a, b)).or_insert(false);
+        }
+        let edges: Vec<PoseEdge> = pairs
+            .iter()
+            .filter(|((a, b), _)| index.contains_key(a) && index.contains_key(b) && a != b)
+            .map(|(&(a, b), &across)| {
+                let measurement = if across {
+                    corrected_pose(a).inverse() * corrected_pose(b)
+                } else {
+                    unchanged(a).inverse() * unchanged(b)
+                };
+                PoseEdge { from: index[&a], to: index[&b], measurement, information: Matrix6::identity() }
+            })
+            .collect();
+        let fixed: Vec<bool> = ids.iter().map(|k| *k == found.matched).collect();
+        let mut graph = PoseGraph { poses, fixed, edges };
+        report.graph_vertices = graph.poses.len();
+        report.graph_edges = graph.edges.len();
+        let options = PoseGraphOptions { max_iterations: 20, ..PoseGraphOptions::default() };
+        if let Ok(summary) = optimize(&mut graph, &options) {
+            report.cost = (summary.initial_cost, summary.final_cost);
+        }
+        // 5. Keyframes take their optimized poses; points follow their reference keyframe.
+        let after: BTreeMap<KeyFrameId, Se3> =
+            ids.iter().zip(&graph.poses).map(|(k, p)| (*k, p.inverse())).collect();
+        let points: Vec<MapPointId> = map.point_ids().collect();
+        for p in points {
+            let Some(mp) = map.point(p) else { continue };
+            let reference = if mp.observations().contains_key(&mp.reference) {
+                Some(mp.reference)
+            } else {
+                mp.observations().keys().next().copied()
+            };
+            let Some(r) = reference else { continue };
+            // Where the point was relative to its reference keyframe after step 1.
+            let Some(now) = map.keyframe(r).map(|kf| kf.camera_from_world) else { continue };
+            let Some(&new) = after.get(&r) else { continue };
+            let position = new.inverse() * (now * mp.position);
+            let _ = map.set_position(p, position);
+        }
+        for (k, pose) in after {
+            if let Some(kf) = map.keyframe_mut(k) {
+                let mut p = pose;
+                p.rotation.renormalize();
+                kf.camera_from_world = p;
+            }
+        }
+        report.ms = start.elapsed().as_secs_f64() * 1e3;
+        report
+    }
+}

@@ -1,0 +1,347 @@
+//! Loop detection as ORB-SLAM2's `LoopClosing::DetectLoop` and `ComputeSim3` (stereo: SE(3),
+//! the scale fixed): bag-of-words candidates that stay consistent over three keyframes, then a
+//! geometric check — keyframe-to-keyframe bag-of-words matches of map points, a rigid motion by
+//! RANSAC on them (three-point Umeyama, inliers by reprojection in both keyframes), and a
+//! projection of the candidate's neighbourhood into the current keyframe that must find enough
+//! matches.
+//!
+//! This finds loops and the pose they imply for the current keyframe; correcting the map (loop
+//! fusion, essential graph, global BA) is the next stage and not here yet.
+
+use std::collections::BTreeSet;
+
+use geometry::nalgebra::{Point3, Vector2};
+use geometry::{Pinhole, Se3, umeyama};
+use map::{KeyFrame, KeyFrameId, Map, MapPointId};
+use orb_features::matching::{HISTO_LENGTH, TH_LOW, nearest_two, rotation_bin, three_maxima};
+
+/// Thresholds of loop detection (ORB-SLAM2's values by default).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LoopConfig {
+    /// Consecutive keyframes a candidate group must be seen in (ORB-SLAM2: 3).
+    pub consistency: usize,
+    /// Bag-of-words matches a candidate needs before RANSAC (20).
+    pub min_bow_matches: usize,
+    /// RANSAC inliers of the rigid motion (20).
+    pub min_inliers: usize,
+    /// Matches after projecting the candidate's neighbourhood (40).
+    pub min_matches: usize,
+    /// Keyframes after a loop before the next can be detected (10).
+    pub keyframes_after_loop: u64,
+    /// Fraction of the matched region's points in view (and at a matchable distance and angle)
+    /// that the projection must match. Not in ORB-SLAM2, whose absolute 40 admits false loops
+    /// on periodic façades: on the KITTI 06 replay a false loop matched 57 of 3 744 points in
+    /// view (1.5 %), every true loop at least 7 %.
+    pub min_match_fraction: f64,
+}
+
+impl Default for LoopConfig {
+    fn default() -> Self {
+        Self {
+            consistency: 3,
+            min_bow_matches: 20,
+            min_inliers: 20,
+            min_matches: 40,
+            keyframes_after_loop: 10,
+            min_match_fraction: 0.04,
+        }
+    }
+}
+
+/// A loop found between the current keyframe and an older one.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DetectedLoop {
+    /// The new keyframe.
+    pub current: KeyFrameId,
+    /// The keyframe it closes the loop with.
+    pub matched: KeyFrameId,
+    /// Sequence indices of the frames the two keyframes were made from: `(current, matched)`.
+    pub frames: (usize, usize),
+    /// `current_from_matched`, from the matched points.
+    pub current_from_matched: Se3,
+    /// The current keyframe's pose the loop implies, `camera_from_world` in the matched
+    /// keyframe's world (what loop correction would move it to).
+    pub corrected_camera_from_world: Se3,
+    /// RANSAC inliers among the bag-of-words matches.
+    pub inliers: usize,
+    /// Matches after projecting the matched keyframe's neighbourhood.
+    pub matches: usize,
+    /// Those matches: `(keypoint of the current keyframe, map point of the loop's side)`.
+    pub matched_points: Vec<(usize, MapPointId)>,
+}
+
+/// Detects loops keyframe after keyframe; keeps the consistency groups between calls.
+#[derive(Clone, Debug)]
+pub struct LoopDetector {
+    config: LoopConfig,
+    camera: Pinhole,
+    /// Scale factor of each pyramid level.
+    scales: Vec<f32>,
+    groups: Vec<(BTreeSet<KeyFrameId>, usize)>,
+    last_loop: Option<KeyFrameId>,
+}
+
+impl LoopDetector {
+    /// A detector for keyframes seen by `camera`, with the extractor's level `scales`.
+    pub fn new(config: LoopConfig, camera: Pinhole, scales: Vec<f32>) -> Self {
+        Self { config, camera, scales, groups: Vec::new(), last_loop: None }
+    }
+
+    /// Looks for a loop closed by keyframe `current` (call once per new keyframe, in order).
+    pub fn detect(&mut self, map: &Map, current: KeyFrameId) -> Option<DetectedLoop> {
+        let kf = map.keyframe(current)?;
+        if kf.bow().is_empty()
+            || self.last_loop.is_some_and(|l| current < l + self.config.keyframes_after_loop)
+        {
+            return None;
+        }
+        // The lowest score against its covisible keyframes sets the bar for candidates.
+        let neighbours = map.covisible(current, usize::MAX);
+        let min_score = neighbours
+            .iter()
+            .filter_map(|&n| map.keyframe(n))
+            .filter(|n| !n.bow().is_empty())
+            .map(|n| kf.bow().score(n.bow()))
+            .fold(1.0f64, f64::min);
+        let candidates = map.loop_candidates(current, min_score);
+        let consistent = self.consistent(map, &candidates);
+        for candidate in consistent {
+            if let Some(found) = self.verify(map, current, candidate) {
+                self.last_loop = Some(current);
+                return Some(found);
+            }
+        }
+        None
+    }
+
+    /// ORB-SLAM2's covisibility consistency: a candidate's group (it and its connected
+    /// keyframes) must share a keyframe with a group of the previous call, `consistency` calls in
+    /// a row.
+    fn consistent(&mut self, map: &Map, candidates: &[KeyFrameId]) -> Vec<KeyFrameId> {
+        let mut next: Vec<(BTreeSet<KeyFrameId>, usize)> = Vec::new();
+        let mut taken = vec![false; self.groups.len()];
+        let mut enough = Vec::new();
+        for &c in candidates {
+            let Some(kf) = map.keyframe(c) else { continue };
+            let group: BTreeSet<KeyFrameId> = std::iter::once(c).chain(kf.connected()).collect();
+            let mut seen_before = false;
+            let mut counted = false;
+            for (i, (previous, count)) in self.groups.iter().enumerate() {
+                if group.intersection(previous).next().is_none() {
+                    continue;
+                }
+                seen_before = true;
+                let count = count + 1;
+                if !taken[i] {
+                    next.push((group.clone(), count));
+                    taken[i] = true;
+                }
+                if count >= self.config.consistency && !counted {
+                    enough.push(c);
+                    counted = true;
+                }
+            }
+            if !seen_before {
+                next.push((group, 0));
+            }
+        }
+        self.groups = next;
+        enough
+    }
+
+    fn verify(&self, map: &Map, current: KeyFrameId, candidate: KeyFrameId) -> Option<DetectedLoop> {
+        let (kc, km) = (map.keyframe(current)?, map.keyframe(candidate)?);
+        let matches = match_keyframes(map, kc, km);
+        if matches.len() < self.config.min_bow_matches {
+            return None;
+        }
+        // Both sides' points in their own camera frames.
+        let in_current: Vec<Point3<f64>> = matches
+            .iter()
+            .map(|m| kc.camera_from_world * map.point(m.2).map_or(Point3::origin(), |p| p.position))
+            .collect();
+        let in_matched: Vec<Point3<f64>> = matches
+            .iter()
+            .map(|m| km.camera_from_world * map.point(m.3).map_or(Point3::origin(), |p| p.position))
+            .collect();
+        let (current_from_matched, inliers) =
+            self.ransac(kc, km, &matches, &in_current, &in_matched, current ^ candidate)?;
+        let corrected = current_from_matched * km.camera_from_world;
+        // The matched keyframe's neighbourhood, projected into the current keyframe.
+        let mut region: Vec<KeyFrameId> = map.covisible(candidate, usize::MAX);
+        region.push(candidate);
+        let mut points: BTreeSet<MapPointId> = BTreeSet::new();
+        for k in region {
+            if let Some(n) = map.keyframe(k) {
+                points.extend(n.points().map(|(_, p)| p));
+            }
+        }
+        let already: BTreeSet<MapPointId> = inliers.iter().map(|&i| matches[i].3).collect();
+        let mut taken: Vec<bool> = vec![false; kc.features.len()];
+        for &i in &inliers {
+            taken[matches[i].0] = true;
+        }
+        let mut matched_points: Vec<(usize, MapPointId)> =
+            inliers.iter().map(|&i| (matches[i].0, matches[i].3)).collect();
+        let centre = corrected.inverse().translation.vector;
+        let mut projectable = 0usize;
+        let top = self.scales.len().saturating_sub(1);
+        for p in points.difference(&already) {
+            let (Some(mp), Some(view)) = (map.point(*p), map.viewing(*p, &self.scales)) else { continue };
+            // ORB-SLAM2's `SearchByProjection(KeyFrame, Scw, …)`: in front, in the image, within
+            // the scale-invariance distances, under 60° from the mean viewing direction, and at
+            // the predicted level (or one finer) within 10 px × its scale.
+            let Some(uv) = self.camera.project(&(corrected * mp.position)) else { continue };
+            let ray = mp.position.coords - centre;
+            let distance = ray.norm();
+            if distance < 0.8 * view.min_distance_m || distance > 1.2 * view.max_distance_m {
+                continue;
+            }
+            if ray.dot(&view.normal) < 0.5 * distance {
+                continue;
+            }
+            projectable += 1;
+            let level = view.predicted_level(distance, &self.scales).min(top);
+            let radius = 10.0 * f64::from(self.scales.get(level).copied().unwrap_or(1.0));
+            let candidates = kc.features.iter().enumerate().filter(|(i, f)| {
+                let l = f.octave as usize;
+                !taken[*i]
+                    && (l + 1 == level || l == level)
+                    && (f64::from(f.x) - uv.x).abs() < radius
+                    && (f64::from(f.y) - uv.y).abs() < radius
+            });
+            if let Some((i, best, _)) =
+                nearest_two(&mp.descriptor, candidates.map(|(i, _)| (i, kc.descriptors[i])))
+                && best <= TH_LOW
+            {
+                taken[i] = true;
+                matched_points.push((i, *p));
+            }
+        }
+        let found = matched_points.len();
+        let fraction = found as f64 / (projectable + inliers.len()).max(1) as f64;
+        (found >= self.config.min_matches && fraction >= self.config.min_match_fraction).then_some(
+            DetectedLoop {
+                current,
+                matched: candidate,
+                frames: (kc.frame_index, km.frame_index),
+                current_from_matched,
+                corrected_camera_from_world: corrected,
+                inliers: inliers.len(),
+                matches: found,
+                matched_points,
+            },
+        )
+    }
+
+    /// Whether `point_in_camera` reprojects onto feature `f` of `kf` within χ²(2) 9.21 · σ².
+    fn reprojects(&self, kf: &KeyFrame, f: usize, point_in_camera: &Point3<f64>) -> bool {
+        let Some(uv) = self.camera.project(point_in_camera) else { return false };
+        let feature = &kf.features[f];
+        let s = f64::from(self.scales.get(feature.octave as usize).copied().unwrap_or(1.0));
+        (uv - Vector2::new(f64::from(feature.x), f64::from(feature.y))).norm_squared() < 9.21 * s * s
+    }
+
+    /// A rigid `current_from_matched` by RANSAC on three-point Umeyama fits, refined on the
+    /// inliers of the best one; `None` under `min_inliers`.
+    fn ransac(
+        &self,
+        kc: &KeyFrame,
+        km: &KeyFrame,
+        matches: &[(usize, usize, MapPointId, MapPointId)],
+        in_current: &[Point3<f64>],
+        in_matched: &[Point3<f64>],
+        seed: u64,
+    ) -> Option<(Se3, Vec<usize>)> {
+        let n = matches.len();
+        let inliers_of = |t: &Se3| -> Vec<usize> {
+            (0..n)
+                .filter(|&i| {
+                    self.reprojects(kc, matches[i].0, &(t * in_matched[i]))
+                        && self.reprojects(km, matches[i].1, &(t.inverse() * in_current[i]))
+                })
+                .collect()
+        };
+        let fit = |set: &[usize]| -> Option<Se3> {
+            let src: Vec<Point3<f64>> = set.iter().map(|&i| in_matched[i]).collect();
+            let dst: Vec<Point3<f64>> = set.iter().map(|&i| in_current[i]).collect();
+            let a = umeyama(&src, &dst, false).ok()?;
+            Some(Se3::from_parts(a.translation.into(), a.rotation))
+        };
+        let mut rng = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            rng
+        };
+        // As ORB-SLAM2's Sim3Solver: probability 0.99, at most 300 sets.
+        let epsilon = (self.config.min_inliers as f64 / n as f64).min(1.0);
+        let iterations = ((0.01f64).ln() / (1.0 - epsilon.powi(3)).ln()).ceil().clamp(1.0, 300.0) as usize;
+        let mut best: Option<(Se3, Vec<usize>)> = None;
+        let mut order: Vec<usize> = (0..n).collect();
+        for _ in 0..iterations {
+            for k in 0..3 {
+                let j = k + (next() % (n - k) as u64) as usize;
+                order.swap(k, j);
+            }
+            let Some(t) = fit(&order[..3]) else { continue };
+            let inliers = inliers_of(&t);
+            if inliers.len() >= self.config.min_inliers
+                && best.as_ref().is_none_or(|(_, b)| inliers.len() > b.len())
+            {
+                best = Some((t, inliers));
+            }
+        }
+        let (t, inliers) = best?;
+        let refined = fit(&inliers).unwrap_or(t);
+        let refined_inliers = inliers_of(&refined);
+        if refined_inliers.len() >= inliers.len() {
+            Some((refined, refined_inliers))
+        } else {
+            Some((t, inliers))
+        }
+    }
+}
+
+/// Keyframe-to-keyframe bag-of-words matching of map points (ORB-SLAM2's
+/// `SearchByBoW(KeyFrame, KeyFrame)`, ratio 0.75, rotation check): `(keypoint in a, keypoint in
+/// b, point of a, point of b)`.
+pub fn match_keyframes(map: &Map, a: &KeyFrame, b: &KeyFrame) -> Vec<(usize, usize, MapPointId, MapPointId)> {
+    let mut taken = vec![false; b.features.len()];
+    let mut found: Vec<(usize, usize, MapPointId, MapPointId)> = Vec::new();
+    let mut bins: Vec<Vec<usize>> = vec![Vec::new(); HISTO_LENGTH];
+    for (in_a, in_b) in a.feature_vector().common(b.feature_vector()) {
+        for &i in in_a {
+            let i = i as usize;
+            let Some(pa) = a.point(i).filter(|p| map.point(*p).is_some()) else { continue };
+            let free = in_b
+                .iter()
+                .map(|&j| j as usize)
+                .filter(|&j| !taken[j] && b.point(j).is_some_and(|p| map.point(p).is_some()));
+            let Some((j, best, second)) = nearest_two(&a.descriptors[i], free.map(|j| (j, b.descriptors[j])))
+            else {
+                continue;
+            };
+            if best <= TH_LOW
+                && (best as f32) < 0.75 * second as f32
+                && let Some(pb) = b.point(j)
+            {
+                taken[j] = true;
+                bins[rotation_bin(a.features[i].angle_deg, b.features[j].angle_deg)].push(found.len());
+                found.push((i, j, pa, pb));
+            }
+        }
+    }
+    let counts: [usize; HISTO_LENGTH] = std::array::from_fn(|k| bins[k].len());
+    let keep = three_maxima(&counts);
+    let mut kept = vec![false; found.len()];
+    for (k, members) in bins.iter().enumerate() {
+        if keep.contains(&Some(k)) {
+            for &m in members {
+                kept[m] = true;
+            }
+        }
+    }
+    found.into_iter().zip(kept).filter(|(_, k)| *k).map(|(m, _)| m).collect()
+}
