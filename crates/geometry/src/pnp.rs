@@ -148,29 +148,26 @@ fn betas_1(l: &[[f64; 10]; 6], rho: &[f64; 6]) -> Option<[f64; 4]> {
     Some([b0, s * b[1] / b0, s * b[2] / b0, s * b[3] / b0])
 }
 
+/// β₁ and β₂ from the linearized `β₁₁, β₁₂, β₂₂` (the signs EPnP takes: β₂₂ with β₁₁'s sign, β₁
+/// negated when β₁₂ is negative).
+fn first_two_betas(b11: f64, b12: f64, b22: f64) -> (f64, f64) {
+    let (b0, b1) = if b11 < 0.0 {
+        ((-b11).sqrt(), if b22 < 0.0 { (-b22).sqrt() } else { 0.0 })
+    } else {
+        (b11.sqrt(), if b22 > 0.0 { b22.sqrt() } else { 0.0 })
+    };
+    (if b12 < 0.0 { -b0 } else { b0 }, b1)
+}
+
 fn betas_2(l: &[[f64; 10]; 6], rho: &[f64; 6]) -> Option<[f64; 4]> {
     let b = least_squares(l, &[0, 1, 2], rho)?;
-    let (mut b0, b1) = if b[0] < 0.0 {
-        ((-b[0]).sqrt(), if b[2] < 0.0 { (-b[2]).sqrt() } else { 0.0 })
-    } else {
-        (b[0].sqrt(), if b[2] > 0.0 { b[2].sqrt() } else { 0.0 })
-    };
-    if b[1] < 0.0 {
-        b0 = -b0;
-    }
+    let (b0, b1) = first_two_betas(b[0], b[1], b[2]);
     Some([b0, b1, 0.0, 0.0])
 }
 
 fn betas_3(l: &[[f64; 10]; 6], rho: &[f64; 6]) -> Option<[f64; 4]> {
     let b = least_squares(l, &[0, 1, 2, 3, 4], rho)?;
-    let (mut b0, b1) = if b[0] < 0.0 {
-        ((-b[0]).sqrt(), if b[2] < 0.0 { (-b[2]).sqrt() } else { 0.0 })
-    } else {
-        (b[0].sqrt(), if b[2] > 0.0 { b[2].sqrt() } else { 0.0 })
-    };
-    if b[1] < 0.0 {
-        b0 = -b0;
-    }
+    let (b0, b1) = first_two_betas(b[0], b[1], b[2]);
     if b0 == 0.0 {
         return None;
     }

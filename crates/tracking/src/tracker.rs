@@ -17,8 +17,8 @@
 //!
 //! Known limits of this version (tests pin what works): without local mapping, keyframes are
 //! inserted almost every frame and the points of a keyframe keep the noise of its single stereo
-//! measurement; on the first 150 frames of the built-in route (two turns) the ATE is 0.1 % of the
-//! path.
+//! measurement; on the first 150 frames of the built-in route (two turns) the ATE is 0.28 % of
+//! the path (`tests/track_sequence.rs`).
 
 use std::collections::BTreeSet;
 use std::sync::Arc;
