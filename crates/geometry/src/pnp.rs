@@ -15,7 +15,7 @@ use nalgebra::{
     DMatrix, DVector, Matrix3, Point3, SymmetricEigen, Translation3, UnitQuaternion, Vector2, Vector3,
 };
 
-use crate::{Pinhole, Se3};
+use crate::{Pinhole, Se3, SplitMix64};
 
 /// One correspondence: a world point and where it was seen.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -303,7 +303,7 @@ pub struct PnpRansac {
     min_inliers: usize,
     max_iterations: usize,
     done: usize,
-    rng: u64,
+    rng: SplitMix64,
     best: Option<(usize, PnpResult)>,
 }
 
@@ -324,7 +324,7 @@ impl PnpRansac {
             min_inliers,
             max_iterations: iterations.clamp(1, params.max_iterations.max(1)),
             done: 0,
-            rng: seed,
+            rng: SplitMix64::new(seed),
             best: None,
         }
     }
@@ -332,14 +332,6 @@ impl PnpRansac {
     /// Whether every set has been drawn.
     pub fn exhausted(&self) -> bool {
         self.done >= self.max_iterations || self.data.len() < self.min_inliers
-    }
-
-    fn next_random(&mut self) -> u64 {
-        self.rng = self.rng.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.rng;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
     }
 
     fn inliers(&self, pose: &Se3) -> Vec<bool> {
@@ -381,7 +373,7 @@ impl PnpRansac {
             // Four distinct correspondences.
             let mut set = [0usize; 4];
             for (k, s) in set.iter_mut().enumerate() {
-                let j = k + (self.next_random() % (count - k) as u64) as usize;
+                let j = k + self.rng.below(count - k);
                 available.swap(k, j);
                 *s = available[k];
             }

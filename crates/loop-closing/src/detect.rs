@@ -11,7 +11,7 @@
 use std::collections::BTreeSet;
 
 use geometry::nalgebra::{Point3, Vector2};
-use geometry::{Pinhole, Se3, umeyama};
+use geometry::{Pinhole, Se3, SplitMix64, umeyama};
 use map::{KeyFrame, KeyFrameId, Map, MapPointId};
 use orb_features::matching::{HISTO_LENGTH, TH_LOW, nearest_two, rotation_bin, three_maxima};
 
@@ -268,13 +268,7 @@ impl LoopDetector {
             let a = umeyama(&src, &dst, false).ok()?;
             Some(Se3::from_parts(a.translation.into(), a.rotation))
         };
-        let mut rng = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
-        let mut next = || {
-            rng ^= rng << 13;
-            rng ^= rng >> 7;
-            rng ^= rng << 17;
-            rng
-        };
+        let mut rng = SplitMix64::new(seed);
         // As ORB-SLAM2's Sim3Solver: probability 0.99, at most 300 sets.
         let epsilon = (self.config.min_inliers as f64 / n as f64).min(1.0);
         let iterations = ((0.01f64).ln() / (1.0 - epsilon.powi(3)).ln()).ceil().clamp(1.0, 300.0) as usize;
@@ -282,7 +276,7 @@ impl LoopDetector {
         let mut order: Vec<usize> = (0..n).collect();
         for _ in 0..iterations {
             for k in 0..3 {
-                let j = k + (next() % (n - k) as u64) as usize;
+                let j = k + rng.below(n - k);
                 order.swap(k, j);
             }
             let Some(t) = fit(&order[..3]) else { continue };

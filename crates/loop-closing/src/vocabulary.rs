@@ -18,6 +18,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
+use geometry::SplitMix64;
 use map::bow::{BowEncoder, BowVector, FeatureVector, NodeId, WordId};
 
 /// A 256-bit ORB descriptor.
@@ -516,7 +517,7 @@ impl Vocabulary {
             k,
             levels,
             max_iterations,
-            rng: SplitMix(seed),
+            rng: SplitMix64::new(seed),
             packed: all.iter().map(pack).collect(),
             parents: vec![u32::MAX],
             descriptors: vec![[0; 32]],
@@ -601,30 +602,12 @@ fn checksum(bytes: &[u8]) -> u64 {
     h
 }
 
-/// SplitMix64: a small, seedable generator (the draws of training, nothing cryptographic).
-struct SplitMix(u64);
-
-impl SplitMix {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in `[0, 1)`.
-    fn unit(&mut self) -> f64 {
-        (self.next() >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
 /// The tree while it is trained.
 struct Tree {
     k: usize,
     levels: usize,
     max_iterations: usize,
-    rng: SplitMix,
+    rng: SplitMix64,
     /// Every training descriptor as four words.
     packed: Vec<[u64; 4]>,
     parents: Vec<u32>,
@@ -709,7 +692,7 @@ impl Tree {
     /// k-means++ seeding (DBoW2's `initiateClustersKMpp`): the first centre uniformly, each next
     /// one with probability proportional to the distance to the nearest centre so far.
     fn seed_centres(&mut self, all: &[Descriptor], members: &[u32]) -> Vec<Descriptor> {
-        let first = members[(self.rng.next() % members.len() as u64) as usize];
+        let first = members[(self.rng.next_u64() % members.len() as u64) as usize];
         let mut centres = vec![all[first as usize]];
         let packed_first = self.packed[first as usize];
         let mut nearest: Vec<u32> =
@@ -720,7 +703,7 @@ impl Tree {
                 // Every member equals a centre already: no more distinct centres to draw.
                 break;
             }
-            let cut = self.rng.unit() * total;
+            let cut = self.rng.next_unit() * total;
             let mut running = 0.0;
             let mut pick = members.len() - 1;
             for (i, &d) in nearest.iter().enumerate() {
@@ -789,13 +772,13 @@ mod tests {
 
     /// Descriptors around `centres`, each with a few bits flipped (deterministic).
     fn clustered(centres: &[Descriptor], per: usize, seed: u64) -> Vec<Descriptor> {
-        let mut rng = SplitMix(seed);
+        let mut rng = SplitMix64::new(seed);
         let mut out = Vec::new();
         for c in centres {
             for _ in 0..per {
                 let mut d = *c;
                 for _ in 0..8 {
-                    let bit = (rng.next() % 256) as usize;
+                    let bit = (rng.next_u64() % 256) as usize;
                     d[bit / 8] ^= 1 << (bit % 8);
                 }
                 out.push(d);
@@ -805,12 +788,12 @@ mod tests {
     }
 
     fn random_descriptors(n: usize, seed: u64) -> Vec<Descriptor> {
-        let mut rng = SplitMix(seed);
+        let mut rng = SplitMix64::new(seed);
         (0..n)
             .map(|_| {
                 let mut d = [0u8; 32];
                 for chunk in d.chunks_exact_mut(8) {
-                    chunk.copy_from_slice(&rng.next().to_le_bytes());
+                    chunk.copy_from_slice(&rng.next_u64().to_le_bytes());
                 }
                 d
             })
