@@ -272,6 +272,15 @@ impl Vocabulary {
     /// The word of a descriptor with its weight, and the node of the direct index it falls
     /// under (DBoW2's `transform` of one feature).
     pub fn word(&self, descriptor: &Descriptor) -> (WordId, f64, NodeId) {
+        let (node, index_node) = self.descend(descriptor);
+        (self.word_of[node], self.weights[node], index_node)
+    }
+
+    /// The leaf a descriptor descends to (the nearest child at every level, the first of equals)
+    /// and the node it passed at the direct index's level — the deepest node at or above that
+    /// level (DBoW2 leaves it unset on a branch that ends higher; the node reached is the natural
+    /// choice).
+    fn descend(&self, descriptor: &Descriptor) -> (usize, NodeId) {
         let query = pack(descriptor);
         let index_level = self.levels as i64 - i64::from(self.levels_up);
         let mut node = 0usize;
@@ -279,7 +288,7 @@ impl Vocabulary {
         let mut level = 0i64;
         loop {
             let children = self.node_children(node);
-            let Some((&first, rest)) = children.split_first() else { break };
+            let Some((&first, rest)) = children.split_first() else { return (node, index_node) };
             level += 1;
             let mut best = first as usize;
             let mut best_d = distance64(&query, &self.packed[best]);
@@ -292,12 +301,9 @@ impl Vocabulary {
             }
             node = best;
             if level <= index_level {
-                // The deepest node at or above the index level (DBoW2 leaves it unset on a
-                // branch that ends higher; the node reached is the natural choice).
                 index_node = node as u32;
             }
         }
-        (self.word_of[node], self.weights[node], index_node)
     }
 
     /// The bag of words and the direct index of an image's descriptors (DBoW2's `transform`
@@ -542,7 +548,7 @@ impl Vocabulary {
         let mut last_image = vec![usize::MAX; n];
         for (i, image) in images.iter().enumerate() {
             for d in image {
-                let node = vocabulary.leaf_of(d);
+                let node = vocabulary.descend(d).0;
                 if last_image[node] != i {
                     last_image[node] = i;
                     images_with[node] += 1;
@@ -558,25 +564,6 @@ impl Vocabulary {
             };
         }
         Ok(vocabulary)
-    }
-
-    fn leaf_of(&self, descriptor: &Descriptor) -> usize {
-        let query = pack(descriptor);
-        let mut node = 0usize;
-        loop {
-            let children = self.node_children(node);
-            let Some((&first, rest)) = children.split_first() else { return node };
-            let mut best = first as usize;
-            let mut best_d = distance64(&query, &self.packed[best]);
-            for &c in rest {
-                let d = distance64(&query, &self.packed[c as usize]);
-                if d < best_d {
-                    best_d = d;
-                    best = c as usize;
-                }
-            }
-            node = best;
-        }
     }
 }
 
