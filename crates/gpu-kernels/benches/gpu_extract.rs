@@ -132,9 +132,15 @@ fn benches(c: &mut Criterion) {
         || GpuOrbExtractor::new(&ctx, params, pair.width, pair.height, 2).unwrap_or_else(|e| panic!("{e}"));
     let mut gpu = make();
     let mut out = Vec::new();
+    eprintln!("CPU selection on {} threads", gpu.select_threads());
     group.bench_function("gpu_latency", |b| {
         b.iter(|| gpu.extract(&pair.views(), &mut out).unwrap_or_else(|e| panic!("{e}")))
     });
+    let mut two = make().with_select_threads(2);
+    group.bench_function("gpu_latency_select_2_threads", |b| {
+        b.iter(|| two.extract(&pair.views(), &mut out).unwrap_or_else(|e| panic!("{e}")))
+    });
+    drop(two);
     for threads in [2, 4, 8] {
         group.bench_function(format!("gpu_{threads}_in_flight"), |b| {
             b.iter_custom(|iters| {
@@ -149,6 +155,36 @@ fn benches(c: &mut Criterion) {
             })
         });
     }
+    group.bench_function("gpu_8_in_flight_select_1_thread", |b| {
+        b.iter_custom(|iters| {
+            in_flight(
+                8,
+                iters,
+                || (make().with_select_threads(1), Vec::new()),
+                |(e, o): &mut (GpuOrbExtractor, Vec<Features>)| {
+                    e.extract(&pair.views(), o).unwrap_or_else(|e| panic!("{e}"))
+                },
+            )
+        })
+    });
+    // Two pairs per call (four images through each submission), four calls in flight.
+    group.bench_function("gpu_2_pairs_a_call_4_in_flight", |b| {
+        b.iter_custom(|iters| {
+            let [l, r] = pair.views();
+            in_flight(
+                4,
+                iters.div_ceil(2),
+                || {
+                    let e = GpuOrbExtractor::new(&ctx, params, pair.width, pair.height, 4)
+                        .unwrap_or_else(|e| panic!("{e}"));
+                    (e, Vec::new())
+                },
+                |(e, o): &mut (GpuOrbExtractor, Vec<Features>)| {
+                    e.extract(&[l, r, l, r], o).unwrap_or_else(|e| panic!("{e}"))
+                },
+            )
+        })
+    });
     // The dataflow graph: frames in flight on the GPU queue, selections on every core.
     for depth in [2, 4] {
         let built = gpu_kernels::graph::gpu_orb_graph(&ctx, params, (pair.width, pair.height), 2, None)
@@ -192,13 +228,44 @@ fn benches(c: &mut Criterion) {
         passes.extend(gpu.timings());
         calls.push(gpu.call_timings());
     }
+    report("one pair at a time", &passes, &calls);
+    // The same with 8 pairs in flight: the GPU busy, its clocks up, the queue shared.
+    let (passes, calls): (Vec<_>, Vec<_>) = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..8)
+            .map(|_| {
+                s.spawn(|| {
+                    let (mut e, mut o) = (make(), Vec::new());
+                    let mut got = (Vec::new(), Vec::new());
+                    for _ in 0..100 {
+                        e.extract(&pair.views(), &mut o).unwrap_or_else(|e| panic!("{e}"));
+                        got.0.extend(e.timings());
+                        got.1.push(e.call_timings());
+                    }
+                    got
+                })
+            })
+            .collect();
+        handles.into_iter().filter_map(|h| h.join().ok()).fold((Vec::new(), Vec::new()), |mut acc, g| {
+            acc.0.extend(g.0);
+            acc.1.extend(g.1);
+            acc
+        })
+    });
+    report("8 pairs in flight", &passes, &calls);
+}
+
+fn report(what: &str, passes: &[GpuTimings], calls: &[CallTimings]) {
     let c = |f: fn(&CallTimings) -> f64| median(calls.iter().map(f).collect());
     eprintln!(
-        "wall time per stereo pair on the calling thread, median of {} (ms): detect {:.4}, select (CPU) {:.4}, describe {:.4}",
+        "{what}: wall time per stereo pair on the calling thread, median of {} (ms): detect {:.4} (upload {:.4}, waiting {:.4}, reading {:.4}), select (CPU) {:.4}, describe {:.4} (waiting {:.4})",
         calls.len(),
         c(|t| t.detect_ms),
+        c(|t| t.upload_ms),
+        c(|t| t.detect_wait_ms),
+        c(|t| t.read_ms),
         c(|t| t.select_ms),
         c(|t| t.describe_ms),
+        c(|t| t.describe_wait_ms),
     );
     if passes.is_empty() {
         eprintln!("GPU pass times: the adapter has no timestamp queries");
@@ -206,7 +273,7 @@ fn benches(c: &mut Criterion) {
     }
     let m = |f: fn(&GpuTimings) -> f64| median(passes.iter().map(f).collect());
     eprintln!(
-        "GPU time per stereo pair, median of {} (ms): total {:.4}, resize {:.4}, fast {:.4}, cells {:.4}, blur {:.4}, descriptors {:.4}",
+        "{what}: GPU time per stereo pair, median of {} (ms): total {:.4}, resize {:.4}, fast {:.4}, cells {:.4}, blur {:.4}, descriptors {:.4}; detection span {:.4}",
         passes.len(),
         m(GpuTimings::total_ms),
         m(|t| t.resize_ms),
@@ -214,6 +281,7 @@ fn benches(c: &mut Criterion) {
         m(|t| t.cells_ms),
         m(|t| t.blur_ms),
         m(|t| t.descriptors_ms),
+        m(|t| t.detection_span_ms),
     );
 }
 

@@ -15,7 +15,9 @@ use orb_features::{
 use wgpu::util::DeviceExt;
 
 use crate::context::{GpuContext, GpuError};
+use crate::select::SelectPool;
 use crate::shaders;
+use crate::staging::Staging;
 
 /// GPU time of each pass of the last extraction, milliseconds (timestamp queries).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -30,6 +32,9 @@ pub struct GpuTimings {
     pub blur_ms: f64,
     /// Rotated BRIEF of the kept keypoints.
     pub descriptors_ms: f64,
+    /// From the start of the resize to the end of the cells: the GPU's wall time for the
+    /// detection before the corners can be read back, gaps between passes included.
+    pub detection_span_ms: f64,
 }
 
 impl GpuTimings {
@@ -42,12 +47,22 @@ impl GpuTimings {
 /// Wall time of the three steps of the last call on the calling thread, milliseconds.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct CallTimings {
-    /// Upload, the detection submission and the wait for its readback.
+    /// Upload, the detection submission, the wait for its readback and the reading of the
+    /// corners.
     pub detect_ms: f64,
-    /// The CPU's part: reading candidates, quadtree, angles.
+    /// Of `detect_ms`: writing the images into wgpu's staging memory.
+    pub upload_ms: f64,
+    /// Of `detect_ms`: blocked from the detection's submission until its readback was mapped.
+    pub detect_wait_ms: f64,
+    /// Of `detect_ms`: reading the corners out of the mapped readback.
+    pub read_ms: f64,
+    /// The CPU's part: quadtree, angles (the levels spread over the selection threads).
     pub select_ms: f64,
     /// The descriptor submission and the wait for its readback (and the pyramid's, if asked).
     pub describe_ms: f64,
+    /// Of `describe_ms`: blocked from the descriptors' submission until their readback was
+    /// mapped.
+    pub describe_wait_ms: f64,
 }
 
 /// The FAST corners one detection found in one level of one image, as the quadtree takes them.
@@ -110,6 +125,12 @@ impl LevelLayout {
     }
 }
 
+/// Threads for the CPU selection by default: three per image (level 0 is about a third of an
+/// image's work, so more would not shorten the call), at most the cores the process may use.
+fn default_select_threads(images: usize) -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get()).min(3 * images)
+}
+
 /// `groups` workgroups as a grid of at most 65535 in x (the kernels unfold `y · groups.x + x`).
 fn folded(groups: u32) -> (u32, u32) {
     (groups.min(65535), groups.div_ceil(65535))
@@ -133,6 +154,10 @@ const CELLS_AT: u64 = 256;
 const UNIFORM_SLOT: u64 = 256;
 /// Timestamp queries: a begin and an end for each of the five passes.
 const QUERIES: u32 = 10;
+/// Offset of the keypoints in the keypoint staging buffer (after the descriptor parameters).
+const KEYPOINTS_AT: u64 = 256;
+/// Offset of the descriptors in the second readback buffer (after the pass times).
+const DESCRIPTORS_AT: u64 = 256;
 
 /// Buffers whose size depends on how many candidates or keypoints a frame has; grown on demand.
 struct Growable {
@@ -140,7 +165,10 @@ struct Growable {
     readback_a: wgpu::Buffer,
     candidate_capacity: u64,
     keypoints: wgpu::Buffer,
+    /// The descriptor pass's parameters (first 16 bytes) and, from `KEYPOINTS_AT`, the keypoints.
+    keypoint_staging: Staging,
     descriptors: wgpu::Buffer,
+    /// The pass times (first `QUERIES` · 8 bytes) and, from `DESCRIPTORS_AT`, the descriptors.
     readback_b: wgpu::Buffer,
     keypoint_capacity: u64,
     cells_group: wgpu::BindGroup,
@@ -174,6 +202,8 @@ pub struct GpuOrbExtractor {
     cell_count: usize,
     total_words: u32,
     pyramid: wgpu::Buffer,
+    /// Level 0 of every image, one after the other, each padded to whole words.
+    image_staging: Staging,
     scores: wgpu::Buffer,
     blurred: wgpu::Buffer,
     levels: wgpu::Buffer,
@@ -192,7 +222,8 @@ pub struct GpuOrbExtractor {
     fast_group: wgpu::BindGroup,
     blur_group: wgpu::BindGroup,
     grow: Growable,
-    queries: Option<(wgpu::QuerySet, wgpu::Buffer, wgpu::Buffer)>,
+    /// Timestamp queries and the buffer they resolve into.
+    queries: Option<(wgpu::QuerySet, wgpu::Buffer)>,
     /// The pyramid read back with every call, for users that need the levels on the CPU (stereo
     /// matching); mapped from the end of a call to the start of the next.
     pyramid_readback: Option<wgpu::Buffer>,
@@ -202,11 +233,10 @@ pub struct GpuOrbExtractor {
     timings: Option<GpuTimings>,
     call: CallTimings,
     // CPU scratch, reused.
-    upload: Vec<u8>,
     found: Vec<LevelCandidates>,
     selections: Vec<LevelSelection>,
-    kept: Vec<usize>,
     keypoint_bytes: Vec<u8>,
+    pool: SelectPool,
 }
 
 impl std::fmt::Debug for GpuOrbExtractor {
@@ -388,6 +418,8 @@ impl GpuOrbExtractor {
             total_words * 4,
             wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC,
         );
+        let image_bytes = (width * height).next_multiple_of(4) as u64;
+        let image_staging = Staging::new(&ctx, "image staging", images as u64 * image_bytes);
         let scores = storage(&ctx, "scores", total_words * 4, wgpu::BufferUsages::empty());
         let blurred = storage(&ctx, "blurred", total_words * 4, wgpu::BufferUsages::empty());
         let levels = init(&ctx, "levels", &words_to_bytes(&level_words), read);
@@ -456,8 +488,7 @@ impl GpuOrbExtractor {
                 usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
                 mapped_at_creation: false,
             });
-            let read = readback(&ctx, "timestamps readback", u64::from(QUERIES) * 8);
-            (set, resolve, read)
+            (set, resolve)
         });
 
         // A first guess for the buffers that grow: a sixth of the level pixels as candidates.
@@ -472,7 +503,7 @@ impl GpuOrbExtractor {
             candidate_capacity,
             keypoint_capacity,
         );
-        let this = Self {
+        let mut this = Self {
             params,
             per_level: params.features_per_level(),
             scales,
@@ -485,6 +516,7 @@ impl GpuOrbExtractor {
             cell_count,
             total_words: offset,
             pyramid,
+            image_staging,
             scores,
             blurred,
             levels,
@@ -509,13 +541,13 @@ impl GpuOrbExtractor {
             copy_hint: candidate_capacity,
             timings: None,
             call: CallTimings::default(),
-            upload: Vec::new(),
             found: Vec::new(),
             selections: Vec::new(),
-            kept: Vec::new(),
             keypoint_bytes: Vec::new(),
+            pool: SelectPool::new(&[], 1),
             ctx,
         };
+        this.pool = SelectPool::new(&this.pool_weights(), default_select_threads(images));
         this.write_capacity();
         Ok(this)
     }
@@ -539,7 +571,10 @@ impl GpuOrbExtractor {
             storage(ctx, "keypoints", keypoint_capacity * KEYPOINT_BYTES, wgpu::BufferUsages::COPY_DST);
         let descriptors =
             storage(ctx, "descriptors", keypoint_capacity * DESCRIPTOR_BYTES, wgpu::BufferUsages::COPY_SRC);
-        let readback_b = readback(ctx, "descriptors readback", keypoint_capacity * DESCRIPTOR_BYTES);
+        let keypoint_staging =
+            Staging::new(ctx, "keypoints staging", KEYPOINTS_AT + keypoint_capacity * KEYPOINT_BYTES);
+        let readback_b =
+            readback(ctx, "descriptors readback", DESCRIPTORS_AT + keypoint_capacity * DESCRIPTOR_BYTES);
         let cells_group = group(
             ctx,
             cells_pipeline,
@@ -575,6 +610,7 @@ impl GpuOrbExtractor {
             readback_a,
             candidate_capacity,
             keypoints,
+            keypoint_staging,
             descriptors,
             readback_b,
             keypoint_capacity,
@@ -615,6 +651,30 @@ impl GpuOrbExtractor {
         let size = u64::from(self.total_words) * 4;
         self.pyramid_readback = Some(readback(&self.ctx, "pyramid readback", size));
         self
+    }
+
+    /// Runs the CPU selection on `threads` threads in all, the calling thread included
+    /// (default: three per image, at most the cores the process may use). The output does not
+    /// depend on it.
+    pub fn with_select_threads(mut self, threads: usize) -> Self {
+        let weights = self.pool_weights();
+        self.pool = SelectPool::new(&weights, threads.max(1));
+        self
+    }
+
+    /// Threads the CPU selection runs on, the calling thread included.
+    pub fn select_threads(&self) -> usize {
+        self.pool.threads()
+    }
+
+    /// The selection's work in each level grows with its area.
+    fn pool_weights(&self) -> Vec<u64> {
+        let n_levels = self.params.n_levels;
+        self.layout
+            .iter()
+            .enumerate()
+            .map(|(li, l)| if self.grids[li % n_levels].is_some() { (l.width * l.height) as u64 } else { 0 })
+            .collect()
     }
 
     /// The unblurred pyramid levels of image `image` of the last call, finest first, when built
@@ -685,45 +745,27 @@ impl GpuOrbExtractor {
     /// built for, each of its size) into `out` (resized to match, each cleared first): the same
     /// keypoints, in the same order, with the same descriptors as [`OrbExtractor::extract`].
     /// The three stages in a row: [`detect`](Self::detect), [`LevelPlan::select`] for every
-    /// level (each image's levels on a thread of their own), [`describe`](Self::describe).
+    /// level (the levels spread over the selection threads, see [`Self::with_select_threads`]),
+    /// [`describe`](Self::describe).
     ///
     /// [`OrbExtractor::extract`]: orb_features::OrbExtractor::extract
     pub fn extract(&mut self, images: &[ImageView<'_>], out: &mut Vec<Features>) -> Result<(), GpuError> {
         let start = std::time::Instant::now();
         let mut found = std::mem::take(&mut self.found);
         let mut selections = std::mem::take(&mut self.selections);
+        // The selection threads get ready while the GPU detects.
+        self.pool.wake();
         let result = self.detect(images, &mut found).and_then(|()| {
             let detected = std::time::Instant::now();
             let plans = self.plans();
             selections.resize_with(found.len(), LevelSelection::default);
-            // One thread per image (a stereo pair's two selections side by side).
-            let n = plans.len();
-            std::thread::scope(|scope| {
-                let mut chunks = found.chunks(n).zip(selections.chunks_mut(n));
-                let first = chunks.next();
-                for (f, s) in chunks {
-                    let plans = &plans;
-                    scope.spawn(move || {
-                        let mut kept = Vec::new();
-                        for ((plan, f), s) in plans.iter().zip(f).zip(s) {
-                            plan.select(f, &mut kept, s);
-                        }
-                    });
-                }
-                if let Some((f, s)) = first {
-                    for ((plan, f), s) in plans.iter().zip(f).zip(s) {
-                        plan.select(f, &mut self.kept, s);
-                    }
-                }
-            });
+            self.pool.run(&plans, &mut found, &mut selections)?;
             let selected = std::time::Instant::now();
             self.describe(&selections, out)?;
             let ms = |a: std::time::Instant, b: std::time::Instant| (b - a).as_secs_f64() * 1e3;
-            self.call = CallTimings {
-                detect_ms: ms(start, detected),
-                select_ms: ms(detected, selected),
-                describe_ms: ms(selected, std::time::Instant::now()),
-            };
+            self.call.detect_ms = ms(start, detected);
+            self.call.select_ms = ms(detected, selected);
+            self.call.describe_ms = ms(selected, std::time::Instant::now());
             Ok(())
         });
         (self.found, self.selections) = (found, selections);
@@ -735,9 +777,9 @@ impl GpuOrbExtractor {
         self.grids.iter().zip(&self.per_level).map(|(&grid, &wanted)| LevelPlan { grid, wanted }).collect()
     }
 
-    /// Stage 1: uploads `images`, runs the pyramid, FAST, the cells with their moments and the
-    /// Gaussian in one submission, and reads the corners back into `found`, one entry per image
-    /// and level (`image · levels + level`).
+    /// Stage 1: uploads `images`, runs the pyramid, FAST and the cells with their moments in one
+    /// submission and the Gaussian in a second one (it runs while the corners are read back
+    /// into `found`, one entry per image and level, `image · levels + level`).
     pub fn detect(
         &mut self,
         images: &[ImageView<'_>],
@@ -762,14 +804,14 @@ impl GpuOrbExtractor {
             }
         }
         self.ctx.check()?;
+        self.call.detect_wait_ms = 0.0;
         if self.pyramid_view.take().is_some()
             && let Some(buffer) = &self.pyramid_readback
         {
             buffer.unmap();
         }
         let mapped = loop {
-            self.upload(images);
-            let (count, mapped) = self.run_detection()?;
+            let (count, mapped) = self.run_detection(images)?;
             if count <= self.grow.candidate_capacity {
                 self.copy_hint = (count + count / 4 + 1024).min(self.grow.candidate_capacity);
                 break mapped;
@@ -777,30 +819,52 @@ impl GpuOrbExtractor {
             // More candidates than the buffer holds: grow it and run the frame again.
             self.regrow(count.next_power_of_two(), self.grow.keypoint_capacity);
         };
-        self.read_candidates(mapped, found)
+        let reading = std::time::Instant::now();
+        self.read_candidates(mapped, found)?;
+        self.call.read_ms = reading.elapsed().as_secs_f64() * 1e3;
+        Ok(())
     }
 
-    /// Writes level 0 of every image into the pyramid buffer.
-    fn upload(&mut self, images: &[ImageView<'_>]) {
+    /// Writes level 0 of every image into the staging buffer and records its copy into the
+    /// pyramid.
+    fn upload(
+        &mut self,
+        images: &[ImageView<'_>],
+        encoder: &mut wgpu::CommandEncoder,
+    ) -> Result<(), GpuError> {
+        let uploading = std::time::Instant::now();
         let levels = self.params.n_levels;
-        for (i, image) in images.iter().enumerate() {
-            let level = self.layout[i * levels];
-            let (w, h) = (image.width(), image.height());
-            self.upload.clear();
-            for y in 0..h {
-                self.upload.extend_from_slice(image.row(y));
+        let (w, h) = (self.width, self.height);
+        let size = (w * h).next_multiple_of(4);
+        let copies: Vec<(u64, &wgpu::Buffer, u64, u64)> = (0..images.len())
+            .map(|i| {
+                ((i * size) as u64, &self.pyramid, u64::from(self.layout[i * levels].offset) * 4, size as u64)
+            })
+            .collect();
+        self.image_staging.write(&self.ctx, encoder, (images.len() * size) as u64, &copies, |dst| {
+            for (i, image) in images.iter().enumerate() {
+                let mut dst = dst.slice(i * size..(i + 1) * size);
+                if image.stride() == w {
+                    dst.slice(..w * h).copy_from_slice(&image.data()[..w * h]);
+                } else {
+                    for y in 0..h {
+                        dst.slice(y * w..(y + 1) * w).copy_from_slice(image.row(y));
+                    }
+                }
+                dst.slice(w * h..).copy_from_slice(&[0; 3][..size - w * h]);
             }
-            self.upload.resize((w * h).next_multiple_of(4), 0);
-            self.ctx.queue.write_buffer(&self.pyramid, u64::from(level.offset) * 4, &self.upload);
-        }
+        })?;
+        self.call.upload_ms = uploading.elapsed().as_secs_f64() * 1e3;
+        Ok(())
     }
 
-    /// Pyramid, FAST, cells, moments and blur in one submission; reads back the cell table and
-    /// the candidates. Returns the number of candidates the GPU found and, when they all fit,
+    /// Pyramid, FAST, cells and moments in one submission, the blur in the next; reads back the
+    /// cell table and the candidates of the first. Returns the number of candidates the GPU found and, when they all fit,
     /// the mapped length of the readback buffer (left mapped for [`Self::select`]).
-    fn run_detection(&mut self) -> Result<(u64, u64), GpuError> {
+    fn run_detection(&mut self, images: &[ImageView<'_>]) -> Result<(u64, u64), GpuError> {
         let n_levels = self.params.n_levels;
         let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
+        self.upload(images, &mut encoder)?;
         encoder.clear_buffer(&self.counter, 0, None);
         {
             let mut pass = self.begin_pass(&mut encoder, "resize", 0);
@@ -824,16 +888,6 @@ impl GpuOrbExtractor {
             let (x, y) = folded(self.cell_count.max(1) as u32);
             pass.dispatch_workgroups(x, y, 1);
         }
-        {
-            let mut pass = self.begin_pass(&mut encoder, "blur", 3);
-            pass.set_pipeline(&self.blur_pipeline);
-            pass.set_bind_group(0, &self.blur_group, &[]);
-            let (x, y) = self.all_words_grid();
-            pass.dispatch_workgroups(x, y, 1);
-        }
-        if let Some(buffer) = &self.pyramid_readback {
-            encoder.copy_buffer_to_buffer(&self.pyramid, 0, buffer, 0, u64::from(self.total_words) * 4);
-        }
         let candidates_at = self.candidates_at();
         let copied = self.copy_hint.min(self.grow.candidate_capacity);
         encoder.copy_buffer_to_buffer(&self.counter, 0, &self.grow.readback_a, 0, 4);
@@ -854,8 +908,25 @@ impl GpuOrbExtractor {
             );
         }
         let submission = self.ctx.queue.submit([encoder.finish()]);
+        self.image_staging.remap();
+        // The Gaussian only feeds the descriptors: a submission of its own, which the GPU runs
+        // while the corners travel back and the CPU selects.
+        let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
+        {
+            let mut pass = self.begin_pass(&mut encoder, "blur", 3);
+            pass.set_pipeline(&self.blur_pipeline);
+            pass.set_bind_group(0, &self.blur_group, &[]);
+            let (x, y) = self.all_words_grid();
+            pass.dispatch_workgroups(x, y, 1);
+        }
+        if let Some(buffer) = &self.pyramid_readback {
+            encoder.copy_buffer_to_buffer(&self.pyramid, 0, buffer, 0, u64::from(self.total_words) * 4);
+        }
+        self.ctx.queue.submit([encoder.finish()]);
         let mapped = (candidates_at + copied * CANDIDATE_BYTES).next_multiple_of(8);
+        let waiting = std::time::Instant::now();
         self.ctx.map_read(&self.grow.readback_a, mapped, Some(submission))?;
+        self.call.detect_wait_ms += waiting.elapsed().as_secs_f64() * 1e3;
         let count = {
             let view =
                 self.grow.readback_a.get_mapped_range(..8).map_err(|e| GpuError::Lost(e.to_string()))?;
@@ -880,7 +951,9 @@ impl GpuOrbExtractor {
         );
         let submission = self.ctx.queue.submit([encoder.finish()]);
         let mapped = (candidates_at + count * CANDIDATE_BYTES).next_multiple_of(8);
+        let waiting = std::time::Instant::now();
         self.ctx.map_read(&self.grow.readback_a, mapped, Some(submission))?;
+        self.call.detect_wait_ms += waiting.elapsed().as_secs_f64() * 1e3;
         Ok((count, mapped))
     }
 
@@ -888,24 +961,33 @@ impl GpuOrbExtractor {
     fn read_candidates(&mut self, mapped: u64, found: &mut Vec<LevelCandidates>) -> Result<(), GpuError> {
         let view =
             self.grow.readback_a.get_mapped_range(..mapped).map_err(|e| GpuError::Lost(e.to_string()))?;
-        let cells_word = (CELLS_AT / 4) as usize;
-        let candidates_word = (self.candidates_at() / 4) as usize;
+        let bytes: &[u8] = &view;
+        let cells = bytes.get(CELLS_AT as usize..).unwrap_or_default();
+        let candidates = bytes.get(self.candidates_at() as usize..).unwrap_or_default();
         let n_levels = self.params.n_levels;
         found.resize_with(self.images * n_levels, LevelCandidates::default);
         for (li, level) in found.iter_mut().enumerate() {
             level.candidates.clear();
             level.moments.clear();
             let Some(grid) = self.grids[li % n_levels] else { continue };
-            for cell in self.cell_ranges[li].clone() {
-                let base = read_u32(&view, cells_word + 2 * cell) as usize;
-                let n = read_u32(&view, cells_word + 2 * cell + 1) as usize;
-                for k in base..base + n {
-                    let at = candidates_word + 4 * k;
-                    let xy = read_u32(&view, at);
-                    let score = read_u32(&view, at + 1) as u8;
-                    let (x, y) = ((xy & 0xffff) as usize, (xy >> 16) as usize);
-                    level.candidates.push(grid.candidate(x, y, score));
-                    level.moments.push((read_u32(&view, at + 2) as i32, read_u32(&view, at + 3) as i32));
+            let range = self.cell_ranges[li].clone();
+            let Some(table) = cells.get(8 * range.start..8 * range.end) else { continue };
+            let (table, _) = table.as_chunks::<8>();
+            let count = |e: &[u8; 8]| u32::from_le_bytes([e[4], e[5], e[6], e[7]]) as usize;
+            let total: usize = table.iter().map(count).sum();
+            level.candidates.reserve(total);
+            level.moments.reserve(total);
+            for entry in table {
+                let base = u32::from_le_bytes([entry[0], entry[1], entry[2], entry[3]]) as usize;
+                let Some(slots) = candidates.get(16 * base..16 * (base + count(entry))) else {
+                    return Err(GpuError::Lost("the corner readback is shorter than its cell table".into()));
+                };
+                for c in slots.as_chunks::<16>().0 {
+                    let word =
+                        |k: usize| u32::from_le_bytes([c[4 * k], c[4 * k + 1], c[4 * k + 2], c[4 * k + 3]]);
+                    let xy = word(0);
+                    level.candidates.push(grid.candidate((xy & 0xffff) as usize, (xy >> 16) as usize, c[4]));
+                    level.moments.push((word(2) as i32, word(3) as i32));
                 }
             }
         }
@@ -954,11 +1036,23 @@ impl GpuOrbExtractor {
         if n > self.grow.keypoint_capacity {
             self.regrow(self.grow.candidate_capacity, n.next_power_of_two());
         }
-        if n > 0 {
-            self.ctx.queue.write_buffer(&self.grow.keypoints, 0, &self.keypoint_bytes);
-        }
-        self.ctx.queue.write_buffer(&self.descriptor_params, 0, &words_to_bytes(&[n as u32, 0]));
         let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
+        let bytes = &self.keypoint_bytes;
+        let params = words_to_bytes(&[n as u32, 0, 0, 0]);
+        let copies = [
+            (0, &self.descriptor_params, 0, 16),
+            (KEYPOINTS_AT, &self.grow.keypoints, 0, n * KEYPOINT_BYTES),
+        ];
+        self.grow.keypoint_staging.write(
+            &self.ctx,
+            &mut encoder,
+            KEYPOINTS_AT + n * KEYPOINT_BYTES,
+            &copies[..if n > 0 { 2 } else { 1 }],
+            |dst| {
+                dst.slice(..16).copy_from_slice(&params);
+                dst.slice(KEYPOINTS_AT as usize..).copy_from_slice(bytes);
+            },
+        )?;
         {
             let mut pass = self.begin_pass(&mut encoder, "descriptors", 4);
             pass.set_pipeline(&self.descriptor_pipeline);
@@ -970,54 +1064,44 @@ impl GpuOrbExtractor {
                 &self.grow.descriptors,
                 0,
                 &self.grow.readback_b,
-                0,
+                DESCRIPTORS_AT,
                 n * DESCRIPTOR_BYTES,
             );
         }
-        if let Some((set, resolve, read)) = &self.queries {
+        if let Some((set, resolve)) = &self.queries {
             encoder.resolve_query_set(set, 0..QUERIES, resolve, 0);
-            encoder.copy_buffer_to_buffer(resolve, 0, read, 0, u64::from(QUERIES) * 8);
+            encoder.copy_buffer_to_buffer(resolve, 0, &self.grow.readback_b, 0, u64::from(QUERIES) * 8);
         }
         let submission = self.ctx.queue.submit([encoder.finish()]);
-        if n > 0 {
-            self.ctx.map_read(&self.grow.readback_b, n * DESCRIPTOR_BYTES, Some(submission.clone()))?;
-            {
-                let view = self
-                    .grow
-                    .readback_b
-                    .get_mapped_range(..n * DESCRIPTOR_BYTES)
-                    .map_err(|e| GpuError::Lost(e.to_string()))?;
-                let mut chunks = view.chunks_exact(DESCRIPTOR_BYTES as usize);
-                for features in out.iter_mut() {
-                    for _ in 0..features.keypoints.len() {
-                        let mut d = [0u8; 32];
-                        d.copy_from_slice(chunks.next().unwrap_or(&[0; 32]));
-                        features.descriptors.push(d);
-                    }
-                }
+        self.grow.keypoint_staging.remap();
+        let waiting = std::time::Instant::now();
+        // The pass times and the descriptors come back in one mapping.
+        let mapped = DESCRIPTORS_AT + n * DESCRIPTOR_BYTES;
+        self.ctx.map_read(&self.grow.readback_b, mapped, Some(submission))?;
+        self.call.describe_wait_ms = waiting.elapsed().as_secs_f64() * 1e3;
+        let ticks: Vec<u64> = {
+            let view =
+                self.grow.readback_b.get_mapped_range(..mapped).map_err(|e| GpuError::Lost(e.to_string()))?;
+            let (descriptors, _) = view[DESCRIPTORS_AT as usize..].as_chunks::<32>();
+            let mut descriptors = descriptors.iter();
+            for features in out.iter_mut() {
+                features.descriptors.extend(descriptors.by_ref().take(features.keypoints.len()));
             }
-            self.grow.readback_b.unmap();
-        }
-        self.timings = match &self.queries {
-            Some((_, _, read)) => {
-                self.ctx.map_read(read, u64::from(QUERIES) * 8, Some(submission))?;
-                let ticks: Vec<u64> = {
-                    let view = read.get_mapped_range(..).map_err(|e| GpuError::Lost(e.to_string()))?;
-                    view.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect()
-                };
-                read.unmap();
-                let period = self.ctx.timestamp_period() * 1e-6;
-                let ms = |pass: usize| ticks[2 * pass + 1].saturating_sub(ticks[2 * pass]) as f64 * period;
-                Some(GpuTimings {
-                    resize_ms: ms(0),
-                    fast_ms: ms(1),
-                    cells_ms: ms(2),
-                    blur_ms: ms(3),
-                    descriptors_ms: ms(4),
-                })
-            }
-            None => None,
+            view[..QUERIES as usize * 8].as_chunks::<8>().0.iter().map(|c| u64::from_le_bytes(*c)).collect()
         };
+        self.grow.readback_b.unmap();
+        self.timings = self.queries.as_ref().map(|_| {
+            let period = self.ctx.timestamp_period() * 1e-6;
+            let ms = |pass: usize| ticks[2 * pass + 1].saturating_sub(ticks[2 * pass]) as f64 * period;
+            GpuTimings {
+                resize_ms: ms(0),
+                fast_ms: ms(1),
+                cells_ms: ms(2),
+                blur_ms: ms(3),
+                descriptors_ms: ms(4),
+                detection_span_ms: ticks[5].saturating_sub(ticks[0]) as f64 * period,
+            }
+        });
         if let Some(buffer) = &self.pyramid_readback {
             // Copied in the detection submission, which has completed.
             let size = u64::from(self.total_words) * 4;

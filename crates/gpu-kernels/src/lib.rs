@@ -17,7 +17,9 @@
 mod context;
 mod extractor;
 pub mod graph;
+mod select;
 pub mod shaders;
+mod staging;
 
 pub use context::{GpuContext, GpuError};
 pub use extractor::{CallTimings, GpuOrbExtractor, GpuTimings, LevelCandidates, LevelPlan, LevelSelection};
