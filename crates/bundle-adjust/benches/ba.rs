@@ -1,6 +1,7 @@
 //! Bundle adjustment speed on problems the size ORB-SLAM2's stereo KITTI runs produce: a local
-//! window of 16 free and 10 fixed keyframes seeing 3000 points (two thirds stereo), and the
-//! motion-only BA of one frame with 600 matches.
+//! window of 16 free and 10 fixed keyframes seeing 3000 points (two thirds stereo), a window of
+//! 120 free keyframes as after a loop closure, and the motion-only BA of one frame with 600
+//! matches.
 #![allow(missing_docs)] // criterion_group! generates undocumented items
 
 use bundle_adjust::ba::{BaObservation, Problem, solve};
@@ -77,6 +78,20 @@ fn benches(c: &mut Criterion) {
     c.bench_function("ba/local_window_16_free_10_fixed_3000_points_5+10_iterations", |b| {
         b.iter(|| {
             let mut problem = window.clone();
+            solve(&mut problem, &cam, BF, 5, true);
+            for i in 0..problem.observations.len() {
+                problem.active[i] = problem.is_inlier(&cam, BF, i);
+            }
+            solve(&mut problem, &cam, BF, 10, false)
+        });
+    });
+    // After a loop closure the covisible window can hold over a hundred keyframes (140 on the
+    // KITTI 06 replay); each point is still seen by a few neighbours, so the reduced camera
+    // system is banded.
+    let wide = local_window(130, 10, 15000);
+    c.bench_function("ba/local_window_120_free_10_fixed_15000_points_5+10_iterations", |b| {
+        b.iter(|| {
+            let mut problem = wide.clone();
             solve(&mut problem, &cam, BF, 5, true);
             for i in 0..problem.observations.len() {
                 problem.active[i] = problem.is_inlier(&cam, BF, i);

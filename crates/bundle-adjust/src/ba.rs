@@ -1,17 +1,16 @@
 //! Full bundle adjustment: camera poses and 3-D points refined together by Levenberg–Marquardt
 //! with the Schur complement (points eliminated per point, the reduced camera system solved by
-//! Cholesky), Huber-robust as ORB-SLAM2's local BA.
+//! sparse Cholesky), Huber-robust as ORB-SLAM2's local BA.
 //!
-//! The reduced system is dense: with the 10–30 free keyframes of a local window it is at most a
-//! few hundred unknowns, which a dense factorization solves in well under a millisecond. Global BA
-//! over hundreds of keyframes wants a sparse factorization of the same system.
+//! The reduced camera system has a 6×6 block for each pair of free poses that see a common
+//! point: dense for a small local window, banded for the long windows after a loop closure and
+//! for global BA. Its pattern and symbolic factorization are made once per solve.
 
-use geometry::nalgebra::{
-    DMatrix, DVector, Matrix3, Matrix3x6, Matrix6, Matrix6x3, Point3, Vector3, Vector6,
-};
+use geometry::nalgebra::{Matrix3, Matrix3x6, Matrix6, Matrix6x3, Point3, Vector3, Vector6};
 use geometry::{Pinhole, Se3, se3_exp, skew};
 
 use crate::pose::{CHI2_MONO, CHI2_STEREO, Measurement};
+use crate::sparse::BlockPattern;
 
 /// One measurement of point `point` from pose `pose`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -177,37 +176,26 @@ pub fn solve(problem: &mut Problem, camera: &Pinhole, bf: f64, iterations: usize
     if problem.fixed.len() != problem.poses.len() {
         problem.fixed.resize(problem.poses.len(), false);
     }
-    // Free poses get consecutive blocks of the reduced system.
-    let mut block = vec![None; problem.poses.len()];
-    let mut free = 0;
-    for (b, fixed) in block.iter_mut().zip(&problem.fixed) {
-        if !fixed {
-            *b = Some(free);
-            free += 1;
-        }
-    }
-    let mut by_point: Vec<Vec<usize>> = vec![Vec::new(); problem.points.len()];
-    for (i, o) in problem.observations.iter().enumerate() {
-        if problem.active[i] {
-            by_point[o.point].push(i);
-        }
-    }
     let initial_cost = problem.cost(camera, bf, robust);
+    let Some(system) = ReducedSystem::new(problem) else {
+        return Summary { initial_cost, final_cost: initial_cost, accepted: 0 };
+    };
+    let free = system.free;
     let mut current = initial_cost;
     let mut lambda: Option<f64> = None;
     let mut nu = 2.0;
     let mut accepted = 0;
-    let n = 6 * free;
     let (mut candidate_poses, mut candidate_points) = (Vec::new(), Vec::new());
+    let mut b_blocks: Vec<Matrix6x3<f64>> = vec![Matrix6x3::zeros(); problem.observations.len()];
     for _ in 0..iterations {
         let before = current;
-        // Normal equations: pose blocks A (dense), point blocks C_j, couplings B_ij, gradients.
-        let mut a = DMatrix::<f64>::zeros(n, n);
-        let mut gp = DVector::<f64>::zeros(n);
+        // Normal equations: pose blocks A_i, point blocks C_j, couplings B_ij, gradients.
+        let mut a = vec![Matrix6::<f64>::zeros(); free];
+        let mut gp = vec![0.0; 6 * free];
         let mut c = vec![Matrix3::<f64>::zeros(); problem.points.len()];
         let mut gl = vec![Vector3::<f64>::zeros(); problem.points.len()];
-        let mut b_blocks: Vec<Option<Matrix6x3<f64>>> = vec![None; problem.observations.len()];
         for (i, o) in problem.observations.iter().enumerate() {
+            b_blocks[i] = Matrix6x3::zeros();
             if !problem.active[i] {
                 continue;
             }
@@ -224,34 +212,33 @@ pub fn solve(problem: &mut Problem, camera: &Pinhole, bf: f64, iterations: usize
             let (jp, jl, r) = (&l.d_pose, &l.d_point, &l.residual);
             c[o.point] += weight * jl.transpose() * jl;
             gl[o.point] += weight * jl.transpose() * r;
-            if let Some(bi) = block[o.pose] {
-                let hpp = weight * jp.transpose() * jp;
-                let mut view = a.view_mut((6 * bi, 6 * bi), (6, 6));
-                view += hpp;
+            if let Some(bi) = system.block[o.pose] {
+                a[bi] += weight * jp.transpose() * jp;
                 let g = weight * jp.transpose() * r;
-                let mut gview = gp.rows_mut(6 * bi, 6);
-                gview += g;
-                b_blocks[i] = Some(weight * jp.transpose() * jl);
+                for k in 0..6 {
+                    gp[6 * bi + k] += g[k];
+                }
+                b_blocks[i] = weight * jp.transpose() * jl;
             }
         }
         let lambda_now = *lambda.get_or_insert_with(|| {
-            let max_a = (0..n).map(|i| a[(i, i)]).fold(0.0, f64::max);
+            let max_a = a.iter().flat_map(|m| (0..6).map(move |k| m[(k, k)])).fold(0.0, f64::max);
             let max_c = c.iter().flat_map(|m| [m[(0, 0)], m[(1, 1)], m[(2, 2)]]).fold(0.0, f64::max);
             1e-5 * max_a.max(max_c).max(1e-12)
         });
         let mut lam = lambda_now;
         let mut improved = false;
         for _ in 0..10 {
-            let Some((dp, dl)) = step(&a, &gp, &c, &gl, &b_blocks, &by_point, problem, &block, lam) else {
+            let Some((dp, dl)) = system.step(&a, &gp, &c, &gl, &b_blocks, lam) else {
                 lam *= nu;
                 nu *= 2.0;
                 continue;
             };
             candidate_poses.clone_from(&problem.poses);
             candidate_points.clone_from(&problem.points);
-            for (pose, b) in candidate_poses.iter_mut().zip(&block) {
+            for (pose, b) in candidate_poses.iter_mut().zip(&system.block) {
                 if let Some(b) = b {
-                    let twist = Vector6::from_iterator(dp.rows(6 * b, 6).iter().copied());
+                    let twist = Vector6::from_column_slice(&dp[6 * b..6 * b + 6]);
                     *pose = se3_exp(&twist) * *pose;
                     pose.rotation.renormalize();
                 }
@@ -282,79 +269,143 @@ pub fn solve(problem: &mut Problem, camera: &Pinhole, bf: f64, iterations: usize
     Summary { initial_cost, final_cost: current, accepted }
 }
 
-/// Solves the damped normal equations by the Schur complement; returns the pose step (6 per
-/// free pose) and the point steps.
-#[expect(clippy::too_many_arguments, reason = "the blocks of one linear system")]
-fn step(
-    a: &DMatrix<f64>,
-    gp: &DVector<f64>,
-    c: &[Matrix3<f64>],
-    gl: &[Vector3<f64>],
-    b_blocks: &[Option<Matrix6x3<f64>>],
-    by_point: &[Vec<usize>],
-    problem: &Problem,
-    block: &[Option<usize>],
-    lambda: f64,
-) -> Option<(DVector<f64>, Vec<Vector3<f64>>)> {
-    let n = a.nrows();
-    let free = n / 6;
-    // The Schur complement accumulates in 6×6 blocks (upper triangle), copied into S at the end.
-    let mut blocks = vec![Matrix6::<f64>::zeros(); free * free];
-    let mut rhs = -gp.clone();
-    let mut c_inv = vec![Matrix3::<f64>::zeros(); c.len()];
-    let mut obs: Vec<(usize, Matrix6x3<f64>)> = Vec::new();
-    for (j, cj) in c.iter().enumerate() {
-        let damped = cj + Matrix3::identity() * lambda;
-        let Some(inv) = damped.try_inverse() else { continue };
-        c_inv[j] = inv;
-        // S −= B_i C⁻¹ B_kᵀ for every pair of free observations of point j; rhs += B_i C⁻¹ g_l.
-        obs.clear();
-        obs.extend(
-            by_point[j].iter().filter_map(|&i| Some((block[problem.observations[i].pose]?, b_blocks[i]?))),
-        );
-        for (x, &(bi, ref bmat)) in obs.iter().enumerate() {
-            let bc = bmat * inv;
-            let mut r = rhs.rows_mut(6 * bi, 6);
-            r += bc * gl[j];
-            for &(bk, ref bkmat) in &obs[x..] {
-                let product = bc * bkmat.transpose();
-                if bi <= bk {
-                    blocks[bi * free + bk] -= product;
-                } else {
-                    blocks[bk * free + bi] -= product.transpose();
+/// `target −= a bᵀ` for 6×3 `a` and `b`, written out so that it inlines and vectorizes (the
+/// innermost work of the Schur complement).
+#[inline]
+fn subtract_product(target: &mut Matrix6<f64>, a: &Matrix6x3<f64>, b: &Matrix6x3<f64>) {
+    for c in 0..6 {
+        let (b0, b1, b2) = (b[(c, 0)], b[(c, 1)], b[(c, 2)]);
+        for r in 0..6 {
+            target[(r, c)] -= a[(r, 0)] * b0 + a[(r, 1)] * b1 + a[(r, 2)] * b2;
+        }
+    }
+}
+
+/// The structure of the reduced camera system of one problem, fixed while it is solved: which
+/// pose blocks are free, which observations each point has from free poses, and for each pair
+/// of those the block of the system it adds to.
+struct ReducedSystem {
+    free: usize,
+    /// Block of each pose, `None` when fixed.
+    block: Vec<Option<usize>>,
+    /// Per point: its active observations, `point_at[j]..point_at[j + 1]` of `observations`.
+    point_at: Vec<usize>,
+    /// `(observation, free block or usize::MAX)`, grouped by point.
+    observations: Vec<(usize, usize)>,
+    /// Per point: the stored block of each pair `(x, k ≥ x)` of its free observations, in order,
+    /// from `pair_at[j]`.
+    pair_at: Vec<usize>,
+    pairs: Vec<usize>,
+    pattern: BlockPattern,
+}
+
+impl ReducedSystem {
+    /// `None` when a pattern cannot be made (no free pose is fine: an empty system).
+    fn new(problem: &Problem) -> Option<Self> {
+        // Free poses get consecutive blocks.
+        let mut block = vec![None; problem.poses.len()];
+        let mut free = 0;
+        for (b, fixed) in block.iter_mut().zip(&problem.fixed) {
+            if !fixed {
+                *b = Some(free);
+                free += 1;
+            }
+        }
+        let mut by_point: Vec<Vec<(usize, usize)>> = vec![Vec::new(); problem.points.len()];
+        for (i, o) in problem.observations.iter().enumerate() {
+            if problem.active[i] {
+                by_point[o.point].push((i, block[o.pose].unwrap_or(usize::MAX)));
+            }
+        }
+        let mut point_at = Vec::with_capacity(by_point.len() + 1);
+        let mut observations = Vec::new();
+        let mut pair_keys = Vec::new();
+        let mut pair_at = Vec::with_capacity(by_point.len() + 1);
+        for list in &by_point {
+            point_at.push(observations.len());
+            pair_at.push(pair_keys.len());
+            observations.extend_from_slice(list);
+            let free_blocks: Vec<usize> = list.iter().map(|&(_, b)| b).filter(|&b| b != usize::MAX).collect();
+            for (x, &bi) in free_blocks.iter().enumerate() {
+                for &bk in &free_blocks[x..] {
+                    pair_keys.push((bi, bk));
                 }
             }
         }
+        point_at.push(observations.len());
+        pair_at.push(pair_keys.len());
+        let pattern = BlockPattern::new(free, pair_keys.iter().copied()).ok()?;
+        let pairs = pair_keys.iter().map(|&(a, b)| pattern.block(a, b).unwrap_or(usize::MAX)).collect();
+        Some(Self { free, block, point_at, observations, pair_at, pairs, pattern })
     }
-    let mut s = a.clone();
-    for i in 0..n {
-        s[(i, i)] += lambda;
-    }
-    for bi in 0..free {
-        for bk in bi..free {
-            let block = &blocks[bi * free + bk];
-            let mut upper = s.view_mut((6 * bi, 6 * bk), (6, 6));
-            upper += block;
-            if bk != bi {
-                let mut lower = s.view_mut((6 * bk, 6 * bi), (6, 6));
-                lower += block.transpose();
-            }
-        }
-    }
-    let dp = if n > 0 { s.cholesky()?.solve(&rhs) } else { DVector::zeros(0) };
-    // Back-substitution: δl_j = C⁻¹ (−g_l − Σ B_iᵀ δp_i).
-    let dl = (0..c.len())
-        .map(|j| {
-            let mut v = -gl[j];
-            for &i in &by_point[j] {
-                if let (Some(bi), Some(bmat)) = (block[problem.observations[i].pose], b_blocks[i]) {
-                    v -= bmat.transpose() * dp.rows(6 * bi, 6);
+
+    /// Solves the damped normal equations by the Schur complement; returns the pose step (6 per
+    /// free pose) and the point steps.
+    fn step(
+        &self,
+        a: &[Matrix6<f64>],
+        gp: &[f64],
+        c: &[Matrix3<f64>],
+        gl: &[Vector3<f64>],
+        b_blocks: &[Matrix6x3<f64>],
+        lambda: f64,
+    ) -> Option<(Vec<f64>, Vec<Vector3<f64>>)> {
+        // S = A − Σ_j B_j C_j⁻¹ B_jᵀ by stored (lower) blocks; rhs = −g_p + Σ_j B_j C_j⁻¹ g_l.
+        let mut values = vec![Matrix6::<f64>::zeros(); self.pattern.len()];
+        values[..self.free].copy_from_slice(a);
+        let mut rhs: Vec<f64> = gp.iter().map(|g| -g).collect();
+        let mut c_inv = vec![Matrix3::<f64>::zeros(); c.len()];
+        // Per free observation of the point: its block, B_i C⁻¹ and the observation.
+        let mut bc: Vec<(usize, Matrix6x3<f64>, usize)> = Vec::new();
+        for (j, cj) in c.iter().enumerate() {
+            let damped = cj + Matrix3::identity() * lambda;
+            let Some(inv) = damped.try_inverse() else { continue };
+            c_inv[j] = inv;
+            bc.clear();
+            for &(i, b) in &self.observations[self.point_at[j]..self.point_at[j + 1]] {
+                if b != usize::MAX {
+                    bc.push((b, b_blocks[i] * inv, i));
                 }
             }
-            c_inv[j] * v
-        })
-        .collect();
-    Some((dp, dl))
+            let mut pair = self.pair_at[j];
+            for (x, &(bi, ref bci, _)) in bc.iter().enumerate() {
+                let r = bci * gl[j];
+                for k in 0..6 {
+                    rhs[6 * bi + k] += r[k];
+                }
+                for (y, &(bk, _, k_obs)) in bc.iter().enumerate().skip(x) {
+                    // The (bi, bk) block of B C⁻¹ Bᵀ, B_i C⁻¹ B_kᵀ; stored blocks are the lower
+                    // ones, so above the diagonal its transpose B_k (B_i C⁻¹)ᵀ goes in.
+                    let target = &mut values[self.pairs[pair]];
+                    pair += 1;
+                    let bk_mat = &b_blocks[k_obs];
+                    if bi > bk || (bi == bk && x == y) {
+                        subtract_product(target, bci, bk_mat);
+                    } else if bi < bk {
+                        subtract_product(target, bk_mat, bci);
+                    } else {
+                        subtract_product(target, bci, bk_mat);
+                        subtract_product(target, bk_mat, bci);
+                    }
+                }
+            }
+        }
+        let dp =
+            if self.free > 0 { self.pattern.solve(&values, |v| v + lambda, &rhs).ok()? } else { Vec::new() };
+        // Back-substitution: δl_j = C⁻¹ (−g_l − Σ B_iᵀ δp_i).
+        let dl = (0..c.len())
+            .map(|j| {
+                let mut v = -gl[j];
+                for &(i, b) in &self.observations[self.point_at[j]..self.point_at[j + 1]] {
+                    if b != usize::MAX {
+                        v -= b_blocks[i].transpose() * Vector6::from_column_slice(&dp[6 * b..6 * b + 6]);
+                    }
+                }
+                c_inv[j] * v
+            })
+            .collect();
+        Some((dp, dl))
+    }
 }
 
 #[cfg(test)]

@@ -14,3 +14,4 @@
 pub mod ba;
 pub mod pose;
 pub mod pose_graph;
+mod sparse;

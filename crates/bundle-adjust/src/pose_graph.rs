@@ -10,10 +10,7 @@
 //! factorization once, numeric each iteration). Fixed vertices stay put; with none fixed the
 //! first one is, to remove the gauge freedom.
 
-use faer::Side;
-use faer::linalg::solvers::Solve as _;
-use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
-use faer::sparse::{SparseColMat, Triplet};
+use crate::sparse::BlockPattern;
 use geometry::nalgebra::{Matrix6, Translation3, UnitQuaternion, Vector6};
 use geometry::{Se3, se3_exp, se3_log};
 
@@ -136,67 +133,6 @@ fn jacobian_to(from: &Se3, to: &Se3, measurement: &Se3) -> Matrix6<f64> {
     j
 }
 
-/// The sparsity of the reduced normal equations, fixed for a graph: the lower-triangle 6×6
-/// blocks, where each starts in faer's value array, and which blocks each edge adds to.
-struct Pattern {
-    symbolic: faer::sparse::SymbolicSparseColMat<usize>,
-    /// `(row block, column block)` with row ≥ column.
-    blocks: Vec<(usize, usize)>,
-    /// For block `b` and column `c` in it, the value index of its first row.
-    starts: Vec<[usize; 6]>,
-    /// Per edge: diagonal block of `from`, of `to`, and the off-diagonal block (each when free).
-    edge_blocks: Vec<[Option<usize>; 3]>,
-}
-
-impl Pattern {
-    fn new(graph: &PoseGraph, block: &[usize], free: usize) -> Result<Self, PoseGraphError> {
-        let free_of = |v: usize| (block[v] != usize::MAX).then_some(block[v]);
-        let mut index: std::collections::BTreeMap<(usize, usize), usize> =
-            (0..free).map(|b| ((b, b), b)).collect();
-        let mut edge_blocks = Vec::with_capacity(graph.edges.len());
-        for e in &graph.edges {
-            let (a, b) = (free_of(e.from), free_of(e.to));
-            let off = match (a, b) {
-                (Some(a), Some(b)) => {
-                    let key = (a.max(b), a.min(b));
-                    let next = index.len();
-                    Some(*index.entry(key).or_insert(next))
-                }
-                _ => None,
-            };
-            edge_blocks.push([a, b, off]);
-        }
-        let mut blocks = vec![(0, 0); index.len()];
-        for (&key, &i) in &index {
-            blocks[i] = key;
-        }
-        let mut triplets = Vec::with_capacity(blocks.len() * 36);
-        for &(rb, cb) in &blocks {
-            for r in 0..6 {
-                for c in 0..6 {
-                    triplets.push(Triplet { row: 6 * rb + r, col: 6 * cb + c, val: 0.0 });
-                }
-            }
-        }
-        let dim = 6 * free;
-        let matrix = SparseColMat::<usize, f64>::try_new_from_triplets(dim, dim, &triplets)
-            .map_err(|_| PoseGraphError::NotPositiveDefinite)?;
-        let symbolic = matrix.symbolic().to_owned().map_err(|_| PoseGraphError::NotPositiveDefinite)?;
-        let (col_ptr, row_idx) = (symbolic.col_ptr(), symbolic.row_idx());
-        let starts = blocks
-            .iter()
-            .map(|&(rb, cb)| {
-                std::array::from_fn(|c| {
-                    let col = 6 * cb + c;
-                    let rows = &row_idx[col_ptr[col]..col_ptr[col + 1]];
-                    col_ptr[col] + rows.partition_point(|&r| r < 6 * rb)
-                })
-            })
-            .collect();
-        Ok(Self { symbolic, blocks, starts, edge_blocks })
-    }
-}
-
 /// Minimizes `½ Σ eᵀ Ω e` over the free poses, in place.
 pub fn optimize(
     graph: &mut PoseGraph,
@@ -229,20 +165,28 @@ pub fn optimize(
         summary.converged = true;
         return Ok(summary);
     }
-    let dim = 6 * free;
-    let pattern = Pattern::new(graph, &block, free)?;
-    let symbolic = SymbolicLlt::try_new(pattern.symbolic.as_ref(), Side::Lower)
-        .map_err(|_| PoseGraphError::NotPositiveDefinite)?;
+    let free_of = |v: usize| (block[v] != usize::MAX).then_some(block[v]);
+    let pairs = graph.edges.iter().filter_map(|e| Some((free_of(e.from)?, free_of(e.to)?)));
+    let pattern = BlockPattern::new(free, pairs).map_err(|_| PoseGraphError::NotPositiveDefinite)?;
+    // Per edge: the diagonal block of `from`, of `to`, and their off-diagonal block (when free).
+    let edge_blocks: Vec<[Option<usize>; 3]> = graph
+        .edges
+        .iter()
+        .map(|e| {
+            let (a, b) = (free_of(e.from), free_of(e.to));
+            [a, b, a.zip(b).and_then(|(a, b)| pattern.block(a, b))]
+        })
+        .collect();
     let mut lambda = options.initial_lambda;
     let mut current = initial_cost;
-    let mut values = vec![Matrix6::<f64>::zeros(); pattern.blocks.len()];
-    let mut gradient = vec![0.0; dim];
+    let mut values = vec![Matrix6::<f64>::zeros(); pattern.len()];
+    let mut gradient = vec![0.0; 6 * free];
     while summary.iterations < options.max_iterations {
         // Normal equations H δ = −g by blocks; an edge adds M = JᵀΩJ to both diagonal blocks,
         // −M off the diagonal, and ∓JᵀΩr to the gradients (J_from = −J_to).
         values.iter_mut().for_each(|m| *m = Matrix6::zeros());
         gradient.iter_mut().for_each(|g| *g = 0.0);
-        for (e, [a, b, off]) in graph.edges.iter().zip(&pattern.edge_blocks) {
+        for (e, [a, b, off]) in graph.edges.iter().zip(&edge_blocks) {
             let (ti, tj) = (&graph.poses[e.from], &graph.poses[e.to]);
             let r = edge_error(ti, tj, &e.measurement);
             let j = jacobian_to(ti, tj, &e.measurement);
@@ -268,28 +212,14 @@ pub fn optimize(
         // Try steps, raising λ until one lowers the cost.
         loop {
             summary.iterations += 1;
-            let mut val = vec![0.0; pattern.symbolic.row_idx().len()];
-            for (bi, (m, starts)) in values.iter().zip(&pattern.starts).enumerate() {
-                let diagonal = pattern.blocks[bi].0 == pattern.blocks[bi].1;
-                for c in 0..6 {
-                    for r in 0..6 {
-                        let mut v = m[(r, c)];
-                        if diagonal && r == c {
-                            v += lambda * v.max(1e-9) + 1e-12;
-                        }
-                        val[starts[c] + r] = v;
-                    }
-                }
-            }
-            let matrix = SparseColMat::new(pattern.symbolic.clone(), val);
-            let llt = Llt::try_new_with_symbolic(symbolic.clone(), matrix.as_ref(), Side::Lower)
+            let rhs: Vec<f64> = gradient.iter().map(|g| -g).collect();
+            let step = pattern
+                .solve(&values, |v| v + lambda * v.max(1e-9) + 1e-12, &rhs)
                 .map_err(|_| PoseGraphError::NotPositiveDefinite)?;
-            let mut step = faer::Mat::<f64>::from_fn(dim, 1, |r, _| -gradient[r]);
-            llt.solve_in_place(step.as_mut());
             let mut candidate = graph.poses.clone();
             for i in 0..n {
                 if !fixed[i] {
-                    let d = Vector6::from_fn(|k, _| step[(6 * block[i] + k, 0)]);
+                    let d = Vector6::from_fn(|k, _| step[6 * block[i] + k]);
                     let mut p = se3_exp(&d) * candidate[i];
                     p.rotation.renormalize();
                     candidate[i] = p;
