@@ -16,6 +16,7 @@
 //! ORB-SLAM2 uses.
 
 use std::fmt::Write as _;
+use std::io::Read;
 use std::path::Path;
 
 use geometry::SplitMix64;
@@ -26,7 +27,10 @@ pub type Descriptor = [u8; 32];
 
 const NO_WORD: u32 = u32::MAX;
 const MAGIC: &[u8; 8] = b"DFORBVOC";
-const BINARY_VERSION: u32 = 1;
+/// Version 2: sections padded to 8 bytes, four-lane checksum (version 1 was read byte by byte).
+const BINARY_VERSION: u32 = 2;
+/// Magic, then version, k, L, weighting, node count (u32 each), padded to 8 bytes.
+const HEADER_BYTES: usize = 32;
 
 /// Why a vocabulary could not be read or built.
 #[derive(Debug, thiserror::Error)]
@@ -324,12 +328,18 @@ impl Vocabulary {
     /// Reads a vocabulary file: this crate's binary form when it starts with its magic bytes,
     /// else ORB-SLAM2's text format.
     pub fn load(path: &Path) -> Result<Self, VocabularyError> {
-        let bytes = std::fs::read(path)
-            .map_err(|source| VocabularyError::Io { path: path.display().to_string(), source })?;
         let name = path.display().to_string();
-        if bytes.starts_with(MAGIC) {
-            Self::parse_binary(&bytes, &name)
+        let io = |source| VocabularyError::Io { path: name.clone(), source };
+        let mut file = std::fs::File::open(path).map_err(io)?;
+        let len = file.metadata().map_err(io)?.len();
+        let mut magic = [0u8; 8];
+        let head = file.read(&mut magic).map_err(io)?;
+        if head == 8 && &magic == MAGIC {
+            // Straight from the file into the vocabulary's arrays.
+            Self::read_binary(magic.as_slice().chain(file), len, &name)
         } else {
+            let mut bytes = magic[..head].to_vec();
+            file.read_to_end(&mut bytes).map_err(io)?;
             let text = String::from_utf8(bytes).map_err(|e| VocabularyError::Text {
                 path: name.clone(),
                 line: 0,
@@ -421,87 +431,106 @@ impl Vocabulary {
         s
     }
 
-    /// The compact binary form: magic `DFORBVOC`, version, k, L, weighting, node count, then the
-    /// parents (u32), leaf flags (u8), descriptors (32 B) and weights (f64) of every node, and a
-    /// 64-bit checksum of all that; little-endian.
+    /// The compact binary form, little-endian, every section padded to a multiple of 8 bytes:
+    /// magic `DFORBVOC`, version, k, L, weighting and node count (u32), then the parents (u32),
+    /// leaf flags (u8), descriptors (32 B) and weights (f64) of every node, and a 64-bit checksum
+    /// of the sections before it.
     pub fn to_binary(&self) -> Vec<u8> {
         let n = self.node_count();
-        let mut out = Vec::with_capacity(32 + n * 45 + 8);
+        let mut out = Vec::with_capacity(HEADER_BYTES + n * 45 + 32);
         out.extend_from_slice(MAGIC);
         for v in [BINARY_VERSION, self.k, self.levels, self.weighting.code(), n as u32] {
             out.extend_from_slice(&v.to_le_bytes());
         }
+        // Each section ends padded to 8 bytes, and is hashed on its own (as `read_binary` does).
+        let mut hash = Checksum::default();
+        let mut end_section = |out: &mut Vec<u8>, start: usize| {
+            out.resize(out.len().next_multiple_of(8), 0);
+            hash.add(&out[start..]);
+            out.len()
+        };
+        let mut start = end_section(&mut out, 0);
         for &p in &self.parents {
             out.extend_from_slice(&p.to_le_bytes());
         }
+        start = end_section(&mut out, start);
         out.extend(self.word_of.iter().map(|&w| u8::from(w != NO_WORD)));
+        start = end_section(&mut out, start);
         for d in &self.packed {
             for w in d {
                 out.extend_from_slice(&w.to_le_bytes());
             }
         }
+        start = end_section(&mut out, start);
         for w in &self.weights {
             out.extend_from_slice(&w.to_le_bytes());
         }
-        let checksum = checksum(&out);
-        out.extend_from_slice(&checksum.to_le_bytes());
+        end_section(&mut out, start);
+        out.extend_from_slice(&hash.finish().to_le_bytes());
         out
     }
 
     /// Reads the binary form of [`Vocabulary::to_binary`].
     pub fn from_binary(bytes: &[u8]) -> Result<Self, VocabularyError> {
-        Self::parse_binary(bytes, "<bytes>")
+        if !bytes.starts_with(MAGIC) {
+            let problem = "not a binary vocabulary (bad magic bytes)".to_string();
+            return Err(VocabularyError::Binary { path: "<bytes>".into(), problem });
+        }
+        Self::read_binary(bytes, bytes.len() as u64, "<bytes>")
     }
 
-    fn parse_binary(bytes: &[u8], path: &str) -> Result<Self, VocabularyError> {
+    /// Reads a binary vocabulary of `len` bytes (magic included) from `source`, each section
+    /// straight into its array.
+    fn read_binary(mut source: impl Read, len: u64, path: &str) -> Result<Self, VocabularyError> {
         let err = |problem: String| VocabularyError::Binary { path: path.into(), problem };
-        if !bytes.starts_with(MAGIC) {
+        let mut header = [0u8; HEADER_BYTES];
+        source.read_exact(&mut header).map_err(|_| err("truncated header".into()))?;
+        if &header[..8] != MAGIC {
             return Err(err("not a binary vocabulary (bad magic bytes)".into()));
         }
-        let word = |at: usize| -> Result<u32, VocabularyError> {
-            bytes
-                .get(at..at + 4)
-                .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                .ok_or_else(|| err("truncated header".into()))
-        };
-        let (version, k, levels, weighting, n) =
-            (word(8)?, word(12)?, word(16)?, word(20)?, word(24)? as usize);
+        let word =
+            |at: usize| u32::from_le_bytes([header[at], header[at + 1], header[at + 2], header[at + 3]]);
+        let (version, k, levels, weighting, n) = (word(8), word(12), word(16), word(20), word(24) as usize);
         if version != BINARY_VERSION {
             return Err(err(format!("version {version}, this build reads version {BINARY_VERSION}")));
         }
         let weighting = Weighting::from_code(weighting).map_err(err)?;
-        let body = 28 + n * (4 + 1 + 32 + 8);
-        if bytes.len() != body + 8 {
-            return Err(err(format!(
-                "{} bytes, {n} nodes need {} (truncated or corrupt)",
-                bytes.len(),
-                body + 8
-            )));
+        let sections = [(4 * n).next_multiple_of(8), n.next_multiple_of(8), 32 * n, 8 * n];
+        let expected = (HEADER_BYTES + sections.iter().sum::<usize>() + 8) as u64;
+        if len != expected {
+            return Err(err(format!("{len} bytes, {n} nodes need {expected} (truncated or corrupt)")));
         }
-        let stored = u64::from_le_bytes(bytes[body..body + 8].try_into().unwrap_or([0; 8]));
-        if checksum(&bytes[..body]) != stored {
+        let truncated = |_| err("truncated (the file ended early)".into());
+        let mut parents = vec![0u32; sections[0] / 4];
+        let mut leaf = vec![0u8; sections[1]];
+        let mut packed = vec![[0u64; 4]; n];
+        let mut weights = vec![0f64; n];
+        let mut hash = Checksum::default();
+        hash.add(&header);
+        for section in [
+            bytemuck::cast_slice_mut(&mut parents),
+            &mut leaf,
+            bytemuck::cast_slice_mut(&mut packed),
+            bytemuck::cast_slice_mut(&mut weights),
+        ] {
+            // Hashed a piece at a time right after it is read, while it is in cache.
+            for piece in section.chunks_mut(1 << 16) {
+                source.read_exact(piece).map_err(truncated)?;
+                hash.add(piece);
+            }
+        }
+        let mut stored = [0u8; 8];
+        source.read_exact(&mut stored).map_err(truncated)?;
+        if hash.finish() != u64::from_le_bytes(stored) {
             return Err(err("checksum mismatch (corrupt file)".into()));
         }
-        let mut at = 28;
-        let parents: Vec<u32> = bytes[at..at + 4 * n]
-            .chunks_exact(4)
-            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-            .collect();
-        at += 4 * n;
-        let leaf: Vec<bool> = bytes[at..at + n].iter().map(|&b| b != 0).collect();
-        at += n;
-        let descriptors: Vec<[u64; 4]> = bytes[at..at + 32 * n]
-            .chunks_exact(32)
-            .map(|b| {
-                std::array::from_fn(|k| u64::from_le_bytes(b[8 * k..8 * k + 8].try_into().unwrap_or([0; 8])))
-            })
-            .collect();
-        at += 32 * n;
-        let weights: Vec<f64> = bytes[at..at + 8 * n]
-            .chunks_exact(8)
-            .map(|b| f64::from_le_bytes(b.try_into().unwrap_or([0; 8])))
-            .collect();
-        Self::from_nodes(k, levels, weighting, parents, descriptors, weights, &leaf).map_err(err)
+        // The file is little-endian; on a little-endian machine these are no-ops.
+        parents.truncate(n);
+        parents.iter_mut().for_each(|p| *p = u32::from_le(*p));
+        packed.iter_mut().flatten().for_each(|w| *w = u64::from_le(*w));
+        weights.iter_mut().for_each(|w| *w = f64::from_bits(u64::from_le(w.to_bits())));
+        let leaf: Vec<bool> = leaf[..n].iter().map(|&b| b != 0).collect();
+        Self::from_nodes(k, levels, weighting, parents, packed, weights, &leaf).map_err(err)
     }
 
     /// Trains a vocabulary on the descriptors of `images` as DBoW2's `create` does:
@@ -573,20 +602,55 @@ impl BowEncoder for Vocabulary {
     }
 }
 
-/// A 64-bit checksum over 8-byte words (FNV-style multiply and rotate; the tail byte by byte):
-/// fast enough not to show in the load time, and any flipped bit changes it.
-fn checksum(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    let mut words = bytes.chunks_exact(8);
-    for w in &mut words {
-        h = (h ^ u64::from_le_bytes(w.try_into().unwrap_or([0; 8])))
-            .wrapping_mul(0x0000_0100_0000_01b3)
-            .rotate_left(23);
+/// A 64-bit checksum over little-endian 8-byte words (the binary form's sections are whole
+/// words): four FNV-style multiply-and-rotate lanes over consecutive words, so the load is not
+/// held up by one long dependency chain; any flipped bit changes it.
+#[derive(Clone, Copy, Debug)]
+struct Checksum {
+    lanes: [u64; 4],
+}
+
+impl Default for Checksum {
+    fn default() -> Self {
+        Self {
+            lanes: [
+                0xcbf2_9ce4_8422_2325,
+                0x9e37_79b9_7f4a_7c15,
+                0xc2b2_ae3d_27d4_eb4f,
+                0x1656_67b1_9e37_79f9,
+            ],
+        }
     }
-    for &b in words.remainder() {
-        h = (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3).rotate_left(23);
+}
+
+impl Checksum {
+    fn mix(h: u64, w: u64) -> u64 {
+        (h ^ w).wrapping_mul(0x0000_0100_0000_01b3).rotate_left(23)
     }
-    h
+
+    /// Adds `bytes`, whose length must be a multiple of 8 (a tail is mixed in byte by byte).
+    /// Adding a section in pieces whose lengths are multiples of 32 gives the same state as
+    /// adding it whole.
+    fn add(&mut self, bytes: &[u8]) {
+        let (blocks, rest) = bytes.as_chunks::<32>();
+        for block in blocks {
+            for (k, lane) in self.lanes.iter_mut().enumerate() {
+                let w = u64::from_le_bytes(std::array::from_fn(|i| block[8 * k + i]));
+                *lane = Self::mix(*lane, w);
+            }
+        }
+        let (words, tail) = rest.as_chunks::<8>();
+        for w in words {
+            self.lanes[0] = Self::mix(self.lanes[0], u64::from_le_bytes(*w));
+        }
+        for &b in tail {
+            self.lanes[0] = Self::mix(self.lanes[0], u64::from(b));
+        }
+    }
+
+    fn finish(&self) -> u64 {
+        self.lanes.iter().fold(0x8422_2325_cbf2_9ce4, |h, &lane| Self::mix(h, lane))
+    }
 }
 
 /// The tree while it is trained.

@@ -28,12 +28,7 @@ const BUILTIN_RECIPE: u32 = 2;
 
 /// Tree shape of the built-in vocabulary: ORB-SLAM2's k = 10, L = 6.
 pub fn builtin_params() -> TrainParams {
-    TrainParams {
-        k: 10,
-        levels: std::env::var("VOC_L").ok().and_then(|s| s.parse().ok()).unwrap_or(6),
-        seed: 1,
-        max_iterations: 100,
-    }
+    TrainParams { k: 10, levels: 6, seed: 1, max_iterations: 100 }
 }
 
 /// Extracts ORB descriptors from `images` (on `threads` threads) and trains a vocabulary on them,
