@@ -175,6 +175,15 @@ fn check_loops(name: &str, sequence: &Sequence, report: &RunReport, min_loops: u
         "{name}: {} loops detected, expected at least {min_loops}",
         loops.len()
     );
+    // A correction fuses the loop keyframe's neighbourhood into the moved keyframes
+    // (SearchAndFuse): the two passes over the same place share their points afterwards.
+    for c in report.frames.iter().filter_map(|f| f.loop_correction.as_ref()) {
+        eprintln!(
+            "{name}: correction moved {} keyframes, fused {} matched and {} neighbourhood points",
+            c.corrected_keyframes, c.fused_points, c.neighbourhood_fused
+        );
+        assert!(c.neighbourhood_fused > 0, "{name}: the loop's neighbourhood was not fused");
+    }
 }
 
 #[test]

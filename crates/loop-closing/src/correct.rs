@@ -1,21 +1,21 @@
 //! Loop correction as ORB-SLAM2's `LoopClosing::CorrectLoop` for stereo / RGB-D (SE(3), the
 //! scale fixed): the current keyframe and its covisible neighbours move to where the loop puts
-//! them, their points with them; the loop's matched points are fused into the current keyframe;
-//! then the essential graph — spanning tree, strong covisibility (≥ 100 shared points), earlier
-//! loop edges and the new loop connections — is optimized with the loop keyframe fixed, and
-//! every point follows its reference keyframe.
+//! them, their points with them; the loop's matched points are fused into the current keyframe,
+//! and the points of the loop keyframe's neighbourhood into every moved keyframe
+//! (`SearchAndFuse`); then the essential graph — spanning tree, strong covisibility (≥ 100
+//! shared points), earlier loop edges and the new loop connections — is optimized with the loop
+//! keyframe fixed, and every point follows its reference keyframe.
 //!
-//! Not yet: the second fusion pass over the whole neighbourhood (`SearchAndFuse`) and the global
-//! bundle adjustment that ORB-SLAM2 runs afterwards in its own thread.
+//! Not yet: the global bundle adjustment that ORB-SLAM2 runs afterwards in its own thread.
 
 use std::collections::{BTreeMap, BTreeSet};
 
 use bundle_adjust::pose_graph::{PoseEdge, PoseGraph, PoseGraphOptions, optimize};
-use geometry::Se3;
 use geometry::nalgebra::Matrix6;
+use geometry::{Pinhole, Se3};
 use map::{KeyFrameId, Map, MapPointId};
 
-use crate::detect::DetectedLoop;
+use crate::detect::{DetectedLoop, project_and_match};
 
 /// Covisibility weight from which an edge enters the essential graph (ORB-SLAM2: 100).
 pub const ESSENTIAL_WEIGHT: usize = 100;
@@ -27,6 +27,8 @@ pub struct LoopCorrection {
     pub corrected_keyframes: usize,
     /// Matched points fused into the current keyframe.
     pub fused_points: usize,
+    /// Points of the loop's neighbourhood fused into the moved keyframes (`SearchAndFuse`).
+    pub neighbourhood_fused: usize,
     /// Vertices and edges of the essential graph.
     pub graph_vertices: usize,
     /// Edges of the essential graph.
@@ -38,10 +40,16 @@ pub struct LoopCorrection {
 }
 
 /// Keeps the loop edges between corrections (they enter every later essential graph).
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct LoopCorrector {
     loop_edges: BTreeSet<(KeyFrameId, KeyFrameId)>,
+    camera: Pinhole,
+    /// Scale factor of each pyramid level.
+    scales: Vec<f32>,
 }
+
+/// Search radius of `SearchAndFuse`, pixels at level 0 (ORB-SLAM2: 4).
+pub const FUSE_RADIUS_PX: f64 = 4.0;
 
 fn centre_relative(a: &Se3, b: &Se3) -> Se3 {
     // `a_from_b` for two `camera_from_world` poses.
@@ -49,9 +57,10 @@ fn centre_relative(a: &Se3, b: &Se3) -> Se3 {
 }
 
 impl LoopCorrector {
-    /// A corrector with no loop edges yet.
-    pub fn new() -> Self {
-        Self::default()
+    /// A corrector with no loop edges yet, projecting with `camera` (the rectified left camera)
+    /// and the pyramid's `scales`.
+    pub fn new(camera: Pinhole, scales: Vec<f32>) -> Self {
+        Self { loop_edges: BTreeSet::new(), camera, scales }
     }
 
     /// Corrects `map` for a detected loop (see the module documentation).
@@ -111,6 +120,45 @@ impl LoopCorrector {
                         report.fused_points += 1;
                     }
                 }
+            }
+        }
+        // 2b. SearchAndFuse: the loop keyframe's neighbourhood, projected into each moved
+        // keyframe, replaces the points it lands on and adds observations where there are none.
+        let mut region: Vec<KeyFrameId> = map.covisible(found.matched, usize::MAX);
+        region.push(found.matched);
+        let loop_points: BTreeSet<MapPointId> = region
+            .iter()
+            .filter_map(|&k| map.keyframe(k))
+            .flat_map(|kf| kf.points().map(|(_, p)| p))
+            .collect();
+        for &k in &group {
+            let Some(kf) = map.keyframe(k) else { continue };
+            let own: BTreeSet<MapPointId> = kf.points().map(|(_, p)| p).collect();
+            let mut taken = vec![false; kf.features.len()];
+            let pose = kf.camera_from_world;
+            let matches = project_and_match(
+                map,
+                kf,
+                &pose,
+                loop_points.difference(&own).copied(),
+                &self.camera,
+                &self.scales,
+                FUSE_RADIUS_PX,
+                &mut taken,
+                &mut 0,
+            );
+            for (i, loop_point) in matches {
+                if map.point(loop_point).is_none() {
+                    continue;
+                }
+                let fused = match map.keyframe(k).and_then(|kf| kf.point(i)) {
+                    Some(existing) if existing != loop_point => {
+                        map.replace_point(existing, loop_point).is_ok()
+                    }
+                    Some(_) => false,
+                    None => map.add_observation(loop_point, k, i).is_ok(),
+                };
+                report.neighbourhood_fused += usize::from(fused);
             }
         }
         // 3. New connections made by the loop (the group's links to outside it).

@@ -183,40 +183,20 @@ impl LoopDetector {
         }
         let mut matched_points: Vec<(usize, MapPointId)> =
             inliers.iter().map(|&i| (matches[i].0, matches[i].3)).collect();
-        let centre = corrected.inverse().translation.vector;
         let mut projectable = 0usize;
-        let top = self.scales.len().saturating_sub(1);
-        for p in points.difference(&already) {
-            let (Some(mp), Some(view)) = (map.point(*p), map.viewing(*p, &self.scales)) else { continue };
-            // ORB-SLAM2's `SearchByProjection(KeyFrame, Scw, …)`: in front, in the image, within
-            // the scale-invariance distances, under 60° from the mean viewing direction, and at
-            // the predicted level (or one finer) within 10 px × its scale.
-            let Some(uv) = self.camera.project(&(corrected * mp.position)) else { continue };
-            let ray = mp.position.coords - centre;
-            let distance = ray.norm();
-            if distance < 0.8 * view.min_distance_m || distance > 1.2 * view.max_distance_m {
-                continue;
-            }
-            if ray.dot(&view.normal) < 0.5 * distance {
-                continue;
-            }
-            projectable += 1;
-            let level = view.predicted_level(distance, &self.scales).min(top);
-            let radius = 10.0 * f64::from(self.scales.get(level).copied().unwrap_or(1.0));
-            let candidates = kc.features.iter().enumerate().filter(|(i, f)| {
-                let l = f.octave as usize;
-                !taken[*i]
-                    && (l + 1 == level || l == level)
-                    && (f64::from(f.x) - uv.x).abs() < radius
-                    && (f64::from(f.y) - uv.y).abs() < radius
-            });
-            if let Some((i, best, _)) =
-                nearest_two(&mp.descriptor, candidates.map(|(i, _)| (i, kc.descriptors[i])))
-                && best <= TH_LOW
-            {
-                taken[i] = true;
-                matched_points.push((i, *p));
-            }
+        let region_points = points.difference(&already).copied();
+        for (i, p) in project_and_match(
+            map,
+            kc,
+            &corrected,
+            region_points,
+            &self.camera,
+            &self.scales,
+            10.0,
+            &mut taken,
+            &mut projectable,
+        ) {
+            matched_points.push((i, p));
         }
         let found = matched_points.len();
         let fraction = found as f64 / (projectable + inliers.len()).max(1) as f64;
@@ -296,6 +276,59 @@ impl LoopDetector {
             Some((t, inliers))
         }
     }
+}
+
+/// ORB-SLAM2's `SearchByProjection(KeyFrame, Scw, …)` and `Fuse(KeyFrame, Scw, …)`: each of
+/// `points` seen from `camera_from_world` — in front, in the image, within its scale-invariance
+/// distances, under 60° from its mean viewing direction — is matched to the nearest descriptor
+/// (≤ `TH_LOW`) among the keyframe's free keypoints at its predicted level or one finer within
+/// `radius_px` × that level's scale. Matched keypoints are marked in `taken`; `projectable`
+/// counts the points that passed the geometric checks. Returns `(keypoint, point)` pairs.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn project_and_match(
+    map: &Map,
+    kf: &KeyFrame,
+    camera_from_world: &Se3,
+    points: impl Iterator<Item = MapPointId>,
+    camera: &Pinhole,
+    scales: &[f32],
+    radius_px: f64,
+    taken: &mut [bool],
+    projectable: &mut usize,
+) -> Vec<(usize, MapPointId)> {
+    let centre = camera_from_world.inverse().translation.vector;
+    let top = scales.len().saturating_sub(1);
+    let mut out = Vec::new();
+    for p in points {
+        let (Some(mp), Some(view)) = (map.point(p), map.viewing(p, scales)) else { continue };
+        let Some(uv) = camera.project(&(camera_from_world * mp.position)) else { continue };
+        let ray = mp.position.coords - centre;
+        let distance = ray.norm();
+        if distance < 0.8 * view.min_distance_m || distance > 1.2 * view.max_distance_m {
+            continue;
+        }
+        if ray.dot(&view.normal) < 0.5 * distance {
+            continue;
+        }
+        *projectable += 1;
+        let level = view.predicted_level(distance, scales).min(top);
+        let radius = radius_px * f64::from(scales.get(level).copied().unwrap_or(1.0));
+        let candidates = kf.features.iter().enumerate().filter(|(i, f)| {
+            let l = f.octave as usize;
+            !taken[*i]
+                && (l + 1 == level || l == level)
+                && (f64::from(f.x) - uv.x).abs() < radius
+                && (f64::from(f.y) - uv.y).abs() < radius
+        });
+        if let Some((i, best, _)) =
+            nearest_two(&mp.descriptor, candidates.map(|(i, _)| (i, kf.descriptors[i])))
+            && best <= TH_LOW
+        {
+            taken[i] = true;
+            out.push((i, p));
+        }
+    }
+    out
 }
 
 /// Keyframe-to-keyframe bag-of-words matching of map points (ORB-SLAM2's

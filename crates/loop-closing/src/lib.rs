@@ -9,11 +9,12 @@
 //! a rigid motion (stereo: SE(3)) found by RANSAC on keyframe-to-keyframe matches and a guided
 //! projection of the candidate's neighbourhood.
 //!
-//! Built: loop [`correct`]ion — the loop's group moved, matched points fused, the essential
-//! graph optimized (`bundle_adjust::pose_graph`), points following their keyframes.
+//! Built: loop [`correct`]ion — the loop's group moved, matched points fused, the loop's
+//! neighbourhood fused into the moved keyframes, the essential graph optimized
+//! (`bundle_adjust::pose_graph`), points following their keyframes.
 //!
-//! Planned (the loop closing issue): the neighbourhood-wide fusion pass and global bundle
-//! adjustment after a loop; Sim(3) for monocular loops.
+//! Planned (the loop closing issue): global bundle adjustment after a loop; Sim(3) for
+//! monocular loops.
 
 pub mod correct;
 pub mod detect;

@@ -366,6 +366,7 @@ fn summary_json(
         })).collect::<Vec<_>>(),
         "loop_corrections": report.frames.iter().filter_map(|f| f.loop_correction.as_ref()).map(|c| json!({
             "keyframes_moved": c.corrected_keyframes, "fused_points": c.fused_points,
+            "neighbourhood_fused": c.neighbourhood_fused,
             "graph_vertices": c.graph_vertices, "graph_edges": c.graph_edges,
             "cost_before": c.cost.0, "cost_after": c.cost.1, "ms": c.ms,
         })).collect::<Vec<_>>(),

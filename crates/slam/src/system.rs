@@ -606,6 +606,7 @@ pub fn run_sequence(
         .as_ref()
         .filter(|_| !config.mapping_thread)
         .map(|_| LoopDetector::new(LoopConfig::default(), setup.camera.rig.camera, scales.clone()));
+    let corrector_scales = scales.clone();
     let mut mapper = config.mapping.map(|c| {
         let rig = setup.camera.rig;
         LocalMapper::new(
@@ -625,7 +626,7 @@ pub fn run_sequence(
             geometry::nalgebra::UnitQuaternion::from_rotation_matrix(&r.rectified_from_left.inverse()),
         )
     });
-    let mut corrector = LoopCorrector::new();
+    let mut corrector = LoopCorrector::new(setup.camera.rig.camera, corrector_scales);
     let mut reports = Vec::with_capacity(count);
     let mut background_mapping = Vec::new();
     std::thread::scope(|scope| -> Result<(), SystemError> {
