@@ -72,10 +72,10 @@ fn local_window(poses: usize, fixed: usize, points: usize) -> Problem {
     }
 }
 
-fn benches(c: &mut Criterion) {
+/// ORB-SLAM2's local BA schedule on a copy of `window`: 5 robust iterations, outliers out, 10 more.
+fn bench_window(c: &mut Criterion, name: &str, window: &Problem) {
     let cam = camera();
-    let window = local_window(26, 10, 3000);
-    c.bench_function("ba/local_window_16_free_10_fixed_3000_points_5+10_iterations", |b| {
+    c.bench_function(name, |b| {
         b.iter(|| {
             let mut problem = window.clone();
             solve(&mut problem, &cam, BF, 5, true);
@@ -85,20 +85,20 @@ fn benches(c: &mut Criterion) {
             solve(&mut problem, &cam, BF, 10, false)
         });
     });
+}
+
+fn benches(c: &mut Criterion) {
+    let cam = camera();
+    let window = local_window(26, 10, 3000);
+    bench_window(c, "ba/local_window_16_free_10_fixed_3000_points_5+10_iterations", &window);
     // After a loop closure the covisible window can hold over a hundred keyframes (140 on the
     // KITTI 06 replay); each point is still seen by a few neighbours, so the reduced camera
     // system is banded.
-    let wide = local_window(130, 10, 15000);
-    c.bench_function("ba/local_window_120_free_10_fixed_15000_points_5+10_iterations", |b| {
-        b.iter(|| {
-            let mut problem = wide.clone();
-            solve(&mut problem, &cam, BF, 5, true);
-            for i in 0..problem.observations.len() {
-                problem.active[i] = problem.is_inlier(&cam, BF, i);
-            }
-            solve(&mut problem, &cam, BF, 10, false)
-        });
-    });
+    bench_window(
+        c,
+        "ba/local_window_120_free_10_fixed_15000_points_5+10_iterations",
+        &local_window(130, 10, 15000),
+    );
     // Motion-only BA: 600 stereo matches of the last pose of the window.
     let last = window.poses.len() - 1;
     let observations: Vec<Observation> = window
