@@ -236,7 +236,10 @@ pub struct GpuOrbExtractor {
     found: Vec<LevelCandidates>,
     selections: Vec<LevelSelection>,
     keypoint_bytes: Vec<u8>,
-    pool: SelectPool,
+    /// Threads for the CPU selection of [`Self::extract`], the caller's included.
+    select_threads: usize,
+    /// Made on the first [`Self::extract`] (the stages alone need no threads).
+    pool: Option<SelectPool>,
 }
 
 impl std::fmt::Debug for GpuOrbExtractor {
@@ -503,7 +506,7 @@ impl GpuOrbExtractor {
             candidate_capacity,
             keypoint_capacity,
         );
-        let mut this = Self {
+        let this = Self {
             params,
             per_level: params.features_per_level(),
             scales,
@@ -544,10 +547,10 @@ impl GpuOrbExtractor {
             found: Vec::new(),
             selections: Vec::new(),
             keypoint_bytes: Vec::new(),
-            pool: SelectPool::new(&[], 1),
+            select_threads: default_select_threads(images),
+            pool: None,
             ctx,
         };
-        this.pool = SelectPool::new(&this.pool_weights(), default_select_threads(images));
         this.write_capacity();
         Ok(this)
     }
@@ -657,14 +660,15 @@ impl GpuOrbExtractor {
     /// (default: three per image, at most the cores the process may use). The output does not
     /// depend on it.
     pub fn with_select_threads(mut self, threads: usize) -> Self {
-        let weights = self.pool_weights();
-        self.pool = SelectPool::new(&weights, threads.max(1));
+        self.select_threads = threads.max(1);
+        self.pool = None;
         self
     }
 
     /// Threads the CPU selection runs on, the calling thread included.
     pub fn select_threads(&self) -> usize {
-        self.pool.threads()
+        // A group per thread, at most one per level of every image.
+        self.select_threads.min(self.layout.len()).max(1)
     }
 
     /// The selection's work in each level grows with its area.
@@ -754,12 +758,16 @@ impl GpuOrbExtractor {
         let mut found = std::mem::take(&mut self.found);
         let mut selections = std::mem::take(&mut self.selections);
         // The selection threads get ready while the GPU detects.
-        self.pool.wake();
+        let mut pool = match self.pool.take() {
+            Some(pool) => pool,
+            None => SelectPool::new(&self.pool_weights(), self.select_threads),
+        };
+        pool.wake();
         let result = self.detect(images, &mut found).and_then(|()| {
             let detected = std::time::Instant::now();
             let plans = self.plans();
             selections.resize_with(found.len(), LevelSelection::default);
-            self.pool.run(&plans, &mut found, &mut selections)?;
+            pool.run(&plans, &mut found, &mut selections)?;
             let selected = std::time::Instant::now();
             self.describe(&selections, out)?;
             let ms = |a: std::time::Instant, b: std::time::Instant| (b - a).as_secs_f64() * 1e3;
@@ -769,6 +777,7 @@ impl GpuOrbExtractor {
             Ok(())
         });
         (self.found, self.selections) = (found, selections);
+        self.pool = Some(pool);
         result
     }
 

@@ -70,10 +70,7 @@ pub fn gpu_orb_graph(
         .collect();
     let ctx_for_init = ctx.clone();
     let gpu = g.data("gpu", move || {
-        // The graph's own nodes select, so the extractor keeps no selection threads.
-        let extractor = GpuOrbExtractor::new(&ctx_for_init, params, width, height, images)
-            .map(|e| e.with_select_threads(1));
-        GpuSlot(Mutex::new((extractor, 0)))
+        GpuSlot(Mutex::new((GpuOrbExtractor::new(&ctx_for_init, params, width, height, images), 0)))
     });
     let found = g.data("candidates", Vec::<LevelCandidates>::new);
     let output = g.data("features", Vec::<Features>::new);

@@ -132,11 +132,6 @@ impl SelectPool {
         }
     }
 
-    /// Threads the selection runs on, the caller's included.
-    pub(crate) fn threads(&self) -> usize {
-        self.groups.len().max(1)
-    }
-
     /// Selects every level: `plans[li % plans.len()]` on `found[li]` into `selections[li]`.
     pub(crate) fn run(
         &mut self,
