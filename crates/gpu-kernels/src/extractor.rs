@@ -867,9 +867,10 @@ impl GpuOrbExtractor {
         Ok(())
     }
 
-    /// Pyramid, FAST, cells and moments in one submission, the blur in the next; reads back the
-    /// cell table and the candidates of the first. Returns the number of candidates the GPU found and, when they all fit,
-    /// the mapped length of the readback buffer (left mapped for [`Self::select`]).
+    /// Pyramid, FAST, cells and moments in one submission, the blur (and the pyramid's copy for
+    /// its readback) in the next; reads back the cell table and the candidates of the first.
+    /// Returns the number of candidates the GPU found and, when they all fit, the mapped length
+    /// of the readback buffer (left mapped for [`Self::select`]).
     fn run_detection(&mut self, images: &[ImageView<'_>]) -> Result<(u64, u64), GpuError> {
         let n_levels = self.params.n_levels;
         let mut encoder = self.ctx.device.create_command_encoder(&Default::default());
@@ -1112,7 +1113,7 @@ impl GpuOrbExtractor {
             }
         });
         if let Some(buffer) = &self.pyramid_readback {
-            // Copied in the detection submission, which has completed.
+            // Copied in the blur's submission, which came before the descriptors' and has completed.
             let size = u64::from(self.total_words) * 4;
             self.ctx.map_read(buffer, size, None)?;
             self.pyramid_view =

@@ -184,20 +184,17 @@ impl LoopDetector {
         let mut matched_points: Vec<(usize, MapPointId)> =
             inliers.iter().map(|&i| (matches[i].0, matches[i].3)).collect();
         let mut projectable = 0usize;
-        let region_points = points.difference(&already).copied();
-        for (i, p) in project_and_match(
+        matched_points.extend(project_and_match(
             map,
             kc,
             &corrected,
-            region_points,
+            points.difference(&already).copied(),
             &self.camera,
             &self.scales,
             10.0,
             &mut taken,
             &mut projectable,
-        ) {
-            matched_points.push((i, p));
-        }
+        ));
         let found = matched_points.len();
         let fraction = found as f64 / (projectable + inliers.len()).max(1) as f64;
         (found >= self.config.min_matches && fraction >= self.config.min_match_fraction).then_some(
@@ -284,7 +281,7 @@ impl LoopDetector {
 /// (≤ `TH_LOW`) among the keyframe's free keypoints at its predicted level or one finer within
 /// `radius_px` × that level's scale. Matched keypoints are marked in `taken`; `projectable`
 /// counts the points that passed the geometric checks. Returns `(keypoint, point)` pairs.
-#[allow(clippy::too_many_arguments)]
+#[expect(clippy::too_many_arguments, reason = "one search, its pose, camera and bookkeeping")]
 pub(crate) fn project_and_match(
     map: &Map,
     kf: &KeyFrame,
