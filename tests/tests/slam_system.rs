@@ -44,6 +44,7 @@ fn config(mode: Mode, pipeline: bool, max_frames: Option<usize>) -> SystemConfig
         mapping_thread: false,
         vocabulary: Some(vocabulary()),
         loop_correction: true,
+        global_ba: true,
     }
 }
 
@@ -136,7 +137,8 @@ fn stereo_on_the_builtin_sequence() {
     // corrected, the two laps share their points and the rest of the revisit is tracked
     // against the first lap's map: no further loop to detect.
     check_loops("built-in stereo", &sequence, &report, 1);
-    assert_eq!(report.frames.iter().filter(|f| f.loop_correction.is_some()).count(), 1);
+    assert_eq!(report.loop_corrections().count(), 1);
+    check_global_ba("built-in stereo", &report, 1..=1);
     // Without correction every revisited stretch is detected again, and the ATE is higher.
     let (_, detect_only) = run_with(
         &dir,
@@ -159,7 +161,7 @@ fn stereo_on_the_builtin_sequence() {
 /// other (no false loop), and there are at least `min_loops`.
 fn check_loops(name: &str, sequence: &Sequence, report: &RunReport, min_loops: usize) {
     let truth = sequence.ground_truth().expect("ground truth");
-    let loops: Vec<_> = report.frames.iter().filter_map(|f| f.loop_closure.as_ref()).collect();
+    let loops: Vec<_> = report.loops().collect();
     for l in &loops {
         let (a, b) = (truth.poses()[l.frames.0], truth.poses()[l.frames.1]);
         let relative = a.inverse() * b;
@@ -177,13 +179,39 @@ fn check_loops(name: &str, sequence: &Sequence, report: &RunReport, min_loops: u
     );
     // A correction fuses the loop keyframe's neighbourhood into the moved keyframes
     // (SearchAndFuse): the two passes over the same place share their points afterwards.
-    for c in report.frames.iter().filter_map(|f| f.loop_correction.as_ref()) {
+    for c in report.loop_corrections() {
         eprintln!(
             "{name}: correction moved {} keyframes, fused {} matched and {} neighbourhood points",
             c.corrected_keyframes, c.fused_points, c.neighbourhood_fused
         );
         assert!(c.neighbourhood_fused > 0, "{name}: the loop's neighbourhood was not fused");
     }
+}
+
+/// A loop correction is followed by a global BA (a newer loop abandons a running one), written
+/// back once done: it lowers the reprojection cost of the whole map by more than 10 %.
+fn check_global_ba(name: &str, report: &RunReport, expected: std::ops::RangeInclusive<usize>) {
+    let done: Vec<_> = report.global_bas().collect();
+    for g in &done {
+        eprintln!(
+            "{name}: global BA after keyframe {}: {} keyframes, {} points, cost {:.0} → {:.0}, {:.0} ms; {} keyframes and {} points followed",
+            g.loop_keyframe,
+            g.keyframes,
+            g.points,
+            g.cost.0,
+            g.cost.1,
+            g.solve_ms,
+            g.propagated_keyframes,
+            g.propagated_points
+        );
+        assert!(g.cost.1 < 0.9 * g.cost.0, "{name}: the global BA lowered the cost by less than 10 %");
+        assert!(g.keyframes > 0 && g.points > 0);
+    }
+    assert!(
+        expected.contains(&done.len()),
+        "{name}: {} global BAs written back, expected {expected:?}",
+        done.len()
+    );
 }
 
 #[test]
@@ -396,11 +424,13 @@ fn relocalizes_after_twenty_blank_frames() {
     assert!(ate_percent <= 0.1, "ATE {ate_percent} % of the path");
 }
 
-/// Local mapping on its own thread (ORB-SLAM2's layout): not bit-reproducible, but as accurate,
-/// and the run ends (the mapping thread drains its queue and stops; a hang fails the test).
+/// Local mapping and loop closing on their own thread (ORB-SLAM2's layout), the global BA on
+/// another: not bit-reproducible, but as accurate, the loop at frame ~318 closed and globally
+/// adjusted, and the run ends (the mapping thread drains its queue, waits for the global BA and
+/// stops; a hang fails the test).
 #[test]
 fn mapping_on_its_own_thread() {
-    let dir = synthetic(builtin_trajectory(300), Layout::KittiStereo);
+    let dir = synthetic(builtin_trajectory(400), Layout::KittiStereo);
     let (done, finished) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
         let sequence = Arc::new(Sequence::open(&dir, DatasetFormat::Kitti).expect("open"));
@@ -412,7 +442,9 @@ fn mapping_on_its_own_thread() {
     });
     let (sequence, report) =
         finished.recv_timeout(std::time::Duration::from_secs(600)).expect("the run ends within 10 minutes");
-    assert!(!report.background_mapping.is_empty(), "keyframes were mapped on the thread");
-    assert!(report.frames.iter().all(|f| f.mapping.is_none()));
-    check_accuracy("built-in stereo, mapping thread, 300 frames", &sequence, &report, 0.2, 0.5);
+    assert!(report.background.iter().all(|k| k.mapping.is_some()), "keyframes were mapped on the thread");
+    assert!(!report.background.is_empty() && report.frames.iter().all(|f| f.keyframe.is_none()));
+    check_accuracy("built-in stereo, mapping thread, 400 frames", &sequence, &report, 0.2, 0.5);
+    check_loops("built-in stereo, mapping thread", &sequence, &report, 1);
+    check_global_ba("built-in stereo, mapping thread", &report, 1..=report.loop_corrections().count());
 }

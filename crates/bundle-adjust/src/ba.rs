@@ -6,7 +6,7 @@
 //! point: dense for a small local window, banded for the long windows after a loop closure and
 //! for global BA. Its pattern and symbolic factorization are made once per solve.
 
-use geometry::nalgebra::{Matrix3, Matrix3x6, Matrix6, Matrix6x3, Point3, Vector3, Vector6};
+use geometry::nalgebra::{Matrix3, Matrix3x6, Matrix6, Matrix6x3, Point3, Vector2, Vector3, Vector6};
 use geometry::{Pinhole, Se3, se3_exp, skew};
 
 use crate::pose::{CHI2_MONO, CHI2_STEREO, Measurement};
@@ -135,6 +135,18 @@ pub(crate) fn huber(e2: f64, delta2: f64, robust: bool) -> (f64, f64) {
 }
 
 impl Problem {
+    /// A problem of these poses (`camera_from_world`, `fixed` per pose), points (world frame,
+    /// metres) and observations, every observation active.
+    pub fn new(
+        poses: Vec<Se3>,
+        fixed: Vec<bool>,
+        points: Vec<Point3<f64>>,
+        observations: Vec<BaObservation>,
+    ) -> Self {
+        let active = vec![true; observations.len()];
+        Self { poses, fixed, points, observations, active }
+    }
+
     /// χ² (`information · |r|²`) of observation `i` at the current estimate; infinite behind the
     /// camera.
     pub fn chi2(&self, camera: &Pinhole, bf: f64, i: usize) -> f64 {
@@ -167,9 +179,51 @@ impl Problem {
     }
 }
 
+impl BaObservation {
+    /// The observation of point `point` from pose `pose` at left pixel `uv`, with the right
+    /// column `u_right` of a stereo keypoint; `information` in 1/px².
+    pub fn new(pose: usize, point: usize, uv: Vector2<f64>, u_right: Option<f64>, information: f64) -> Self {
+        let measurement = match u_right {
+            Some(u_right) => Measurement::Stereo { uv, u_right },
+            None => Measurement::Mono(uv),
+        };
+        Self { pose, point, measurement, information }
+    }
+}
+
+/// ORB-SLAM2's local BA schedule: `iterations.0` Huber-robust iterations, the observations
+/// then outside their χ² threshold switched off, `iterations.1` plain iterations. Returns, per
+/// observation, whether it ends within its threshold (the caller drops the others).
+pub fn solve_rejecting_outliers(
+    problem: &mut Problem,
+    camera: &Pinhole,
+    bf: f64,
+    iterations: (usize, usize),
+) -> Vec<bool> {
+    solve(problem, camera, bf, iterations.0, true);
+    for i in 0..problem.observations.len() {
+        problem.active[i] = problem.is_inlier(camera, bf, i);
+    }
+    solve(problem, camera, bf, iterations.1, false);
+    (0..problem.observations.len()).map(|i| problem.is_inlier(camera, bf, i)).collect()
+}
+
 /// Runs up to `iterations` Levenberg–Marquardt iterations on `problem` (Huber-robust when
 /// `robust`), moving its free poses and its points.
 pub fn solve(problem: &mut Problem, camera: &Pinhole, bf: f64, iterations: usize, robust: bool) -> Summary {
+    solve_until(problem, camera, bf, iterations, robust, &|| false)
+}
+
+/// [`solve`] that also ends, keeping the last accepted step, as soon as `stop` returns true; it
+/// is asked before each iteration (a global BA abandoned for a newer loop asks an atomic flag).
+pub fn solve_until(
+    problem: &mut Problem,
+    camera: &Pinhole,
+    bf: f64,
+    iterations: usize,
+    robust: bool,
+    stop: &dyn Fn() -> bool,
+) -> Summary {
     if problem.active.len() != problem.observations.len() {
         problem.active = vec![true; problem.observations.len()];
     }
@@ -188,6 +242,9 @@ pub fn solve(problem: &mut Problem, camera: &Pinhole, bf: f64, iterations: usize
     let (mut candidate_poses, mut candidate_points) = (Vec::new(), Vec::new());
     let mut b_blocks: Vec<Matrix6x3<f64>> = vec![Matrix6x3::zeros(); problem.observations.len()];
     for _ in 0..iterations {
+        if stop() {
+            break;
+        }
         let before = current;
         // Normal equations: pose blocks A_i, point blocks C_j, couplings B_ij, gradients.
         let mut a = vec![Matrix6::<f64>::zeros(); free];

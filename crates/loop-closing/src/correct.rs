@@ -6,7 +6,7 @@
 //! shared points), earlier loop edges and the new loop connections — is optimized with the loop
 //! keyframe fixed, and every point follows its reference keyframe.
 //!
-//! Not yet: the global bundle adjustment that ORB-SLAM2 runs afterwards in its own thread.
+//! The global bundle adjustment that ORB-SLAM2 runs afterwards is [`crate::global`].
 
 use std::collections::{BTreeMap, BTreeSet};
 

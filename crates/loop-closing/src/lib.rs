@@ -13,13 +13,17 @@
 //! neighbourhood fused into the moved keyframes, the essential graph optimized
 //! (`bundle_adjust::pose_graph`), points following their keyframes.
 //!
-//! Planned (the loop closing issue): global bundle adjustment after a loop; Sim(3) for
-//! monocular loops.
+//! Built: the [`global`] bundle adjustment after a loop, on its own thread, its result carried
+//! to the keyframes and points made meanwhile.
+//!
+//! Planned (the loop closing issue): Sim(3) for monocular loops.
 
 pub mod correct;
 pub mod detect;
+pub mod global;
 pub mod vocabulary;
 
 pub use correct::{LoopCorrection, LoopCorrector};
 pub use detect::{DetectedLoop, LoopConfig, LoopDetector};
+pub use global::{GlobalBa, GlobalBaReport, OptimizedMap};
 pub use vocabulary::{TrainParams, Vocabulary, VocabularyError, Weighting};

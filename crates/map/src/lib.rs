@@ -10,6 +10,9 @@
 //! over them (ORB-SLAM2's `KeyFrameDatabase`) and answers relocalization and loop queries.
 
 pub mod bow;
+pub mod window;
+
+pub use window::{Applied, Window, WindowObservation};
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::Arc;

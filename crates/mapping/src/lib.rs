@@ -17,11 +17,10 @@
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::time::Instant;
 
-use bundle_adjust::ba::{BaObservation, Problem, solve};
-use bundle_adjust::pose::Measurement;
+use bundle_adjust::ba::{BaObservation, Problem, solve_rejecting_outliers};
 use geometry::Pinhole;
-use geometry::nalgebra::{Point3, Vector2};
-use map::{Feature, KeyFrameId, Map, MapPointId, SharedMap};
+use geometry::nalgebra::Point3;
+use map::{Feature, KeyFrameId, Map, MapPointId, SharedMap, Window};
 
 /// Descriptor distance for accepting a match (ORB-SLAM2's `TH_LOW`).
 pub const TH_LOW: u32 = 50;
@@ -92,19 +91,6 @@ pub struct MappingReport {
     pub total_ms: f64,
     /// Of which local BA, milliseconds.
     pub ba_ms: f64,
-}
-
-/// A local BA problem and what its rows and columns are in the map.
-struct LocalWindow {
-    problem: Problem,
-    /// The keyframe of each pose.
-    keyframes: Vec<KeyFrameId>,
-    /// The map point of each point.
-    points: Vec<MapPointId>,
-    /// `(point, keyframe)` of each observation.
-    observed: Vec<(MapPointId, KeyFrameId)>,
-    /// Per observation, after optimization: within its χ² threshold.
-    inliers: Vec<bool>,
 }
 
 /// Local mapping state carried from keyframe to keyframe.
@@ -208,16 +194,17 @@ impl LocalMapper {
             }
             self.prepare(&mut m, keyframe, &mut report);
             if self.config.local_ba && m.keyframe_count() > 2 {
-                self.local_window(&m, keyframe)
+                Window::local(&m, keyframe, &self.camera.scales)
             } else {
                 None
             }
         };
         if let Some(mut window) = window {
             let ba_start = Instant::now();
-            self.optimize(&mut window);
+            let inliers = self.optimize(&mut window);
             let mut m = map.write();
-            (report.ba_keyframes, report.ba_points, report.ba_outliers) = Self::apply(&mut m, &window);
+            (report.ba_keyframes, report.ba_points, report.ba_outliers) =
+                Self::apply(&mut m, &window, &inliers);
             report.ba_ms = ba_start.elapsed().as_secs_f64() * 1e3;
         }
         report.culled_keyframes = self.cull_keyframes(&mut map.write(), keyframe);
@@ -481,110 +468,37 @@ impl LocalMapper {
     /// ORB-SLAM2's `LocalBundleAdjustment` on a map it may write at once. Returns free
     /// keyframes, points and dropped observations.
     fn local_ba(&self, map: &mut Map, keyframe: KeyFrameId) -> (usize, usize, usize) {
-        let Some(mut window) = self.local_window(map, keyframe) else { return (0, 0, 0) };
-        self.optimize(&mut window);
-        Self::apply(map, &window)
+        let Some(mut window) = Window::local(map, keyframe, &self.camera.scales) else { return (0, 0, 0) };
+        let inliers = self.optimize(&mut window);
+        Self::apply(map, &window, &inliers)
     }
 
-    /// The local BA problem of `keyframe`: it and its covisible neighbours move, the other
-    /// keyframes that see their points hold still (and the first keyframe, which anchors the
-    /// world). `None` when nothing would move.
-    fn local_window(&self, map: &Map, keyframe: KeyFrameId) -> Option<LocalWindow> {
-        let mut local: Vec<KeyFrameId> = vec![keyframe];
-        local.extend(map.covisible(keyframe, usize::MAX));
-        let local_set: BTreeSet<KeyFrameId> = local.iter().copied().collect();
-        let mut point_ids: Vec<MapPointId> = Vec::new();
-        let mut seen = BTreeSet::new();
-        for &k in &local {
-            if let Some(kf) = map.keyframe(k) {
-                for (_, p) in kf.points() {
-                    if map.point(p).is_some() && seen.insert(p) {
-                        point_ids.push(p);
-                    }
-                }
-            }
-        }
-        let mut window = LocalWindow {
-            problem: Problem::default(),
-            keyframes: Vec::new(),
-            points: Vec::new(),
-            observed: Vec::new(),
-            inliers: Vec::new(),
-        };
-        let mut pose_index: BTreeMap<KeyFrameId, usize> = BTreeMap::new();
-        let first = map.keyframe_ids().next();
-        for &p in &point_ids {
-            let Some(mp) = map.point(p) else { continue };
-            let j = window.problem.points.len();
-            window.problem.points.push(mp.position);
-            window.points.push(p);
-            for (&k, &i) in mp.observations() {
-                let Some(kf) = map.keyframe(k) else { continue };
-                let index = *pose_index.entry(k).or_insert_with(|| {
-                    window.problem.poses.push(kf.camera_from_world);
-                    window.problem.fixed.push(!local_set.contains(&k) || Some(k) == first);
-                    window.keyframes.push(k);
-                    window.problem.poses.len() - 1
-                });
-                let f = &kf.features[i];
-                let uv = Vector2::new(f64::from(f.x), f64::from(f.y));
-                let measurement = match f.stereo {
-                    Some((u_right, _)) => Measurement::Stereo { uv, u_right: f64::from(u_right) },
-                    None => Measurement::Mono(uv),
-                };
-                let scale = f64::from(self.camera.scales.get(f.octave as usize).copied().unwrap_or(1.0));
-                window.problem.observations.push(BaObservation {
-                    pose: index,
-                    point: j,
-                    measurement,
-                    information: 1.0 / (scale * scale),
-                });
-                window.observed.push((p, k));
-            }
-        }
-        let free = window.problem.fixed.iter().filter(|f| !**f).count();
-        (free > 0 && !window.problem.observations.is_empty()).then_some(window)
+    /// Local BA's schedule on a window (needs no map); returns which observations are inliers.
+    fn optimize(&self, window: &mut Window) -> Vec<bool> {
+        let observations = window.observations.iter();
+        let mut problem = Problem::new(
+            window.poses.clone(),
+            window.fixed.clone(),
+            window.positions.clone(),
+            observations
+                .map(|o| BaObservation::new(o.pose, o.point, o.uv, o.u_right, o.information))
+                .collect(),
+        );
+        let inliers = solve_rejecting_outliers(
+            &mut problem,
+            &self.camera.camera,
+            self.camera.bf,
+            self.config.ba_iterations,
+        );
+        window.poses = problem.poses;
+        window.positions = problem.points;
+        inliers
     }
 
-    /// 5 robust iterations, outliers out, 10 more (ORB-SLAM2's schedule); needs no map.
-    fn optimize(&self, window: &mut LocalWindow) {
-        let (camera, bf) = (self.camera.camera, self.camera.bf);
-        let (first_iterations, second_iterations) = self.config.ba_iterations;
-        let problem = &mut window.problem;
-        solve(problem, &camera, bf, first_iterations, true);
-        for i in 0..problem.observations.len() {
-            problem.active[i] = problem.is_inlier(&camera, bf, i);
-        }
-        solve(problem, &camera, bf, second_iterations, false);
-        window.inliers = (0..problem.observations.len()).map(|i| problem.is_inlier(&camera, bf, i)).collect();
-    }
-
-    /// Writes an optimized window back: outlier observations go, free poses and points move.
-    /// Keyframes or points erased meanwhile (by culling) are skipped.
-    fn apply(map: &mut Map, window: &LocalWindow) -> (usize, usize, usize) {
-        let mut outliers = 0;
-        for (&(p, k), inlier) in window.observed.iter().zip(&window.inliers) {
-            if !inlier && map.point(p).is_some_and(|mp| mp.observations().contains_key(&k)) {
-                let _ = map.erase_observation(p, k);
-                outliers += 1;
-            }
-        }
-        let problem = &window.problem;
-        let mut free = 0;
-        for (index, &k) in window.keyframes.iter().enumerate() {
-            if !problem.fixed[index]
-                && let Some(kf) = map.keyframe_mut(k)
-            {
-                kf.camera_from_world = problem.poses[index];
-                free += 1;
-            }
-        }
-        for (j, &p) in window.points.iter().enumerate() {
-            if map.point(p).is_some() {
-                let _ = map.set_position(p, problem.points[j]);
-            }
-        }
-        (free, window.points.len(), outliers)
+    /// Writes a window back; returns its free keyframes, points and dropped observations.
+    fn apply(map: &mut Map, window: &Window, inliers: &[bool]) -> (usize, usize, usize) {
+        let applied = window.apply(map, inliers);
+        (applied.keyframes, window.points.len(), applied.outliers)
     }
 
     /// ORB-SLAM2's `KeyFrameCulling`: a neighbour whose close points are, for 90 % of them, seen

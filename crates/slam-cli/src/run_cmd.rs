@@ -93,6 +93,9 @@ pub(crate) struct RunArgs {
     /// Report detected loops without correcting the map.
     #[arg(long)]
     no_loop_correction: bool,
+    /// Correct loops by the essential graph only, without the global bundle adjustment after.
+    #[arg(long)]
+    no_global_ba: bool,
     /// Output folder.
     #[arg(long, default_value = "out/run")]
     out: PathBuf,
@@ -209,6 +212,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
         mapping_thread: args.mapping_thread && !args.deterministic,
         vocabulary,
         loop_correction: !args.no_loop_correction,
+        global_ba: !args.no_global_ba,
     };
     let total = args.frames.map_or(sequence.len(), |n| n.min(sequence.len()));
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
@@ -274,6 +278,7 @@ fn frames_csv(report: &RunReport) -> String {
         "index,timestamp_s,state,tracked_points,keyframe,extract_ms,track_ms,mapping_ms,local_ba_ms,ba_keyframes,ba_points,culled_keyframes\n",
     );
     for f in &report.frames {
+        let mapping = f.keyframe.as_ref().and_then(|k| k.mapping);
         let state = match (f.dropped, f.state) {
             (true, _) => "dropped",
             (false, TrackingState::Ok) => "ok",
@@ -288,11 +293,11 @@ fn frames_csv(report: &RunReport) -> String {
             u8::from(f.new_keyframe),
             f.extract_ms,
             f.track_ms,
-            f.mapping.map_or(0.0, |m| m.total_ms),
-            f.mapping.map_or(0.0, |m| m.ba_ms),
-            f.mapping.map_or(0, |m| m.ba_keyframes),
-            f.mapping.map_or(0, |m| m.ba_points),
-            f.mapping.map_or(0, |m| m.culled_keyframes)
+            mapping.map_or(0.0, |m| m.total_ms),
+            mapping.map_or(0.0, |m| m.ba_ms),
+            mapping.map_or(0, |m| m.ba_keyframes),
+            mapping.map_or(0, |m| m.ba_points),
+            mapping.map_or(0, |m| m.culled_keyframes)
         );
     }
     out
@@ -321,14 +326,13 @@ fn timings(report: &RunReport) -> Timings {
     Timings {
         extract_ms: processed.iter().map(|f| f.extract_ms).collect(),
         track_ms: processed.iter().map(|f| f.track_ms).collect(),
-        mapping_ms: processed
-            .iter()
-            .filter_map(|f| f.mapping.map(|m| m.total_ms))
-            .chain(report.background_mapping.iter().map(|m| m.total_ms))
-            .collect(),
+        mapping_ms: report.mapping_reports().map(|m| m.total_ms).collect(),
         fps: processed
             .iter()
-            .map(|f| 1e3 / (f.extract_ms + f.track_ms + f.mapping.map_or(0.0, |m| m.total_ms)).max(1e-6))
+            .map(|f| {
+                let mapping_ms = f.keyframe.as_ref().and_then(|k| k.mapping).map_or(0.0, |m| m.total_ms);
+                1e3 / (f.extract_ms + f.track_ms + mapping_ms).max(1e-6)
+            })
             .collect(),
     }
 }
@@ -361,14 +365,20 @@ fn summary_json(
         "relocalizations": report.relocalizations,
         // Loops detected: frame of the new keyframe, frame of the keyframe it matched, RANSAC
         // inliers, matches after projection; then what each correction did.
-        "loops": report.frames.iter().filter_map(|f| f.loop_closure.as_ref()).map(|l| json!({
+        "loops": report.loops().map(|l| json!({
             "frame": l.frames.0, "matched_frame": l.frames.1, "inliers": l.inliers, "matches": l.matches,
         })).collect::<Vec<_>>(),
-        "loop_corrections": report.frames.iter().filter_map(|f| f.loop_correction.as_ref()).map(|c| json!({
+        "loop_corrections": report.loop_corrections().map(|c| json!({
             "keyframes_moved": c.corrected_keyframes, "fused_points": c.fused_points,
             "neighbourhood_fused": c.neighbourhood_fused,
             "graph_vertices": c.graph_vertices, "graph_edges": c.graph_edges,
             "cost_before": c.cost.0, "cost_after": c.cost.1, "ms": c.ms,
+        })).collect::<Vec<_>>(),
+        // Global BAs written back: the loop keyframe, the optimized copy, what followed it.
+        "global_bas": report.global_bas().map(|g| json!({
+            "loop_keyframe": g.loop_keyframe, "keyframes": g.keyframes, "points": g.points,
+            "propagated_keyframes": g.propagated_keyframes, "propagated_points": g.propagated_points,
+            "cost_before": g.cost.0, "cost_after": g.cost.1, "solve_ms": g.solve_ms, "apply_ms": g.apply_ms,
         })).collect::<Vec<_>>(),
         "keyframes": report.keyframes,
         "map_points": report.map_points,
@@ -450,13 +460,9 @@ fn table(report: &RunReport, evaluation: Option<&Evaluation>) -> String {
         median(&mut t.track_ms),
         median(&mut t.mapping_ms)
     );
-    let loops: Vec<String> = report
-        .frames
-        .iter()
-        .filter_map(|f| f.loop_closure.as_ref())
-        .map(|l| format!("{}→{} ({} matches)", l.frames.0, l.frames.1, l.matches))
-        .collect();
-    let corrected = report.frames.iter().filter(|f| f.loop_correction.is_some()).count();
+    let loops: Vec<String> =
+        report.loops().map(|l| format!("{}→{} ({} matches)", l.frames.0, l.frames.1, l.matches)).collect();
+    let corrected = report.loop_corrections().count();
     if report.relocalizations > 0 || !loops.is_empty() {
         out += &format!(
             "places relocalized {}   loops detected {}{}{}, {corrected} corrected\n",
@@ -464,6 +470,12 @@ fn table(report: &RunReport, evaluation: Option<&Evaluation>) -> String {
             loops.len(),
             if loops.is_empty() { "" } else { ": frames " },
             loops.join(", ")
+        );
+    }
+    for g in report.global_bas() {
+        out += &format!(
+            "global BA after the loop at keyframe {}: {} keyframes, {} points in {:.0} ms ({} keyframes, {} points made meanwhile followed)\n",
+            g.loop_keyframe, g.keyframes, g.points, g.solve_ms, g.propagated_keyframes, g.propagated_points
         );
     }
     if let Some(e) = evaluation {

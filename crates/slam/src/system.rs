@@ -11,9 +11,12 @@ use std::time::{Duration, Instant};
 use dataset_io::{Calibration, DatasetFormat, Sequence, Settings};
 use geometry::{CalibratedCamera, Pinhole, RadTan, Se3, StereoRectification, StereoRig, Trajectory};
 use gpu_kernels::{GpuContext, GpuOrbExtractor};
-use loop_closing::{DetectedLoop, LoopConfig, LoopCorrection, LoopCorrector, LoopDetector, Vocabulary};
+use loop_closing::{DetectedLoop, GlobalBaReport, LoopCorrection, Vocabulary};
 use map::KeyFrameId;
 use mapping::{LocalMapper, MapperCamera, MappingConfig, MappingReport};
+
+pub use crate::keyframes::{GLOBAL_BA_JOIN_KEYFRAMES, KeyframeReport};
+use crate::keyframes::{KeyframeWorker, WorkerConfig};
 use orb_features::{ExtractError, Features, ImageView, OrbExtractor, OrbParams};
 use tracking::frame::{CameraSetup, Frame};
 use tracking::stereo::StereoView;
@@ -66,9 +69,12 @@ pub struct SystemConfig {
     /// The bag-of-words vocabulary for reference-keyframe tracking, keyframe indexing and
     /// relocalization ([`crate::vocabulary`]); `None` tracks without (no relocalization).
     pub vocabulary: Option<Arc<Vocabulary>>,
-    /// Correct the map when a loop is detected (detection needs a vocabulary and lock-step
-    /// mapping); `false` only reports the loops.
+    /// Correct the map when a loop is detected (detection needs a vocabulary); `false` only
+    /// reports the loops.
     pub loop_correction: bool,
+    /// After each loop correction, bundle-adjust the whole map on its own thread, as ORB-SLAM2
+    /// does (see [`KeyframeReport::global_ba`]).
+    pub global_ba: bool,
 }
 
 /// Why a run could not start or stopped.
@@ -226,15 +232,11 @@ pub struct FrameReport {
     pub extract_ms: f64,
     /// Tracking, milliseconds.
     pub track_ms: f64,
-    /// Local mapping of the keyframe it made, when it made one.
-    pub mapping: Option<MappingReport>,
+    /// In lock-step mode, what was done for the keyframe it made (local mapping, loop closing);
+    /// with a mapping thread that is in [`RunReport::background`].
+    pub keyframe: Option<KeyframeReport>,
     /// Problems with its input that the run went on from (a missing right image, say).
     pub warnings: Vec<String>,
-    /// A loop this frame's keyframe closes, when loop detection found one (detection only: the
-    /// map is corrected when the configuration asks for it: see `loop_correction`).
-    pub loop_closure: Option<DetectedLoop>,
-    /// What the loop correction did, when it ran.
-    pub loop_correction: Option<LoopCorrection>,
     /// Its reference keyframe and `frame_from_reference` when tracked: at the end of the run
     /// `camera_from_world` is recomposed from them and the keyframe's final pose.
     pub reference: Option<(KeyFrameId, Se3)>,
@@ -251,7 +253,9 @@ pub struct RunReport {
     pub map_points: usize,
     /// With a mapping thread, its report for each keyframe in order (in lock-step mode each
     /// keyframe's [`FrameReport`] carries it instead).
-    pub background_mapping: Vec<MappingReport>,
+    pub background: Vec<KeyframeReport>,
+    /// A global BA still running when the last frame was done, waited for and written back.
+    pub final_global_ba: Option<GlobalBaReport>,
     /// Wall time of the run, seconds.
     pub wall_s: f64,
     /// Where extraction started: `cpu`, or `gpu (<adapter>)`; a fallback to the CPU mid-run is
@@ -287,6 +291,31 @@ impl RunReport {
             })
             .collect();
         Trajectory::from_poses(poses)
+    }
+
+    /// What was done for each keyframe, in order, whichever thread did it.
+    pub fn keyframe_reports(&self) -> impl Iterator<Item = &KeyframeReport> {
+        self.frames.iter().filter_map(|f| f.keyframe.as_ref()).chain(&self.background)
+    }
+
+    /// Local mapping of each keyframe.
+    pub fn mapping_reports(&self) -> impl Iterator<Item = &MappingReport> {
+        self.keyframe_reports().filter_map(|k| k.mapping.as_ref())
+    }
+
+    /// Detected loops, in order.
+    pub fn loops(&self) -> impl Iterator<Item = &DetectedLoop> {
+        self.keyframe_reports().filter_map(|k| k.loop_closure.as_ref())
+    }
+
+    /// Loop corrections, in order.
+    pub fn loop_corrections(&self) -> impl Iterator<Item = &LoopCorrection> {
+        self.keyframe_reports().filter_map(|k| k.loop_correction.as_ref())
+    }
+
+    /// Global bundle adjustments written back, in order (the one at the end last).
+    pub fn global_bas(&self) -> impl Iterator<Item = &GlobalBaReport> {
+        self.keyframe_reports().filter_map(|k| k.global_ba.as_ref()).chain(&self.final_global_ba)
     }
 
     /// Frames processed (not dropped).
@@ -600,48 +629,50 @@ pub fn run_sequence(
         tracker = tracker.with_vocabulary(Arc::clone(v) as Arc<dyn map::bow::BowEncoder>);
     }
     let scales: Vec<f32> = (0..setup.orb.n_levels).map(|l| setup.orb.scale_factor.powi(l as i32)).collect();
-    // Loop detection after each keyframe is mapped (lock-step mode, with a vocabulary).
-    let mut loops = config
-        .vocabulary
-        .as_ref()
-        .filter(|_| !config.mapping_thread)
-        .map(|_| LoopDetector::new(LoopConfig::default(), setup.camera.rig.camera, scales.clone()));
-    let corrector_scales = scales.clone();
-    let mut mapper = config.mapping.map(|c| {
-        let rig = setup.camera.rig;
-        LocalMapper::new(
-            MapperCamera {
-                camera: rig.camera,
-                bf: rig.bf(),
-                close_depth_m: setup.camera.close_depth_m,
-                scales,
-                size: setup.camera.size,
-            },
-            c,
-        )
-    });
+    let rig = setup.camera.rig;
+    let mapper_camera = MapperCamera {
+        camera: rig.camera,
+        bf: rig.bf(),
+        close_depth_m: setup.camera.close_depth_m,
+        scales,
+        size: setup.camera.size,
+    };
+    let mapper = config.mapping.map(|c| LocalMapper::new(mapper_camera.clone(), c));
+    let worker = KeyframeWorker::new(
+        WorkerConfig {
+            detect_loops: config.vocabulary.is_some(),
+            correct_loops: config.loop_correction,
+            global_ba: config.global_ba,
+            join_when_done: config.mapping_thread,
+        },
+        mapper_camera,
+        mapper,
+    );
     let raw_from_rectified = setup.rectification.as_ref().map(|r| {
         Se3::from_parts(
             geometry::nalgebra::Translation3::identity(),
             geometry::nalgebra::UnitQuaternion::from_rotation_matrix(&r.rectified_from_left.inverse()),
         )
     });
-    let mut corrector = LoopCorrector::new(setup.camera.rig.camera, corrector_scales);
     let mut reports = Vec::with_capacity(count);
-    let mut background_mapping = Vec::new();
+    let mut background = Vec::new();
+    let mut final_global_ba = None;
+    let shared = tracker.shared_map();
     std::thread::scope(|scope| -> Result<(), SystemError> {
         // With a mapping thread, keyframes go to it through a channel; without, they are mapped
         // in lock-step before the next frame is tracked.
         let mut mapping_thread = None;
-        if config.mapping_thread
-            && let Some(mut background) = mapper.take()
-        {
+        let mut lock_step = None;
+        if config.mapping_thread {
             let (sender, receiver) = crossbeam_channel::unbounded::<KeyFrameId>();
-            let shared = tracker.shared_map();
+            let (shared, mut worker) = (shared.clone(), worker);
             let handle = scope.spawn(move || {
-                receiver.into_iter().map(|kf| background.process_shared(&shared, kf)).collect::<Vec<_>>()
+                let reports: Vec<_> = receiver.into_iter().map(|kf| worker.process(&shared, kf)).collect();
+                (reports, worker.finish(&shared))
             });
             mapping_thread = Some((sender, handle));
+        } else {
+            lock_step = Some(worker);
         }
         let keyframes = mapping_thread.as_ref().map(|(sender, _)| sender.clone());
         let mut finish = |tracker: &mut Tracker, outcome: Outcome, dropped: Vec<usize>| {
@@ -670,16 +701,8 @@ pub fn run_sequence(
             {
                 if let Some(sender) = &keyframes {
                     let _ = sender.send(kf);
-                } else if let Some(mapper) = mapper.as_mut() {
-                    report.mapping = Some(mapper.process(&mut tracker.map_mut(), kf));
-                }
-                if let Some(detector) = loops.as_mut() {
-                    report.loop_closure = detector.detect(&tracker.map(), kf);
-                    if config.loop_correction
-                        && let Some(found) = &report.loop_closure
-                    {
-                        report.loop_correction = Some(corrector.correct(&mut tracker.map_mut(), found));
-                    }
+                } else if let Some(worker) = lock_step.as_mut() {
+                    report.keyframe = Some(worker.process(&shared, kf));
                 }
             }
             on_frame(&report);
@@ -713,7 +736,10 @@ pub fn run_sequence(
         if let Some((sender, handle)) = mapping_thread {
             // The thread maps what is queued, then ends.
             drop(sender);
-            background_mapping = handle.join().map_err(|_| SystemError::Thread("local mapping"))?;
+            (background, final_global_ba) =
+                handle.join().map_err(|_| SystemError::Thread("local mapping"))?;
+        } else if let Some(worker) = lock_step.as_mut() {
+            final_global_ba = worker.finish(&shared);
         }
         Ok(())
     })?;
@@ -736,7 +762,8 @@ pub fn run_sequence(
         frames: reports,
         keyframes: map.keyframe_count(),
         map_points: map.point_count(),
-        background_mapping,
+        background,
+        final_global_ba,
         wall_s: start.elapsed().as_secs_f64(),
         backend,
         relocalizations: tracker.relocalizations(),
@@ -754,10 +781,8 @@ fn dropped_report(index: usize, timestamp_s: f64, state: TrackingState) -> Frame
         new_keyframe: false,
         extract_ms: 0.0,
         track_ms: 0.0,
-        mapping: None,
+        keyframe: None,
         warnings: Vec::new(),
-        loop_closure: None,
-        loop_correction: None,
         reference: None,
     }
 }
@@ -778,10 +803,8 @@ fn track(tracker: &mut Tracker, extracted: Extracted) -> FrameReport {
         new_keyframe: result.new_keyframe,
         extract_ms,
         track_ms: start.elapsed().as_secs_f64() * 1e3,
-        mapping: None,
+        keyframe: None,
         warnings,
-        loop_closure: None,
-        loop_correction: None,
         reference,
     }
 }

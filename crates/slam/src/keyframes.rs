@@ -1,0 +1,117 @@
+//! What happens to each new keyframe after tracking made it, in ORB-SLAM2's order: local mapping,
+//! loop detection, loop correction, and the global bundle adjustment a correction starts.
+//!
+//! One [`KeyframeWorker`] does it all, called after each keyframe in lock-step mode or on the
+//! mapping thread. The global BA always runs on its own thread (`loop_closing::global`); when
+//! its result is written back is the one thing the two modes do differently: in lock-step mode
+//! at a fixed point (when [`GLOBAL_BA_JOIN_KEYFRAMES`] more keyframes are mapped, or at the end),
+//! so that a run repeats exactly; on the mapping thread as soon as it is done.
+
+use loop_closing::{
+    DetectedLoop, GlobalBa, GlobalBaReport, LoopConfig, LoopCorrection, LoopCorrector, LoopDetector,
+};
+use map::{KeyFrameId, SharedMap};
+use mapping::{LocalMapper, MapperCamera, MappingReport};
+
+/// In lock-step mode, the global BA after a loop is written back when this many more keyframes
+/// have been mapped (it runs meanwhile; ORB-SLAM2's takes about this long at KITTI rates).
+pub const GLOBAL_BA_JOIN_KEYFRAMES: usize = 10;
+
+/// What was done for one keyframe.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct KeyframeReport {
+    /// The keyframe.
+    pub keyframe: KeyFrameId,
+    /// Local mapping of it (`None` when mapping is off).
+    pub mapping: Option<MappingReport>,
+    /// The loop it closes, when loop detection found one.
+    pub loop_closure: Option<DetectedLoop>,
+    /// What the loop correction did, when it ran.
+    pub loop_correction: Option<LoopCorrection>,
+    /// A global BA (started by an earlier loop) written back after this keyframe.
+    pub global_ba: Option<GlobalBaReport>,
+}
+
+/// What the worker does.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct WorkerConfig {
+    /// Detect loops (needs the keyframes' bag-of-words vectors, that is a vocabulary).
+    pub(crate) detect_loops: bool,
+    /// Correct the detected loops.
+    pub(crate) correct_loops: bool,
+    /// Start a global BA after each correction.
+    pub(crate) global_ba: bool,
+    /// Write a finished global BA back at once (mapping thread) rather than at the fixed point.
+    pub(crate) join_when_done: bool,
+}
+
+/// Local mapping and loop closing state, carried from keyframe to keyframe.
+pub(crate) struct KeyframeWorker {
+    config: WorkerConfig,
+    camera: MapperCamera,
+    mapper: Option<LocalMapper>,
+    detector: LoopDetector,
+    corrector: LoopCorrector,
+    /// The running global BA and the count of keyframes mapped when it started.
+    global_ba: Option<(GlobalBa, usize)>,
+    processed: usize,
+}
+
+impl KeyframeWorker {
+    pub(crate) fn new(config: WorkerConfig, camera: MapperCamera, mapper: Option<LocalMapper>) -> Self {
+        Self {
+            detector: LoopDetector::new(LoopConfig::default(), camera.camera, camera.scales.clone()),
+            corrector: LoopCorrector::new(camera.camera, camera.scales.clone()),
+            config,
+            camera,
+            mapper,
+            global_ba: None,
+            processed: 0,
+        }
+    }
+
+    /// Maps `keyframe`, looks for a loop it closes and corrects it, and writes back a global BA
+    /// that is due. Each step takes the map's lock only for as long as it needs it.
+    pub(crate) fn process(&mut self, map: &SharedMap, keyframe: KeyFrameId) -> KeyframeReport {
+        let mut report = KeyframeReport { keyframe, ..KeyframeReport::default() };
+        report.mapping = self.mapper.as_mut().map(|m| m.process_shared(map, keyframe));
+        self.processed += 1;
+        let due = self.global_ba.as_ref().is_some_and(|(ba, started)| {
+            if self.config.join_when_done {
+                ba.is_finished()
+            } else {
+                self.processed >= started + GLOBAL_BA_JOIN_KEYFRAMES
+            }
+        });
+        if due {
+            report.global_ba = self.finish(map);
+        }
+        if !self.config.detect_loops {
+            return report;
+        }
+        report.loop_closure = self.detector.detect(&map.read(), keyframe);
+        if self.config.correct_loops
+            && let Some(found) = &report.loop_closure
+        {
+            // A newer loop makes a running global BA stale (ORB-SLAM2 aborts it too).
+            if let Some((ba, _)) = self.global_ba.take() {
+                ba.cancel();
+            }
+            report.loop_correction = Some(self.corrector.correct(&mut map.write(), found));
+            if self.config.global_ba {
+                let camera = &self.camera;
+                self.global_ba =
+                    GlobalBa::start(&map.read(), keyframe, camera.camera, camera.bf, &camera.scales)
+                        .map(|ba| (ba, self.processed));
+            }
+        }
+        report
+    }
+
+    /// Waits for a running global BA (without the map) and writes it back.
+    pub(crate) fn finish(&mut self, map: &SharedMap) -> Option<GlobalBaReport> {
+        let (ba, _) = self.global_ba.take()?;
+        let optimized = ba.join()?;
+        Some(optimized.apply(&mut map.write()))
+    }
+}
