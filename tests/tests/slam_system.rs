@@ -45,6 +45,7 @@ fn config(mode: Mode, pipeline: bool, max_frames: Option<usize>) -> SystemConfig
         vocabulary: Some(vocabulary()),
         loop_correction: true,
         global_ba: true,
+        initial_map: None,
     }
 }
 
@@ -157,8 +158,10 @@ fn stereo_on_the_builtin_sequence() {
     );
 }
 
-/// Every detected loop joins two frames that the ground truth puts within 3 m and 20° of each
-/// other (no false loop), and there are at least `min_loops`.
+/// Every detected loop is true: its two frames are places the ground truth puts within 10 m of
+/// each other, and the relative pose the loop estimated agrees with the ground truth's to 0.5 m
+/// and 2° (a false loop, matching another place, would be off by the distance between them).
+/// There are at least `min_loops`.
 fn check_loops(name: &str, sequence: &Sequence, report: &RunReport, min_loops: usize) {
     let truth = sequence.ground_truth().expect("ground truth");
     let loops: Vec<_> = report.loops().collect();
@@ -166,11 +169,18 @@ fn check_loops(name: &str, sequence: &Sequence, report: &RunReport, min_loops: u
         let (a, b) = (truth.poses()[l.frames.0], truth.poses()[l.frames.1]);
         let relative = a.inverse() * b;
         let (metres, degrees) = (relative.translation.vector.norm(), relative.rotation.angle().to_degrees());
+        let error = relative.inverse() * l.current_from_matched;
+        let (error_m, error_deg) = (error.translation.vector.norm(), error.rotation.angle().to_degrees());
         eprintln!(
-            "{name}: loop {} → {} ({} inliers, {} matches): {metres:.2} m, {degrees:.1}° apart",
+            "{name}: loop {} → {} ({} inliers, {} matches): {metres:.2} m, {degrees:.1}° apart; estimated to {error_m:.3} m, {error_deg:.2}°",
             l.frames.0, l.frames.1, l.inliers, l.matches
         );
-        assert!(metres < 3.0 && degrees < 20.0, "{name}: false loop {} → {}", l.frames.0, l.frames.1);
+        assert!(
+            metres < 10.0 && error_m < 0.5 && error_deg < 2.0,
+            "{name}: false loop {} → {}",
+            l.frames.0,
+            l.frames.1
+        );
     }
     assert!(
         loops.len() >= min_loops,
@@ -223,6 +233,37 @@ fn stereo_on_a_replay_of_kitti_06() {
     check_accuracy("KITTI 06 replay", &sequence, &report, 0.2, 0.5);
     // KITTI 06 drives its loop twice over: the revisit closes it once.
     check_loops("KITTI 06 replay", &sequence, &report, 1);
+    check_global_ba("KITTI 06 replay", &report, 1..=1);
+}
+
+/// The KITTI 05 path replayed (2761 frames, 2.2 km, three revisits), with and without loop
+/// correction: about 20 minutes on two cores, so run by hand with
+/// `cargo test --release -p integration-tests --test slam_system -- --ignored kitti_05`.
+#[test]
+#[ignore = "about 20 minutes on 2 cores; run with --ignored"]
+fn stereo_on_a_replay_of_kitti_05() {
+    let Some(poses) = test_data::shared_data("kitti/poses/05.txt") else { return };
+    let poses = dataset_io::read_trajectory(&poses, TrajectoryFormat::Kitti).expect("KITTI 05 poses");
+    let dir = synthetic(poses.poses().to_vec(), Layout::KittiStereo);
+    let (sequence, report) = run(&dir, DatasetFormat::Kitti, Mode::Stereo, true, None);
+    // The bound: ATE ≤ 0.3 % of the path with loop closing.
+    check_accuracy("KITTI 05 replay", &sequence, &report, 0.3, 1.0);
+    check_loops("KITTI 05 replay", &sequence, &report, 3);
+    check_global_ba("KITTI 05 replay", &report, 1..=report.loop_corrections().count());
+    let (_, detect_only) = run_with(
+        &dir,
+        DatasetFormat::Kitti,
+        &SystemConfig { loop_correction: false, ..config(Mode::Stereo, true, None) },
+    );
+    let (with, without) = (score(&sequence, &report), score(&sequence, &detect_only));
+    eprintln!(
+        "KITTI 05 replay: ATE {:.3} m with loop correction, {:.3} m without",
+        with.ape_translation.rmse, without.ape_translation.rmse
+    );
+    assert!(
+        with.ape_translation.rmse <= 0.5 * without.ape_translation.rmse,
+        "loop correction halves the ATE"
+    );
 }
 
 #[test]
@@ -447,4 +488,91 @@ fn mapping_on_its_own_thread() {
     check_accuracy("built-in stereo, mapping thread, 400 frames", &sequence, &report, 0.2, 0.5);
     check_loops("built-in stereo, mapping thread", &sequence, &report, 1);
     check_global_ba("built-in stereo, mapping thread", &report, 1..=report.loop_corrections().count());
+}
+
+/// The KITTI folder `dir` of `n` frames played backwards: the same images (linked), in reverse
+/// order, with the ground truth reversed and the timestamps kept increasing. (Rendering the
+/// reversed path would not do: the synthetic world is laid out along the path from its start.)
+fn reversed_copy(dir: &Path, n: usize) -> PathBuf {
+    let out = dir.with_extension("reversed");
+    let _ = std::fs::remove_dir_all(&out);
+    for camera in ["image_0", "image_1"] {
+        std::fs::create_dir_all(out.join(camera)).expect("folder");
+        for i in 0..n {
+            let from = dir.join(camera).join(format!("{:06}.png", n - 1 - i));
+            std::os::unix::fs::symlink(from, out.join(camera).join(format!("{i:06}.png"))).expect("link");
+        }
+    }
+    for file in ["calib.txt", "times.txt", "settings.yaml"] {
+        std::fs::copy(dir.join(file), out.join(file)).expect("copy");
+    }
+    let poses = std::fs::read_to_string(dir.join("poses.txt")).expect("poses");
+    let reversed: Vec<&str> = poses.lines().rev().collect();
+    std::fs::write(out.join("poses.txt"), reversed.join("\n") + "\n").expect("write poses");
+    out
+}
+
+/// ORB-SLAM2's localization mode on a saved map: a run maps 250 frames of the built-in route and
+/// saves the map; the file reloads to the same bytes; then the same stretch driven backwards is
+/// localized in the loaded map (the first frame by relocalization, from anywhere on it) without
+/// adding to it. A truncated or flipped file is refused with an error naming it.
+#[test]
+fn saved_map_reloads_and_localizes_the_route_driven_backwards() {
+    let route = builtin_trajectory(250);
+    let forward = synthetic(route.clone(), Layout::KittiStereo);
+    let (sequence, mapped) = run(&forward, DatasetFormat::Kitti, Mode::Stereo, true, None);
+    let mapping_ate = score(&sequence, &mapped).ape_translation.rmse;
+    let settings = Settings::read(&forward.join("settings.yaml")).ok();
+    let setup = SequenceSetup::new(&sequence, settings.as_ref(), Mode::Stereo).expect("setup");
+    let file = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("builtin-250.map");
+    let v = vocabulary();
+    slam::map_file::save_map(&file, &mapped.map.read(), &setup, Some(&v)).expect("save");
+    let loaded = slam::map_file::load_map(&file, &setup, Some(&v)).expect("load");
+    let again = file.with_extension("again.map");
+    slam::map_file::save_map(&again, &loaded, &setup, Some(&v)).expect("save again");
+    assert_eq!(std::fs::read(&file).expect("read"), std::fs::read(&again).expect("read"), "save, load, save");
+    assert_eq!((loaded.keyframe_count(), loaded.point_count()), (mapped.keyframes, mapped.map_points));
+
+    let backward = reversed_copy(&forward, route.len());
+    let config = SystemConfig {
+        tracker: TrackerConfig { localization_only: true, ..TrackerConfig::default() },
+        initial_map: Some(Arc::new(loaded)),
+        ..config(Mode::Stereo, true, None)
+    };
+    let (reversed, localized) = run_with(&backward, DatasetFormat::Kitti, &config);
+    let e = score(&reversed, &localized);
+    eprintln!(
+        "localization in the saved map, route backwards: {} of {} frames tracked, {} relocalization(s), ATE {:.5} m (mapping run: {mapping_ate:.5} m)",
+        localized.tracked(),
+        localized.frames.len(),
+        localized.relocalizations,
+        e.ape_translation.rmse
+    );
+    assert!(localized.tracked() as f64 >= 0.99 * localized.frames.len() as f64, "frames tracked");
+    // The map fixes the accuracy: each frame is placed on it by motion-only BA, as the mapping
+    // run placed it relative to its reference keyframe (measured: 0.03799 against 0.03795 m).
+    assert!(
+        e.ape_translation.rmse <= 1.01 * mapping_ate,
+        "ATE {} above the mapping run's",
+        e.ape_translation.rmse
+    );
+    assert!(localized.relocalizations >= 1, "the first frame is found by relocalization");
+    assert_eq!(localized.keyframes, mapped.keyframes, "localization adds no keyframes");
+    assert_eq!(localized.map_points, mapped.map_points, "localization adds no points");
+
+    let bytes = std::fs::read(&file).expect("read");
+    let broken = file.with_extension("broken.map");
+    for (what, damaged) in [
+        ("truncated", bytes[..bytes.len() / 2].to_vec()),
+        ("flipped", {
+            let mut b = bytes.clone();
+            b[bytes.len() / 3] ^= 1;
+            b
+        }),
+    ] {
+        std::fs::write(&broken, damaged).expect("write");
+        let error = slam::map_file::load_map(&broken, &setup, Some(&v)).expect_err(what).to_string();
+        eprintln!("{what} map file: {error}");
+        assert!(error.contains("broken.map"), "{what}: the error names the file: {error}");
+    }
 }

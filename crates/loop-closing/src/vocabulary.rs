@@ -15,6 +15,7 @@
 //! parsing). Only DBoW2's L1 scoring with TF-IDF or TF weighting is supported, which is what
 //! ORB-SLAM2 uses.
 
+use map::checksum::Checksum;
 use std::fmt::Write as _;
 use std::io::Read;
 use std::path::Path;
@@ -470,6 +471,14 @@ impl Vocabulary {
         out
     }
 
+    /// A 64-bit fingerprint of the whole tree (the checksum of its binary form): a map file
+    /// names its vocabulary by it.
+    pub fn fingerprint(&self) -> u64 {
+        let binary = self.to_binary();
+        let tail = &binary[binary.len() - 8..];
+        u64::from_le_bytes(std::array::from_fn(|i| tail[i]))
+    }
+
     /// Reads the binary form of [`Vocabulary::to_binary`].
     pub fn from_binary(bytes: &[u8]) -> Result<Self, VocabularyError> {
         if !bytes.starts_with(MAGIC) {
@@ -599,57 +608,6 @@ impl Vocabulary {
 impl BowEncoder for Vocabulary {
     fn encode(&self, descriptors: &[[u8; 32]]) -> (BowVector, FeatureVector) {
         self.transform(descriptors)
-    }
-}
-
-/// A 64-bit checksum over little-endian 8-byte words (the binary form's sections are whole
-/// words): four FNV-style multiply-and-rotate lanes over consecutive words, so the load is not
-/// held up by one long dependency chain; any flipped bit changes it.
-#[derive(Clone, Copy, Debug)]
-struct Checksum {
-    lanes: [u64; 4],
-}
-
-impl Default for Checksum {
-    fn default() -> Self {
-        Self {
-            lanes: [
-                0xcbf2_9ce4_8422_2325,
-                0x9e37_79b9_7f4a_7c15,
-                0xc2b2_ae3d_27d4_eb4f,
-                0x1656_67b1_9e37_79f9,
-            ],
-        }
-    }
-}
-
-impl Checksum {
-    fn mix(h: u64, w: u64) -> u64 {
-        (h ^ w).wrapping_mul(0x0000_0100_0000_01b3).rotate_left(23)
-    }
-
-    /// Adds `bytes`, whose length must be a multiple of 8 (a tail is mixed in byte by byte).
-    /// Adding a section in pieces whose lengths are multiples of 32 gives the same state as
-    /// adding it whole.
-    fn add(&mut self, bytes: &[u8]) {
-        let (blocks, rest) = bytes.as_chunks::<32>();
-        for block in blocks {
-            for (k, lane) in self.lanes.iter_mut().enumerate() {
-                let w = u64::from_le_bytes(std::array::from_fn(|i| block[8 * k + i]));
-                *lane = Self::mix(*lane, w);
-            }
-        }
-        let (words, tail) = rest.as_chunks::<8>();
-        for w in words {
-            self.lanes[0] = Self::mix(self.lanes[0], u64::from_le_bytes(*w));
-        }
-        for &b in tail {
-            self.lanes[0] = Self::mix(self.lanes[0], u64::from(b));
-        }
-    }
-
-    fn finish(&self) -> u64 {
-        self.lanes.iter().fold(0x8422_2325_cbf2_9ce4, |h, &lane| Self::mix(h, lane))
     }
 }
 

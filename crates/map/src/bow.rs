@@ -42,6 +42,12 @@ impl BowVector {
         Self { entries }
     }
 
+    /// The vector of these entries as they are (a map file's); `None` unless the words
+    /// strictly increase.
+    pub(crate) fn from_entries(entries: Vec<(WordId, f64)>) -> Option<Self> {
+        entries.windows(2).all(|w| w[0].0 < w[1].0).then_some(Self { entries })
+    }
+
     /// `(word, weight)` by increasing word.
     pub fn entries(&self) -> &[(WordId, f64)] {
         &self.entries
@@ -100,6 +106,14 @@ impl FeatureVector {
             }
         }
         Self { entries }
+    }
+
+    /// The direct index of these entries as they are (a map file's); `None` unless the nodes
+    /// strictly increase and so do the keypoints of each.
+    pub(crate) fn from_entries(entries: Vec<(NodeId, Vec<u32>)>) -> Option<Self> {
+        let sorted = entries.windows(2).all(|w| w[0].0 < w[1].0)
+            && entries.iter().all(|(_, f)| f.windows(2).all(|w| w[0] < w[1]));
+        sorted.then_some(Self { entries })
     }
 
     /// `(node, keypoint indices)` by increasing node.

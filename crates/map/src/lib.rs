@@ -10,8 +10,11 @@
 //! over them (ORB-SLAM2's `KeyFrameDatabase`) and answers relocalization and loop queries.
 
 pub mod bow;
+pub mod checksum;
+pub mod file;
 pub mod window;
 
+pub use file::{MapFileError, MapFileInfo};
 pub use window::{Applied, Window, WindowObservation};
 
 use std::collections::{BTreeMap, BTreeSet};

@@ -96,6 +96,18 @@ pub(crate) struct RunArgs {
     /// Correct loops by the essential graph only, without the global bundle adjustment after.
     #[arg(long)]
     no_global_ba: bool,
+    /// Write the map at the end of the run to this file (atomically; it names the vocabulary,
+    /// it does not copy it).
+    #[arg(long)]
+    save_map: Option<PathBuf>,
+    /// Start from the map in this file (made by --save-map with the same camera and
+    /// vocabulary): the first frames are relocalized in it, and the run extends it.
+    #[arg(long)]
+    load_map: Option<PathBuf>,
+    /// With --load-map: only localize in the map (ORB-SLAM2's localization mode: no new
+    /// keyframes or points, no local mapping, no loop closing).
+    #[arg(long, requires = "load_map")]
+    localize: bool,
     /// Output folder.
     #[arg(long, default_value = "out/run")]
     out: PathBuf,
@@ -198,13 +210,25 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
         None => rate_of(&sequence),
     };
     let (vocabulary, vocabulary_name) = load_vocabulary(args)?;
+    let initial_map = match &args.load_map {
+        Some(path) => Some(Arc::new(slam::map_file::load_map(path, &setup, vocabulary.as_deref())?)),
+        None => None,
+    };
+    if let Some(map) = &initial_map {
+        eprintln!(
+            "loaded map: {} keyframes, {} points{}",
+            map.keyframe_count(),
+            map.point_count(),
+            if args.localize { " (localization only)" } else { "" }
+        );
+    }
     let config = SystemConfig {
         mode,
         backend: match args.backend {
             BackendArg::Cpu => Backend::Cpu,
             BackendArg::Gpu => Backend::Gpu,
         },
-        tracker: TrackerConfig::default(),
+        tracker: TrackerConfig { localization_only: args.localize, ..TrackerConfig::default() },
         mapping: (!args.no_mapping).then(MappingConfig::default),
         pipeline: !args.no_pipeline,
         realtime_rate_hz: args.realtime.then_some(rate),
@@ -213,6 +237,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
         vocabulary,
         loop_correction: !args.no_loop_correction,
         global_ba: !args.no_global_ba,
+        initial_map,
     };
     let total = args.frames.map_or(sequence.len(), |n| n.min(sequence.len()));
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
@@ -226,7 +251,10 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
         }
         progress.update(done);
     };
-    let report = run_sequence(Arc::clone(&sequence), setup, &config, &mut on_frame)?;
+    let report = run_sequence(Arc::clone(&sequence), setup.clone(), &config, &mut on_frame)?;
+    if let Some(path) = &args.save_map {
+        slam::map_file::save_map(path, &report.map.read(), &setup, config.vocabulary.as_deref())?;
+    }
 
     let estimate = report.trajectory();
     dataset_io::write_trajectory(
@@ -244,6 +272,14 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
     let plot_path = args.out.join("trajectory.svg");
     write_plot(&plot_path, sequence.ground_truth(), &estimate, evaluation.as_ref())?;
     print!("{}", table(&report, evaluation.as_ref()));
+    if let Some(path) = &args.save_map {
+        println!(
+            "map    {} keyframes, {} points saved to {}",
+            report.keyframes,
+            report.map_points,
+            path.display()
+        );
+    }
     println!(
         "wrote {}/{{trajectory_kitti.txt, trajectory_tum.txt, summary.json, frames.csv, trajectory.svg}}",
         args.out.display()

@@ -6,6 +6,7 @@
 //! [`vocabulary`] a run recognizes places with.
 
 mod keyframes;
+pub mod map_file;
 pub mod pose_graph_io;
 pub mod system;
 pub mod vocabulary;

@@ -12,7 +12,7 @@ use dataset_io::{Calibration, DatasetFormat, Sequence, Settings};
 use geometry::{CalibratedCamera, Pinhole, RadTan, Se3, StereoRectification, StereoRig, Trajectory};
 use gpu_kernels::{GpuContext, GpuOrbExtractor};
 use loop_closing::{DetectedLoop, GlobalBaReport, LoopCorrection, Vocabulary};
-use map::KeyFrameId;
+use map::{KeyFrameId, Map, SharedMap};
 use mapping::{LocalMapper, MapperCamera, MappingConfig, MappingReport};
 
 pub use crate::keyframes::{GLOBAL_BA_JOIN_KEYFRAMES, KeyframeReport};
@@ -75,6 +75,11 @@ pub struct SystemConfig {
     /// After each loop correction, bundle-adjust the whole map on its own thread, as ORB-SLAM2
     /// does (see [`KeyframeReport::global_ba`]).
     pub global_ba: bool,
+    /// Start from this map (a loaded map file, [`crate::map_file::load_map`]) instead of an
+    /// empty one: the first frames are relocalized in it. With
+    /// [`TrackerConfig::localization_only`] the run only localizes in it (no local mapping, no
+    /// loop closing: ORB-SLAM2's localization mode).
+    pub initial_map: Option<Arc<Map>>,
 }
 
 /// Why a run could not start or stopped.
@@ -263,6 +268,8 @@ pub struct RunReport {
     pub backend: String,
     /// Times tracking was lost and found its place again by relocalization.
     pub relocalizations: usize,
+    /// The map at the end (for [`crate::map_file::save_map`]).
+    pub map: SharedMap,
 }
 
 impl RunReport {
@@ -624,7 +631,19 @@ pub fn run_sequence(
     };
     let mut extraction = Extraction::new(setup.clone(), config.mode, config.backend)?;
     let backend = extraction.backend.clone();
+    let localizing = config.tracker.localization_only;
+    if localizing && config.initial_map.is_none() {
+        return Err(SystemError::Config("localization only needs a map to localize in (a map file)".into()));
+    }
+    if config.initial_map.is_some() && config.vocabulary.is_none() {
+        return Err(SystemError::Config(
+            "starting from a map needs the vocabulary its keyframes were indexed with".into(),
+        ));
+    }
     let mut tracker = Tracker::new(config.tracker);
+    if let Some(map) = &config.initial_map {
+        tracker = tracker.with_map(Map::clone(map));
+    }
     if let Some(v) = &config.vocabulary {
         tracker = tracker.with_vocabulary(Arc::clone(v) as Arc<dyn map::bow::BowEncoder>);
     }
@@ -637,10 +656,10 @@ pub fn run_sequence(
         scales,
         size: setup.camera.size,
     };
-    let mapper = config.mapping.map(|c| LocalMapper::new(mapper_camera.clone(), c));
+    let mapper = config.mapping.filter(|_| !localizing).map(|c| LocalMapper::new(mapper_camera.clone(), c));
     let worker = KeyframeWorker::new(
         WorkerConfig {
-            detect_loops: config.vocabulary.is_some(),
+            detect_loops: config.vocabulary.is_some() && !localizing,
             correct_loops: config.loop_correction,
             global_ba: config.global_ba,
             join_when_done: config.mapping_thread,
@@ -767,6 +786,7 @@ pub fn run_sequence(
         wall_s: start.elapsed().as_secs_f64(),
         backend,
         relocalizations: tracker.relocalizations(),
+        map: tracker.shared_map(),
     })
 }
 

@@ -71,11 +71,20 @@ pub struct TrackerConfig {
     /// Frames after a relocalization during which the local map needs 50 inliers and no
     /// keyframe is inserted (ORB-SLAM2: the camera rate in frames per second; 10 for KITTI).
     pub relocalization_frames: usize,
+    /// ORB-SLAM2's localization mode: track against the map (and relocalize in it) without
+    /// adding keyframes or points to it.
+    pub localization_only: bool,
 }
 
 impl Default for TrackerConfig {
     fn default() -> Self {
-        Self { min_initial_points: 500, min_motion_matches: 20, min_inliers: 30, relocalization_frames: 10 }
+        Self {
+            min_initial_points: 500,
+            min_motion_matches: 20,
+            min_inliers: 30,
+            relocalization_frames: 10,
+            localization_only: false,
+        }
     }
 }
 
@@ -122,6 +131,17 @@ impl Tracker {
             last_relocalization: None,
             relocalizations: 0,
         }
+    }
+
+    /// The same tracker starting from `map` (a loaded map file) instead of an empty one: with
+    /// keyframes in it, the first frames are relocalized in it (which needs a vocabulary, the
+    /// one the map's bags of words came from), so a run can start anywhere on the map.
+    pub fn with_map(mut self, map: Map) -> Self {
+        if map.keyframe_count() > 0 {
+            self.state = TrackingState::Lost;
+        }
+        self.shared = Arc::new(parking_lot::RwLock::new(map));
+        self
     }
 
     /// The same tracker using `vocabulary` for bag-of-words matching, keyframe indexing and
@@ -348,36 +368,27 @@ impl Tracker {
                 new_keyframe: true,
             };
         }
-        let Some((mut last_frame, last_matches)) = self.last.take() else {
-            self.state = TrackingState::Lost;
-            return TrackResult {
-                state: self.state,
-                camera_from_world: None,
-                tracked_points: 0,
-                new_keyframe: false,
-            };
-        };
-        if let Some((kf, relative)) = self.last_relative
+        // The last tracked frame (none yet in a loaded map: then only relocalization can start).
+        let mut last = self.last.take();
+        if let Some((last_frame, _)) = last.as_mut()
+            && let Some((kf, relative)) = self.last_relative
             && let Some(reference) = self.map.keyframe(kf)
         {
             let mut pose = relative * reference.camera_from_world;
             pose.rotation.renormalize();
             last_frame.camera_from_world = Some(pose);
         }
-        let last_pose = last_frame.camera_from_world.unwrap_or_else(Se3::identity);
+        let last_pose = last.as_ref().and_then(|(f, _)| f.camera_from_world).unwrap_or_else(Se3::identity);
 
         let relocalizing = self.state == TrackingState::Lost && self.vocabulary.is_some();
-        let (mut pose, mut inliers) = if relocalizing {
-            match self.relocalize(&mut frame) {
-                Some(found) => found,
-                None => return self.lost(last_frame, last_matches),
+        let found = match &last {
+            _ if relocalizing => self.relocalize(&mut frame),
+            Some((last_frame, last_matches)) => {
+                self.track_from_last(&mut frame, last_frame, last_matches, last_pose)
             }
-        } else {
-            match self.track_from_last(&mut frame, &last_frame, &last_matches, last_pose) {
-                Some(found) => found,
-                None => return self.lost(last_frame, last_matches),
-            }
+            None => None,
         };
+        let Some((mut pose, mut inliers)) = found else { return self.lost(last) };
         if relocalizing {
             self.last_relocalization = Some(frame.index);
             self.relocalizations += 1;
@@ -418,7 +429,7 @@ impl Tracker {
             self.search_and_optimize(&frame, pose, &points, &ids, local_params, &inliers);
         let min_inliers = if recently_relocalized { 50 } else { self.config.min_inliers };
         if local_inliers.len() < min_inliers {
-            return self.lost(last_frame, last_matches);
+            return self.lost(last);
         }
         pose = local_pose;
         inliers = local_inliers;
@@ -430,7 +441,10 @@ impl Tracker {
         let mut velocity = pose * last_pose.inverse();
         velocity.rotation.renormalize();
         // After a relocalization the last frame is the one before the loss: no velocity.
-        self.velocity = (!relocalizing).then_some((velocity, frame.timestamp_s - last_frame.timestamp_s));
+        self.velocity = last
+            .as_ref()
+            .filter(|_| !relocalizing)
+            .map(|(last_frame, _)| (velocity, frame.timestamp_s - last_frame.timestamp_s));
 
         // 4. Keyframe decision (ORB-SLAM2's stereo criteria; local mapping is always idle here).
         let tracked: BTreeSet<usize> = inliers.iter().map(|&(i, _)| i).collect();
@@ -453,7 +467,10 @@ impl Tracker {
         // tracking) ∧ c2. Local mapping runs in lock-step here, so it is always idle and c1 holds.
         // No keyframe right after a relocalization (once the map has more than that many).
         let blocked = recently_relocalized && self.map.keyframe_count() > self.config.relocalization_frames;
-        let new_keyframe = (n < reference_matches as f64 * ratio || need_close) && n > 15.0 && !blocked;
+        let new_keyframe = (n < reference_matches as f64 * ratio || need_close)
+            && n > 15.0
+            && !blocked
+            && !self.config.localization_only;
         if new_keyframe {
             self.compute_bow(&mut frame);
             self.insert_keyframe(&frame, pose, &inliers, false);
@@ -675,10 +692,10 @@ impl Tracker {
         self.search_and_optimize(frame, pose, &points, &ids, params, already)
     }
 
-    fn lost(&mut self, last_frame: Frame, last_matches: Vec<(usize, MapPointId)>) -> TrackResult {
+    fn lost(&mut self, last: Option<(Frame, Vec<(usize, MapPointId)>)>) -> TrackResult {
         // Keep the last good frame so that tracking can resume from it; its velocity goes (kept,
         // it resumed wrongly after long gaps in real-time runs at 20–30 Hz).
-        self.last = Some((last_frame, last_matches));
+        self.last = last;
         self.velocity = None;
         self.state = TrackingState::Lost;
         TrackResult { state: self.state, camera_from_world: None, tracked_points: 0, new_keyframe: false }
