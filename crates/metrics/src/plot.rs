@@ -1,4 +1,4 @@
-//! SVG top views of trajectories.
+//! SVG top views of trajectories, optionally over a SLAM map's points and loop edges.
 //!
 //! The view plane is the one the ground truth spans: the axis along which it moves least is dropped
 //! (the camera's `y` for KITTI, `z` for TUM/EuRoC worlds), and both axes keep the same scale.
@@ -6,6 +6,7 @@
 use std::fmt::Write as _;
 
 use geometry::Trajectory;
+use geometry::nalgebra::Point3;
 
 /// One polyline of a plot.
 #[derive(Clone, Copy, Debug)]
@@ -20,12 +21,30 @@ pub struct Series<'a> {
     pub dashed: bool,
 }
 
+/// What is drawn under the series, in their frame: a map's points and links between places.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Overlay<'a> {
+    /// Points drawn as grey dots (a SLAM map's points); thinned evenly to [`MAX_POINTS`], and
+    /// only those inside the series' view are drawn.
+    pub points: &'a [Point3<f64>],
+    /// Segments drawn as red lines, labelled "loop closures" (the two places of each loop).
+    pub segments: &'a [(Point3<f64>, Point3<f64>)],
+}
+
+/// At most this many overlay points are drawn.
+pub const MAX_POINTS: usize = 30_000;
+
 const WIDTH: f64 = 800.0;
 const HEIGHT: f64 = 640.0;
 const MARGIN: f64 = 50.0;
 
 /// Draws the series as an SVG document; the first series chooses the view plane.
 pub fn top_view_svg(title: &str, series: &[Series<'_>]) -> String {
+    top_view_svg_over(title, series, &Overlay::default())
+}
+
+/// [`top_view_svg`] over an [`Overlay`]; the series alone choose the view and its extent.
+pub fn top_view_svg_over(title: &str, series: &[Series<'_>], overlay: &Overlay<'_>) -> String {
     let all: Vec<[f64; 3]> = series
         .iter()
         .flat_map(|s| s.trajectory.positions())
@@ -73,6 +92,36 @@ pub fn top_view_svg(title: &str, series: &[Series<'_>]) -> String {
     );
     let _ = writeln!(svg, r#"<rect width="100%" height="100%" fill="white"/>"#);
     let _ = writeln!(svg, r#"<text x="{MARGIN}" y="28" font-size="16">{}</text>"#, escape(title));
+    let inside = |(x, y): (f64, f64)| (0.0..=WIDTH).contains(&x) && (0.0..=HEIGHT).contains(&y);
+    if !overlay.points.is_empty() {
+        // One path of zero-length round-capped strokes: a dot per point in few bytes.
+        let step = overlay.points.len().div_ceil(MAX_POINTS);
+        let mut d = String::new();
+        for p in overlay.points.iter().step_by(step) {
+            let screen = to_screen(&[p.x, p.y, p.z]);
+            if inside(screen) {
+                let _ = write!(d, "M{:.1} {:.1}h0", screen.0, screen.1);
+            }
+        }
+        let _ = writeln!(
+            svg,
+            r##"<path d="{d}" stroke="#b0b0b0" stroke-width="1.6" stroke-linecap="round" fill="none"/>"##
+        );
+    }
+    for (a, b) in overlay.segments {
+        let ((x1, y1), (x2, y2)) = (to_screen(&[a.x, a.y, a.z]), to_screen(&[b.x, b.y, b.z]));
+        let _ = writeln!(
+            svg,
+            r##"<line x1="{x1:.1}" y1="{y1:.1}" x2="{x2:.1}" y2="{y2:.1}" stroke="#d62728" stroke-width="2.5"/>"##
+        );
+        // Ringed too: the two places of a loop are often closer than a pixel apart.
+        for (x, y) in [(x1, y1), (x2, y2)] {
+            let _ = writeln!(
+                svg,
+                r##"<circle cx="{x:.1}" cy="{y:.1}" r="6" fill="none" stroke="#d62728" stroke-width="2"/>"##
+            );
+        }
+    }
     for s in series {
         let points: Vec<String> = s
             .trajectory
@@ -94,8 +143,25 @@ pub fn top_view_svg(title: &str, series: &[Series<'_>]) -> String {
             let _ = writeln!(svg, r#"<circle cx="{x}" cy="{y}" r="4" fill="{}"/>"#, s.colour);
         }
     }
+    let legend_y = |i: usize| 50.0 + 18.0 * i as f64;
+    let mut extra = series.len();
+    for (label, colour, width) in [("map points", "#b0b0b0", 4.0), ("loop closures", "#d62728", 2.5)] {
+        let shown =
+            if label == "map points" { !overlay.points.is_empty() } else { !overlay.segments.is_empty() };
+        if shown {
+            let (x, y) = (WIDTH - 210.0, legend_y(extra));
+            let _ = writeln!(
+                svg,
+                r#"<line x1="{x}" y1="{y}" x2="{}" y2="{y}" stroke="{colour}" stroke-width="{width}"/><text x="{}" y="{}">{label}</text>"#,
+                x + 30.0,
+                x + 38.0,
+                y + 4.0
+            );
+            extra += 1;
+        }
+    }
     for (i, s) in series.iter().enumerate() {
-        let y = 50.0 + 18.0 * i as f64;
+        let y = legend_y(i);
         let x = WIDTH - 210.0;
         let dash = if s.dashed { r#" stroke-dasharray="6 4""# } else { "" };
         let _ = writeln!(
@@ -159,6 +225,16 @@ mod tests {
         assert!(svg.contains("x right, z up"));
         assert!(svg.contains("A &amp; B"));
         assert_eq!(svg.matches("<polyline").count(), 1);
+        let points: Vec<Point3<f64>> = (0..100).map(|i| Point3::new(f64::from(i) * 0.4, 0.0, 5.0)).collect();
+        let far = [Point3::new(1e6, 0.0, 1e6)];
+        let loops = [(Point3::new(0.0, 0.0, 0.0), Point3::new(10.0, 0.0, 1.0))];
+        let series = [Series { label: "estimate", trajectory: &t, colour: "#1f77b4", dashed: false }];
+        let over = top_view_svg_over("map", &series, &Overlay { points: &points, segments: &loops });
+        assert_eq!(over.matches("h0").count(), 100, "every point inside the view is a dot");
+        assert!(over.contains("map points") && over.contains("loop closures"));
+        assert_eq!(over.matches("<line").count(), 1 + 2 + 1 + 1, "loop, legend lines, scale bar");
+        let outside = top_view_svg_over("map", &series, &Overlay { points: &far, segments: &[] });
+        assert_eq!(outside.matches("h0").count(), 0, "points outside the view are left out");
         assert_eq!(nice_length(7.3), 5.0);
         assert_eq!(nice_length(23.0), 20.0);
     }

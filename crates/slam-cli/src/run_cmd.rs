@@ -9,6 +9,7 @@ use clap::{Args, ValueEnum};
 use serde_json::{Value, json};
 use slam::dataset_io::{self, DatasetFormat, Sequence, Settings, TrajectoryFormat};
 use slam::geometry::Trajectory;
+use slam::geometry::nalgebra::Point3;
 use slam::loop_closing::Vocabulary;
 use slam::mapping::MappingConfig;
 use slam::metrics::{self, AlignMode, Delta, EvalOptions, Evaluation, plot};
@@ -210,15 +211,17 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
         None => rate_of(&sequence),
     };
     let (vocabulary, vocabulary_name) = load_vocabulary(args)?;
+    let load_start = std::time::Instant::now();
     let initial_map = match &args.load_map {
         Some(path) => Some(Arc::new(slam::map_file::load_map(path, &setup, vocabulary.as_deref())?)),
         None => None,
     };
     if let Some(map) = &initial_map {
         eprintln!(
-            "loaded map: {} keyframes, {} points{}",
+            "loaded map: {} keyframes, {} points in {:.0} ms{}",
             map.keyframe_count(),
             map.point_count(),
+            load_start.elapsed().as_secs_f64() * 1e3,
             if args.localize { " (localization only)" } else { "" }
         );
     }
@@ -270,7 +273,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
     dataset_io::write_atomically(&args.out.join("summary.json"), format!("{text}\n").as_bytes())?;
     dataset_io::write_atomically(&args.out.join("frames.csv"), frames_csv(&report).as_bytes())?;
     let plot_path = args.out.join("trajectory.svg");
-    write_plot(&plot_path, sequence.ground_truth(), &estimate, evaluation.as_ref())?;
+    write_plot(&plot_path, &report, sequence.ground_truth(), &estimate, evaluation.as_ref())?;
     print!("{}", table(&report, evaluation.as_ref()));
     if let Some(path) = &args.save_map {
         println!(
@@ -443,14 +446,29 @@ fn summary_json(
     })
 }
 
+/// The top view: ground truth and estimate (aligned to it when there is one), over the map's
+/// points and a line between the two places of each loop, all in the same frame.
 fn write_plot(
     path: &Path,
+    report: &RunReport,
     ground_truth: Option<&Trajectory>,
     estimate: &Trajectory,
     evaluation: Option<&Evaluation>,
 ) -> Result<()> {
+    let align = |p: Point3<f64>| evaluation.map_or(p, |e| e.alignment.apply(&p));
+    let points: Vec<Point3<f64>> = {
+        let map = report.map.read();
+        map.point_ids().filter_map(|p| map.point(p)).map(|mp| align(mp.position)).collect()
+    };
+    let centre = |frame: usize| {
+        let pose = report.frames.get(frame)?.camera_from_world?;
+        Some(align(Point3::from(pose.inverse().translation.vector)))
+    };
+    let loops: Vec<_> =
+        report.loops().filter_map(|l| Some((centre(l.frames.0)?, centre(l.frames.1)?))).collect();
+    let overlay = plot::Overlay { points: &points, segments: &loops };
     let svg = match (evaluation, ground_truth) {
-        (Some(e), _) => plot::top_view_svg(
+        (Some(e), _) => plot::top_view_svg_over(
             &format!("slam run — ATE {:.3} m over {:.0} m", e.ape_translation.rmse, e.path_length_m),
             &[
                 plot::Series {
@@ -466,10 +484,12 @@ fn write_plot(
                     dashed: false,
                 },
             ],
+            &overlay,
         ),
-        _ => plot::top_view_svg(
+        _ => plot::top_view_svg_over(
             "slam run — estimate",
             &[plot::Series { label: "estimate", trajectory: estimate, colour: "#1f77b4", dashed: false }],
+            &overlay,
         ),
     };
     Ok(dataset_io::write_atomically(path, svg.as_bytes())?)
