@@ -6,8 +6,9 @@
 //! Camera models ([`Pinhole`], [`StereoRig`], radial-tangential [`RadTan`] distortion and
 //! [`StereoRectification`] of a calibrated pair) and the SE(3) exponential ([`se3_exp`],
 //! [`se3_log`], twists `(ω, υ)` with left perturbations as g2o) are here, and camera pose from
-//! 3-D–2-D correspondences ([`pnp`]: EPnP and its RANSAC); triangulation and Sim(3) are still to
-//! come.
+//! 3-D–2-D correspondences ([`pnp`]: EPnP and its RANSAC), and the two-view reconstruction of
+//! monocular initialization ([`two_view`]: homography or fundamental matrix by RANSAC, motion by
+//! triangulation checks). Sim(3) is still to come.
 
 mod align;
 mod camera;
@@ -17,6 +18,7 @@ mod random;
 mod rectify;
 mod rotation;
 mod trajectory;
+pub mod two_view;
 
 pub use align::{AlignError, Alignment, umeyama};
 pub use camera::{Pinhole, StereoRig};
