@@ -46,6 +46,7 @@ fn config(mode: Mode, pipeline: bool, max_frames: Option<usize>) -> SystemConfig
         loop_correction: true,
         global_ba: true,
         initial_map: None,
+        stop: None,
     }
 }
 
@@ -575,4 +576,34 @@ fn saved_map_reloads_and_localizes_the_route_driven_backwards() {
         eprintln!("{what} map file: {error}");
         assert!(error.contains("broken.map"), "{what}: the error names the file: {error}");
     }
+}
+
+/// The stop flag (what SIGINT / SIGTERM raise in `slam run`) ends a run promptly: raised just
+/// after the loop at frame ~318, while its global BA runs and local BA windows are large, the
+/// run returns within 2 s (0.1–0.45 s measured with the binary), the global BA abandoned, and the
+/// report holds every frame processed, each tracked.
+#[test]
+fn a_raised_stop_flag_ends_the_run_promptly() {
+    let dir = synthetic(builtin_trajectory(400), Layout::KittiStereo);
+    let sequence = Arc::new(Sequence::open(&dir, DatasetFormat::Kitti).expect("open"));
+    let settings = Settings::read(&dir.join("settings.yaml")).ok();
+    let setup = SequenceSetup::new(&sequence, settings.as_ref(), Mode::Stereo).expect("setup");
+    let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let config = SystemConfig { stop: Some(Arc::clone(&stop)), ..config(Mode::Stereo, true, None) };
+    let mut raised_at = None;
+    let report = run_sequence(Arc::clone(&sequence), setup, &config, &mut |f| {
+        if f.index == 325 {
+            stop.store(true, std::sync::atomic::Ordering::Relaxed);
+            raised_at = Some(std::time::Instant::now());
+        }
+    })
+    .expect("run");
+    let took = raised_at.expect("frame 325 reached").elapsed();
+    eprintln!("stopped {:.3} s after the flag, {} frames reported", took.as_secs_f64(), report.frames.len());
+    assert!(took < std::time::Duration::from_secs(2), "took {took:?} to stop");
+    assert!(report.stopped);
+    assert!((326..=328).contains(&report.frames.len()), "{} frames", report.frames.len());
+    assert_eq!(report.tracked(), report.frames.len(), "every processed frame tracked");
+    assert_eq!(report.loop_corrections().count(), 1, "the loop at ~318 was closed");
+    assert_eq!(report.global_bas().count(), 0, "its global BA, still running, was abandoned");
 }

@@ -192,19 +192,21 @@ impl BaObservation {
 }
 
 /// ORB-SLAM2's local BA schedule: `iterations.0` Huber-robust iterations, the observations
-/// then outside their χ² threshold switched off, `iterations.1` plain iterations. Returns, per
-/// observation, whether it ends within its threshold (the caller drops the others).
+/// then outside their χ² threshold switched off, `iterations.1` plain iterations; both rounds
+/// end early once `stop` returns true (ORB-SLAM2's abort flag). Returns, per observation,
+/// whether it ends within its threshold (the caller drops the others).
 pub fn solve_rejecting_outliers(
     problem: &mut Problem,
     camera: &Pinhole,
     bf: f64,
     iterations: (usize, usize),
+    stop: &dyn Fn() -> bool,
 ) -> Vec<bool> {
-    solve(problem, camera, bf, iterations.0, true);
+    solve_until(problem, camera, bf, iterations.0, true, stop);
     for i in 0..problem.observations.len() {
         problem.active[i] = problem.is_inlier(camera, bf, i);
     }
-    solve(problem, camera, bf, iterations.1, false);
+    solve_until(problem, camera, bf, iterations.1, false, stop);
     (0..problem.observations.len()).map(|i| problem.is_inlier(camera, bf, i)).collect()
 }
 

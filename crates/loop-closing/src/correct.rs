@@ -195,6 +195,9 @@ impl LoopCorrector {
         for &(a, b) in &loop_connections {
             pairs.insert((a, b), true);
         }
+        // The loop's own edge always measures the corrected poses, even when the current
+        // keyframe's new connections did not list the loop keyframe.
+        pairs.insert((found.matched.min(current), found.matched.max(current)), true);
         for &k in &ids {
             let Some(kf) = map.keyframe(k) else { continue };
             if let Some(parent) = kf.parent() {

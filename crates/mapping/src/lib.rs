@@ -15,6 +15,8 @@
 //! - Local BA runs to completion (ORB-SLAM2's can be interrupted by a new keyframe).
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use bundle_adjust::ba::{BaObservation, Problem, solve_rejecting_outliers};
@@ -97,6 +99,8 @@ pub struct MappingReport {
 pub struct LocalMapper {
     camera: MapperCamera,
     config: MappingConfig,
+    /// When raised, a local BA in progress ends at its next iteration (the run is stopping).
+    abort: Option<Arc<AtomicBool>>,
     /// Points created in the last keyframes, still on probation.
     recent: VecDeque<MapPointId>,
 }
@@ -159,7 +163,14 @@ impl Grid {
 impl LocalMapper {
     /// A mapper for `camera`.
     pub fn new(camera: MapperCamera, config: MappingConfig) -> Self {
-        Self { camera, config, recent: VecDeque::new() }
+        Self { camera, config, abort: None, recent: VecDeque::new() }
+    }
+
+    /// The same mapper, its local BAs cut short (at the next iteration) whenever `flag` is up:
+    /// ORB-SLAM2's BA abort, used here to stop a run promptly.
+    pub fn with_abort(mut self, flag: Arc<AtomicBool>) -> Self {
+        self.abort = Some(flag);
+        self
     }
 
     /// Processes a new keyframe; the map must already hold it with its tracked observations and
@@ -484,12 +495,9 @@ impl LocalMapper {
                 .map(|o| BaObservation::new(o.pose, o.point, o.uv, o.u_right, o.information))
                 .collect(),
         );
-        let inliers = solve_rejecting_outliers(
-            &mut problem,
-            &self.camera.camera,
-            self.camera.bf,
-            self.config.ba_iterations,
-        );
+        let abort = || self.abort.as_ref().is_some_and(|f| f.load(Ordering::Relaxed));
+        let (camera, bf) = (&self.camera.camera, self.camera.bf);
+        let inliers = solve_rejecting_outliers(&mut problem, camera, bf, self.config.ba_iterations, &abort);
         window.poses = problem.poses;
         window.positions = problem.points;
         inliers

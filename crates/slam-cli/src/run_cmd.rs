@@ -184,6 +184,19 @@ fn open_dataset(args: &RunArgs) -> Result<(Arc<Sequence>, Option<PathBuf>)> {
     Ok((Arc::new(sequence), settings))
 }
 
+/// A flag SIGINT and SIGTERM raise, so that the run stops at the next frame and writes what it
+/// has; a second signal while it is up ends the process at once (exit status 1).
+fn stop_on_signals() -> Result<Arc<std::sync::atomic::AtomicBool>> {
+    let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        // The shutdown check first: it acts when the flag is already up.
+        signal_hook::flag::register_conditional_shutdown(signal, 1, Arc::clone(&stop))
+            .context("installing the signal handler")?;
+        signal_hook::flag::register(signal, Arc::clone(&stop)).context("installing the signal handler")?;
+    }
+    Ok(stop)
+}
+
 /// The median spacing of the timestamps as a rate, or 10 Hz (KITTI) when they say nothing.
 fn rate_of(sequence: &Sequence) -> f64 {
     let mut steps: Vec<f64> = sequence
@@ -241,6 +254,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
         loop_correction: !args.no_loop_correction,
         global_ba: !args.no_global_ba,
         initial_map,
+        stop: Some(stop_on_signals()?),
     };
     let total = args.frames.map_or(sequence.len(), |n| n.min(sequence.len()));
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
@@ -274,6 +288,12 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
     dataset_io::write_atomically(&args.out.join("frames.csv"), frames_csv(&report).as_bytes())?;
     let plot_path = args.out.join("trajectory.svg");
     write_plot(&plot_path, &report, sequence.ground_truth(), &estimate, evaluation.as_ref())?;
+    if report.stopped {
+        println!(
+            "stopped by a signal after {} of {total} frames; what was done is written",
+            report.frames.len()
+        );
+    }
     print!("{}", table(&report, evaluation.as_ref()));
     if let Some(path) = &args.save_map {
         println!(

@@ -108,6 +108,15 @@ impl KeyframeWorker {
         report
     }
 
+    /// Abandons a running global BA (it stops at its next iteration); returns `None` for the
+    /// report it does not make.
+    pub(crate) fn cancel(&mut self) -> Option<GlobalBaReport> {
+        if let Some((ba, _)) = self.global_ba.take() {
+            ba.cancel();
+        }
+        None
+    }
+
     /// Waits for a running global BA (without the map) and writes it back.
     pub(crate) fn finish(&mut self, map: &SharedMap) -> Option<GlobalBaReport> {
         let (ba, _) = self.global_ba.take()?;

@@ -6,6 +6,7 @@
 //! dropped when a newer one is there (the newest frame wins).
 
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use dataset_io::{Calibration, DatasetFormat, Sequence, Settings};
@@ -80,6 +81,10 @@ pub struct SystemConfig {
     /// [`TrackerConfig::localization_only`] the run only localizes in it (no local mapping, no
     /// loop closing: ORB-SLAM2's localization mode).
     pub initial_map: Option<Arc<Map>>,
+    /// When this flag goes up (a signal handler's, say), the run stops at the next frame: no
+    /// more frames are read, keyframes still queued for the mapping thread are left unmapped, a
+    /// running global BA is abandoned, and the report covers the frames processed so far.
+    pub stop: Option<Arc<AtomicBool>>,
 }
 
 /// Why a run could not start or stopped.
@@ -270,6 +275,8 @@ pub struct RunReport {
     pub relocalizations: usize,
     /// The map at the end (for [`crate::map_file::save_map`]).
     pub map: SharedMap,
+    /// Whether [`SystemConfig::stop`] ended the run before the last frame.
+    pub stopped: bool,
 }
 
 impl RunReport {
@@ -568,6 +575,8 @@ fn size_of_depth(depth: &dataset_io::DepthImage) -> (usize, usize) {
 /// Frames as a camera delivers them: every one in order, or in real time with drops.
 struct Camera {
     frames: dataset_io::Prefetch,
+    /// Ends the stream when raised.
+    stop: Option<Arc<AtomicBool>>,
     /// Frames in the run.
     count: usize,
     next: usize,
@@ -579,6 +588,9 @@ impl Camera {
     /// The next frame to process (its position in the sequence and its decoded images) and the
     /// positions dropped before it.
     fn next(&mut self) -> Option<(usize, Result<dataset_io::Frame, dataset_io::Error>, Vec<usize>)> {
+        if self.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed)) {
+            return None;
+        }
         let mut dropped = Vec::new();
         let Some(rate) = self.rate_hz else {
             let index = self.next;
@@ -624,6 +636,7 @@ pub fn run_sequence(
     let timestamps: Vec<f64> = sequence.frames()[..count].iter().map(|f| f.timestamp_s).collect();
     let mut camera = Camera {
         frames: sequence.prefetch(0..count, 4)?,
+        stop: config.stop.clone(),
         count,
         next: 0,
         rate_hz: config.realtime_rate_hz,
@@ -656,7 +669,13 @@ pub fn run_sequence(
         scales,
         size: setup.camera.size,
     };
-    let mapper = config.mapping.filter(|_| !localizing).map(|c| LocalMapper::new(mapper_camera.clone(), c));
+    let mapper = config.mapping.filter(|_| !localizing).map(|c| {
+        let mapper = LocalMapper::new(mapper_camera.clone(), c);
+        match &config.stop {
+            Some(stop) => mapper.with_abort(Arc::clone(stop)),
+            None => mapper,
+        }
+    });
     let worker = KeyframeWorker::new(
         WorkerConfig {
             detect_loops: config.vocabulary.is_some() && !localizing,
@@ -673,6 +692,7 @@ pub fn run_sequence(
             geometry::nalgebra::UnitQuaternion::from_rotation_matrix(&r.rectified_from_left.inverse()),
         )
     });
+    let is_stopped = || config.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed));
     let mut reports = Vec::with_capacity(count);
     let mut background = Vec::new();
     let mut final_global_ba = None;
@@ -684,10 +704,15 @@ pub fn run_sequence(
         let mut lock_step = None;
         if config.mapping_thread {
             let (sender, receiver) = crossbeam_channel::unbounded::<KeyFrameId>();
-            let (shared, mut worker) = (shared.clone(), worker);
+            let (shared, mut worker, stop) = (shared.clone(), worker, config.stop.clone());
+            let stopped = move || stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed));
             let handle = scope.spawn(move || {
-                let reports: Vec<_> = receiver.into_iter().map(|kf| worker.process(&shared, kf)).collect();
-                (reports, worker.finish(&shared))
+                let reports: Vec<_> = receiver
+                    .into_iter()
+                    .take_while(|_| !stopped())
+                    .map(|kf| worker.process(&shared, kf))
+                    .collect();
+                (reports, if stopped() { worker.cancel() } else { worker.finish(&shared) })
             });
             mapping_thread = Some((sender, handle));
         } else {
@@ -758,10 +783,11 @@ pub fn run_sequence(
             (background, final_global_ba) =
                 handle.join().map_err(|_| SystemError::Thread("local mapping"))?;
         } else if let Some(worker) = lock_step.as_mut() {
-            final_global_ba = worker.finish(&shared);
+            final_global_ba = if is_stopped() { worker.cancel() } else { worker.finish(&shared) };
         }
         Ok(())
     })?;
+    let stopped = is_stopped() && reports.len() < count;
     let map = tracker.map();
     // ORB-SLAM2's final trajectory: every tracked frame where its reference keyframe ended up
     // (after local BA and loop corrections), not where tracking first put it.
@@ -787,6 +813,7 @@ pub fn run_sequence(
         backend,
         relocalizations: tracker.relocalizations(),
         map: tracker.shared_map(),
+        stopped,
     })
 }
 
