@@ -1,6 +1,7 @@
 //! The `slam` command-line tool.
 #![allow(clippy::print_stdout, clippy::print_stderr)]
 
+mod bench_cmd;
 mod eval;
 mod extract;
 mod posegraph_cmd;
@@ -21,6 +22,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Benchmarks: `bench paper` reruns the paper's Table I (FPS) and Table II (ATE, RPE, coverage).
+    Bench(bench_cmd::BenchArgs),
     /// Score an estimated trajectory against ground truth (APE, RPE, KITTI t_rel/r_rel, coverage).
     Eval(eval::EvalArgs),
     /// Extract ORB features (ORB-SLAM2's extractor) from images into text files.
@@ -38,6 +41,7 @@ enum Command {
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Bench(args) => bench_cmd::run(&args),
         Command::Eval(args) => eval::run(&args),
         Command::Run(args) => run_cmd::run(&args),
         Command::Synth(args) => synth_cmd::run(&args),

@@ -118,18 +118,28 @@ pub(crate) struct RunArgs {
 const BUILTIN_FRAMES: usize = 800;
 
 fn cache_dir(args: &RunArgs) -> PathBuf {
-    args.cache.clone().unwrap_or_else(|| std::env::temp_dir().join("dataflow-orb-slam-synth"))
+    default_cache(args.cache.as_deref())
+}
+
+/// `--cache`, or the folder in the system's temporary directory every command shares.
+pub(crate) fn default_cache(cache: Option<&Path>) -> PathBuf {
+    cache.map_or_else(|| std::env::temp_dir().join("dataflow-orb-slam-synth"), Path::to_path_buf)
 }
 
 /// The vocabulary of `--vocabulary`, with a line saying which.
 fn load_vocabulary(args: &RunArgs) -> Result<(Option<Arc<Vocabulary>>, String)> {
-    match args.vocabulary.as_str() {
+    vocabulary_from(&args.vocabulary, &cache_dir(args))
+}
+
+/// The vocabulary `spec` names (`builtin`, `none` or a file), with a line saying which.
+pub(crate) fn vocabulary_from(spec: &str, cache: &Path) -> Result<(Option<Arc<Vocabulary>>, String)> {
+    match spec {
         "none" => Ok((None, "none".into())),
         "builtin" => {
             let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
             let progress =
                 Progress::new("training the built-in vocabulary", vocabulary::BUILTIN_TRAINING_FRAMES);
-            let (v, path, built) = vocabulary::builtin(&cache_dir(args), threads, &|d| progress.update(d))
+            let (v, path, built) = vocabulary::builtin(cache, threads, &|d| progress.update(d))
                 .context("building the built-in vocabulary")?;
             if !built {
                 eprintln!("built-in vocabulary: {} (cached)", path.display());
@@ -198,7 +208,7 @@ fn stop_on_signals() -> Result<Arc<std::sync::atomic::AtomicBool>> {
 }
 
 /// The median spacing of the timestamps as a rate, or 10 Hz (KITTI) when they say nothing.
-fn rate_of(sequence: &Sequence) -> f64 {
+pub(crate) fn rate_of(sequence: &Sequence) -> f64 {
     let mut steps: Vec<f64> = sequence
         .frames()
         .windows(2)
@@ -311,7 +321,11 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
 }
 
 /// ATE (SE(3)-aligned) and RPE per 100 m of the tracked frames; `None` when nothing can be paired.
-fn evaluate(ground_truth: &Trajectory, estimate: &Trajectory, sequence: &Sequence) -> Option<Evaluation> {
+pub(crate) fn evaluate(
+    ground_truth: &Trajectory,
+    estimate: &Trajectory,
+    sequence: &Sequence,
+) -> Option<Evaluation> {
     // KITTI ground truth has no timestamps of its own: it takes the frames'.
     let reference = if ground_truth.timestamps_s().is_some() {
         ground_truth.clone()
@@ -396,6 +410,12 @@ fn timings(report: &RunReport) -> Timings {
     }
 }
 
+/// `tx ty tz qx qy qz qw` of a pose.
+fn pose_array(pose: &slam::geometry::Se3) -> [f64; 7] {
+    let (t, q) = (pose.translation.vector, pose.rotation.coords);
+    [t.x, t.y, t.z, q.x, q.y, q.z, q.w]
+}
+
 fn summary_json(
     args: &RunArgs,
     sequence: &Sequence,
@@ -426,6 +446,8 @@ fn summary_json(
         // inliers, matches after projection; then what each correction did.
         "loops": report.loops().map(|l| json!({
             "frame": l.frames.0, "matched_frame": l.frames.1, "inliers": l.inliers, "matches": l.matches,
+            // The loop's estimated motion `current_from_matched`: tx ty tz (m), qx qy qz qw.
+            "current_from_matched": pose_array(&l.current_from_matched),
         })).collect::<Vec<_>>(),
         "loop_corrections": report.loop_corrections().map(|c| json!({
             "keyframes_moved": c.corrected_keyframes, "fused_points": c.fused_points,

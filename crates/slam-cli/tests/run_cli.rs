@@ -45,3 +45,30 @@ fn gpu_backend_without_a_gpu_falls_back_to_the_cpu() {
     }
     assert_eq!(trajectories[0], trajectories[1]);
 }
+
+/// `slam bench paper` on a short synthetic sequence: both tables and the results file, and the
+/// two CPU versions give the same trajectory (pipelining changes the speed, not the result).
+#[test]
+fn bench_paper_writes_both_tables() {
+    let dir = tempfile::tempdir().unwrap();
+    let seq = dir.path().join("seq");
+    let seq = seq.to_str().unwrap();
+    let (ok, _, stderr) = slam(&["synth", "--out", seq, "--frames", "60"], &[]);
+    assert!(ok, "{stderr}");
+    let out = dir.path().join("paper");
+    let args = ["bench", "paper", "--sequences", seq, "--runs", "1", "--versions", "cpu,cpu-pipe"];
+    let (ok, stdout, stderr) = slam(&[&args[..], &["--out", out.to_str().unwrap()]].concat(), &[]);
+    assert!(ok, "{stderr}");
+    let table1 = std::fs::read_to_string(out.join("table1.md")).unwrap();
+    let table2 = std::fs::read_to_string(out.join("table2.md")).unwrap();
+    assert!(table1.contains("| cpu |") && table1.contains("| cpu-pipe |"), "{table1}");
+    assert!(table2.contains("frames with a pose") && table2.contains("10 Hz"), "{table2}");
+    let results = std::fs::read_to_string(out.join("results.json")).unwrap();
+    assert!(results.contains("\"every_version_same_trajectory\": true"), "{results}");
+    assert!(stdout.contains("Table I") && stdout.contains("Table II"), "{stdout}");
+    // Bad arguments are errors, not panics.
+    let (ok, _, stderr) = slam(&["bench", "paper", "--sequences", seq, "--versions", "fpga"], &[]);
+    assert!(!ok && stderr.contains("unknown version fpga"), "{stderr}");
+    let (ok, _, stderr) = slam(&["bench", "paper", "--sequences", seq, "--modes", "mono"], &[]);
+    assert!(!ok && stderr.contains("only stereo"), "{stderr}");
+}

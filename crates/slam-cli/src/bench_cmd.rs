@@ -1,0 +1,299 @@
+//! `slam bench paper`: the paper's two tables, rerun. Table I is the speed of each version
+//! (frames per second, every frame processed); Table II its accuracy when frames arrive at the
+//! camera rate and a version that falls behind drops them (ATE, RPE per 100 m, % of frames
+//! with a pose). Versions: `cpu` (no pipelining), `cpu-pipe`, `gpu`, `gpu-pipe`.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, Subcommand};
+use serde_json::{Value, json};
+use slam::dataset_io::{self, DatasetFormat, Sequence, Settings, TrajectoryFormat};
+use slam::loop_closing::Vocabulary;
+use slam::mapping::MappingConfig;
+use slam::synth::{Layout, SynthConfig, builtin_trajectory, cached_sequence};
+use slam::system::{Backend, Mode, RunReport, SequenceSetup, SystemConfig, run_sequence};
+use slam::tracking::tracker::TrackerConfig;
+
+use crate::progress::Progress;
+use crate::run_cmd::{default_cache, evaluate, vocabulary_from};
+
+/// `slam bench …`.
+#[derive(Debug, Args)]
+pub(crate) struct BenchArgs {
+    #[command(subcommand)]
+    command: BenchCommand,
+}
+
+#[derive(Debug, Subcommand)]
+enum BenchCommand {
+    /// The paper's Table I (FPS per version) and Table II (ATE, RPE, coverage at the camera rate).
+    Paper(PaperArgs),
+}
+
+#[derive(Debug, Args)]
+struct PaperArgs {
+    /// KITTI-layout sequence folders (real `dataset/sequences/NN`, or `slam synth` output).
+    /// Default: synthetic replays of the KITTI 03–06 paths from --poses-dir, else the built-in
+    /// sequence.
+    #[arg(long, num_args = 1..)]
+    sequences: Vec<PathBuf>,
+    /// Where KITTI's `poses/NN.txt` files are, for the default replays.
+    #[arg(long, default_value = "../shared/data/kitti/poses")]
+    poses_dir: PathBuf,
+    /// Sensor modes, comma-separated (only `stereo` runs yet; monocular is the next issue).
+    #[arg(long, default_value = "stereo")]
+    modes: String,
+    /// Versions, comma-separated: cpu, cpu-pipe, gpu, gpu-pipe.
+    #[arg(long, default_value = "cpu,cpu-pipe,gpu,gpu-pipe")]
+    versions: String,
+    /// Runs of each version on each sequence, for each table (the paper: 5).
+    #[arg(long, default_value_t = 5)]
+    runs: usize,
+    /// Camera rate of Table II, Hz (KITTI: 10).
+    #[arg(long, default_value_t = 10.0)]
+    realtime_rate: f64,
+    /// Only the first N frames of each sequence.
+    #[arg(long)]
+    frames: Option<usize>,
+    /// Vocabulary: `builtin`, `none` or a file (as `slam run`).
+    #[arg(long, default_value = "builtin")]
+    vocabulary: String,
+    /// Where rendered sequences and the built-in vocabulary are kept.
+    #[arg(long)]
+    cache: Option<PathBuf>,
+    /// Output folder: table1.md, table2.md, results.json.
+    #[arg(long, default_value = "out/paper")]
+    out: PathBuf,
+}
+
+pub(crate) fn run(args: &BenchArgs) -> Result<()> {
+    match &args.command {
+        BenchCommand::Paper(paper) => run_paper(paper),
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Version {
+    name: &'static str,
+    backend: Backend,
+    pipeline: bool,
+}
+
+const VERSIONS: [Version; 4] = [
+    Version { name: "cpu", backend: Backend::Cpu, pipeline: false },
+    Version { name: "cpu-pipe", backend: Backend::Cpu, pipeline: true },
+    Version { name: "gpu", backend: Backend::Gpu, pipeline: false },
+    Version { name: "gpu-pipe", backend: Backend::Gpu, pipeline: true },
+];
+
+/// One sequence of the benchmark.
+struct Bench {
+    name: String,
+    dir: PathBuf,
+}
+
+fn sequences(args: &PaperArgs, cache: &Path) -> Result<Vec<Bench>> {
+    if !args.sequences.is_empty() {
+        return Ok(args
+            .sequences
+            .iter()
+            .map(|d| Bench {
+                name: d.file_name().map_or_else(|| d.display().to_string(), |n| n.to_string_lossy().into()),
+                dir: d.clone(),
+            })
+            .collect());
+    }
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let render = |name: String, poses: Vec<slam::geometry::Se3>| -> Result<Bench> {
+        let mut config = SynthConfig::kitti_like(0, 1);
+        config.trajectory = poses;
+        if let Some(n) = args.frames {
+            config.trajectory.truncate(n);
+        }
+        let progress = Progress::new(&format!("rendering {name}"), config.trajectory.len());
+        let (dir, _) = cached_sequence(cache, &config, Layout::KittiStereo, threads, &|d| progress.update(d))
+            .with_context(|| format!("rendering {name} into {}", cache.display()))?;
+        Ok(Bench { name, dir })
+    };
+    let replays: Vec<PathBuf> =
+        ["03", "04", "05", "06"].iter().map(|n| args.poses_dir.join(format!("{n}.txt"))).collect();
+    if replays.iter().all(|p| p.is_file()) {
+        replays
+            .iter()
+            .map(|p| {
+                let poses = dataset_io::read_trajectory(p, TrajectoryFormat::Kitti)?;
+                let stem = p.file_stem().map_or_else(String::new, |s| s.to_string_lossy().into_owned());
+                render(format!("KITTI {stem} replay"), poses.poses().to_vec())
+            })
+            .collect()
+    } else {
+        eprintln!("no KITTI 03–06 poses in {}: benchmarking the built-in sequence", args.poses_dir.display());
+        render("built-in".into(), builtin_trajectory(args.frames.unwrap_or(800))).map(|b| vec![b])
+    }
+}
+
+/// What one run measured.
+#[derive(Clone, Debug)]
+struct Measured {
+    fps: f64,
+    ate_m: Option<f64>,
+    rpe_100m: Option<f64>,
+    coverage: f64,
+    dropped: usize,
+    backend: String,
+    trajectory: Vec<[f64; 7]>,
+}
+
+fn measure(sequence: &Arc<Sequence>, setup: &SequenceSetup, config: &SystemConfig) -> Result<Measured> {
+    let report: RunReport = run_sequence(Arc::clone(sequence), setup.clone(), config, &mut |_| {})?;
+    let estimate = report.trajectory();
+    let evaluation = sequence.ground_truth().and_then(|gt| evaluate(gt, &estimate, sequence));
+    let total = config.max_frames.map_or(sequence.len(), |n| n.min(sequence.len()));
+    Ok(Measured {
+        fps: report.processed() as f64 / report.wall_s.max(1e-9),
+        ate_m: evaluation.as_ref().map(|e| e.ape_translation.rmse),
+        rpe_100m: evaluation.as_ref().and_then(|e| e.rpe_translation).map(|s| s.rmse),
+        coverage: report.tracked() as f64 / total.max(1) as f64,
+        dropped: report.frames.len() - report.processed(),
+        backend: report.backend.clone(),
+        trajectory: report
+            .frames
+            .iter()
+            .filter_map(|f| f.camera_from_world)
+            .map(|p| {
+                let (t, q) = (p.translation.vector, p.rotation.coords);
+                [t.x, t.y, t.z, q.x, q.y, q.z, q.w]
+            })
+            .collect(),
+    })
+}
+
+fn median(values: &[f64]) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() { f64::NAN } else { v[v.len() / 2] }
+}
+
+fn run_paper(args: &PaperArgs) -> Result<()> {
+    for mode in args.modes.split(',') {
+        if mode != "stereo" {
+            bail!("--modes {mode}: only stereo runs yet (monocular SLAM is not built)");
+        }
+    }
+    let versions: Vec<Version> = args
+        .versions
+        .split(',')
+        .map(|v| {
+            VERSIONS.iter().copied().find(|x| x.name == v).with_context(|| format!("unknown version {v}"))
+        })
+        .collect::<Result<_>>()?;
+    if args.runs == 0 || args.realtime_rate.is_nan() || args.realtime_rate <= 0.0 {
+        bail!("--runs must be at least 1 and --realtime-rate positive");
+    }
+    let cache = default_cache(args.cache.as_deref());
+    let (vocabulary, vocabulary_name): (Option<Arc<Vocabulary>>, String) =
+        vocabulary_from(&args.vocabulary, &cache)?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let benches = sequences(args, &cache)?;
+    let mut results = Vec::new();
+    let mut table1 = String::from("| version |");
+    let mut table2 = String::from("| version |");
+    for b in &benches {
+        let _ = write!(table1, " {} |", b.name);
+        let _ = write!(table2, " {} ATE (m) | RPE /100 m | frames with a pose |", b.name);
+    }
+    table1 += "\n| --- |";
+    table2 += "\n| --- |";
+    for _ in &benches {
+        table1 += " --- |";
+        table2 += " --- | --- | --- |";
+    }
+    let mut rows1 = vec![String::new(); versions.len()];
+    let mut rows2 = vec![String::new(); versions.len()];
+    for b in &benches {
+        let sequence = Arc::new(
+            Sequence::open(&b.dir, DatasetFormat::Kitti)
+                .with_context(|| format!("opening {}", b.dir.display()))?,
+        );
+        let settings = Settings::read(&b.dir.join("settings.yaml")).ok();
+        let setup = SequenceSetup::new(&sequence, settings.as_ref(), Mode::Stereo)?;
+        let mut identical: Option<Vec<[f64; 7]>> = None;
+        let mut cpu_gpu_identical = true;
+        for (row, v) in versions.iter().enumerate() {
+            let base = SystemConfig {
+                mode: Mode::Stereo,
+                backend: v.backend,
+                tracker: TrackerConfig::default(),
+                mapping: Some(MappingConfig::default()),
+                pipeline: v.pipeline,
+                realtime_rate_hz: None,
+                max_frames: args.frames,
+                mapping_thread: false,
+                vocabulary: vocabulary.clone(),
+                loop_correction: true,
+                global_ba: true,
+                initial_map: None,
+                stop: None,
+            };
+            let mut speed = Vec::new();
+            let mut paced = Vec::new();
+            for run in 0..args.runs {
+                eprintln!("{}: {} run {}/{}", b.name, v.name, run + 1, args.runs);
+                let m = measure(&sequence, &setup, &base)?;
+                // Every lock-step run of every version gives the same trajectory.
+                match &identical {
+                    None => identical = Some(m.trajectory.clone()),
+                    Some(t) => cpu_gpu_identical &= *t == m.trajectory,
+                }
+                speed.push(m);
+                let realtime = SystemConfig { realtime_rate_hz: Some(args.realtime_rate), ..base.clone() };
+                paced.push(measure(&sequence, &setup, &realtime)?);
+            }
+            let fps: Vec<f64> = speed.iter().map(|m| m.fps).collect();
+            let ate: Vec<f64> = paced.iter().filter_map(|m| m.ate_m).collect();
+            let rpe: Vec<f64> = paced.iter().filter_map(|m| m.rpe_100m).collect();
+            let coverage: Vec<f64> = paced.iter().map(|m| 100.0 * m.coverage).collect();
+            let _ = write!(rows1[row], " {:.1} |", median(&fps));
+            let cell = |values: &[f64]| {
+                if values.is_empty() { "—".to_string() } else { format!("{:.3}", median(values)) }
+            };
+            let _ = write!(rows2[row], " {} | {} | {:.2} % |", cell(&ate), cell(&rpe), median(&coverage));
+            results.push(json!({
+                "sequence": b.name, "dir": b.dir.display().to_string(), "version": v.name,
+                "backend": speed.first().map(|m| m.backend.clone()),
+                "fps": fps, "fps_median": median(&fps),
+                "realtime_rate_hz": args.realtime_rate,
+                "ate_m": ate, "rpe_100m_m": rpe, "coverage_percent": coverage,
+                "dropped": paced.iter().map(|m| m.dropped).collect::<Vec<_>>(),
+            }));
+        }
+        results.push(json!({ "sequence": b.name, "every_version_same_trajectory": cpu_gpu_identical }));
+    }
+    for (row, v) in versions.iter().enumerate() {
+        let _ = write!(table1, "\n| {} |{}", v.name, rows1[row]);
+        let _ = write!(table2, "\n| {} |{}", v.name, rows2[row]);
+    }
+    let machine = format!(
+        "{} cores; median of {} runs; vocabulary {vocabulary_name}",
+        std::thread::available_parallelism().map_or(1, |n| n.get()),
+        args.runs
+    );
+    let table1 = format!("# Table I: frames per second, every frame processed ({machine})\n\n{table1}\n");
+    let table2 = format!(
+        "# Table II: accuracy with frames at {} Hz, late frames dropped ({machine})\n\n{table2}\n",
+        args.realtime_rate
+    );
+    dataset_io::write_atomically(&args.out.join("table1.md"), table1.as_bytes())?;
+    dataset_io::write_atomically(&args.out.join("table2.md"), table2.as_bytes())?;
+    let json: Value = json!({ "machine": machine, "runs": results });
+    dataset_io::write_atomically(
+        &args.out.join("results.json"),
+        format!("{}\n", serde_json::to_string_pretty(&json)?).as_bytes(),
+    )?;
+    print!("{table1}\n{table2}");
+    println!("wrote {}/{{table1.md, table2.md, results.json}}", args.out.display());
+    Ok(())
+}
