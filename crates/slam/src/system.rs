@@ -1,7 +1,9 @@
 //! The running system: frames from a [`Sequence`] go through ORB extraction (left and right on
 //! two threads), tracking and local mapping; with pipelining, frame N+1 is extracted on its own
-//! thread while frame N is tracked and mapped. Local mapping runs in lock-step after each keyframe
-//! (deterministic) or, with [`SystemConfig::mapping_thread`], on its own thread. In real-time mode
+//! thread while frame N is tracked and mapped. What follows each keyframe — local mapping, loop
+//! detection and correction, the global BA a correction starts (on a thread of its own) — runs
+//! in lock-step after the keyframe (deterministic) or, with [`SystemConfig::mapping_thread`], on
+//! the mapping thread. In real-time mode
 //! frames arrive at the camera rate and a frame that arrives while the system is still busy is
 //! dropped when a newer one is there (the newest frame wins).
 
@@ -572,6 +574,11 @@ fn size_of_depth(depth: &dataset_io::DepthImage) -> (usize, usize) {
     (depth.width() as usize, depth.height() as usize)
 }
 
+/// Whether a stop flag ([`SystemConfig::stop`]) is there and up.
+fn raised(flag: Option<&Arc<AtomicBool>>) -> bool {
+    flag.is_some_and(|f| f.load(Ordering::Relaxed))
+}
+
 /// Frames as a camera delivers them: every one in order, or in real time with drops.
 struct Camera {
     frames: dataset_io::Prefetch,
@@ -588,7 +595,7 @@ impl Camera {
     /// The next frame to process (its position in the sequence and its decoded images) and the
     /// positions dropped before it.
     fn next(&mut self) -> Option<(usize, Result<dataset_io::Frame, dataset_io::Error>, Vec<usize>)> {
-        if self.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed)) {
+        if raised(self.stop.as_ref()) {
             return None;
         }
         let mut dropped = Vec::new();
@@ -692,7 +699,7 @@ pub fn run_sequence(
             geometry::nalgebra::UnitQuaternion::from_rotation_matrix(&r.rectified_from_left.inverse()),
         )
     });
-    let is_stopped = || config.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed));
+    let is_stopped = || raised(config.stop.as_ref());
     let mut reports = Vec::with_capacity(count);
     let mut background = Vec::new();
     let mut final_global_ba = None;
@@ -705,7 +712,7 @@ pub fn run_sequence(
         if config.mapping_thread {
             let (sender, receiver) = crossbeam_channel::unbounded::<KeyFrameId>();
             let (shared, mut worker, stop) = (shared.clone(), worker, config.stop.clone());
-            let stopped = move || stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed));
+            let stopped = move || raised(stop.as_ref());
             let handle = scope.spawn(move || {
                 let reports: Vec<_> = receiver
                     .into_iter()
