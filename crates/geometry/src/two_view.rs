@@ -297,17 +297,12 @@ fn motions_from_essential(e: &Matrix3<f64>) -> Option<Vec<(Matrix3<f64>, Vector3
 
 /// Faugeras' eight motions of a calibrated homography `A = K⁻¹ H K`.
 fn motions_from_homography(a: &Matrix3<f64>) -> Option<Vec<(Matrix3<f64>, Vector3<f64>)>> {
+    // nalgebra's `svd` sorts the singular values in decreasing order, with their vectors.
     let svd = a.svd(true, true);
     let (u, v_t) = (svd.u?, svd.v_t?);
-    let mut w: Vec<(f64, usize)> = svd.singular_values.iter().copied().zip(0..).collect();
-    // nalgebra sorts singular values in decreasing order already; keep the columns with them.
-    w.sort_by(|a, b| b.0.total_cmp(&a.0));
-    let (u, v_t) = (
-        Matrix3::from_columns(&[u.column(w[0].1), u.column(w[1].1), u.column(w[2].1)]),
-        Matrix3::from_rows(&[v_t.row(w[0].1), v_t.row(w[1].1), v_t.row(w[2].1)]),
-    );
+    let w = svd.singular_values;
     let s = u.determinant() * v_t.determinant();
-    let (d1, d2, d3) = (w[0].0, w[1].0, w[2].0);
+    let (d1, d2, d3) = (w[0], w[1], w[2]);
     if d1 / d2 < 1.00001 || d2 / d3 < 1.00001 {
         return None;
     }

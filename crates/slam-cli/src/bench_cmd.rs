@@ -18,7 +18,7 @@ use slam::system::{Backend, Mode, RunReport, SequenceSetup, SystemConfig, run_se
 use slam::tracking::tracker::TrackerConfig;
 
 use crate::progress::Progress;
-use crate::run_cmd::{default_cache, evaluate, vocabulary_from};
+use crate::run_cmd::{default_cache, evaluate, pose_array, vocabulary_from};
 
 /// `slam bench …`.
 #[derive(Debug, Args)]
@@ -162,11 +162,7 @@ fn measure(sequence: &Arc<Sequence>, setup: &SequenceSetup, config: &SystemConfi
         trajectory: report
             .frames
             .iter()
-            .filter_map(|f| f.camera_from_world)
-            .map(|p| {
-                let (t, q) = (p.translation.vector, p.rotation.coords);
-                [t.x, t.y, t.z, q.x, q.y, q.z, q.w]
-            })
+            .filter_map(|f| f.camera_from_world.as_ref().map(pose_array))
             .collect(),
     })
 }

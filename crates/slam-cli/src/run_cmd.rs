@@ -411,7 +411,7 @@ fn timings(report: &RunReport) -> Timings {
 }
 
 /// `tx ty tz qx qy qz qw` of a pose.
-fn pose_array(pose: &slam::geometry::Se3) -> [f64; 7] {
+pub(crate) fn pose_array(pose: &slam::geometry::Se3) -> [f64; 7] {
     let (t, q) = (pose.translation.vector, pose.rotation.coords);
     [t.x, t.y, t.z, q.x, q.y, q.z, q.w]
 }
