@@ -47,6 +47,7 @@ fn config(mode: Mode, pipeline: bool, max_frames: Option<usize>) -> SystemConfig
         global_ba: true,
         initial_map: None,
         stop: None,
+        profiler: None,
     }
 }
 

@@ -187,8 +187,9 @@ fn benches(c: &mut Criterion) {
     });
     // The dataflow graph: frames in flight on the GPU queue, selections on every core.
     for depth in [2, 4] {
-        let built = gpu_kernels::graph::gpu_orb_graph(&ctx, params, (pair.width, pair.height), 2, None)
-            .unwrap_or_else(|e| panic!("{e}"));
+        let built =
+            gpu_kernels::graph::gpu_orb_graph(&ctx, params, (pair.width, pair.height), 2, false, None)
+                .unwrap_or_else(|e| panic!("{e}"));
         let executor =
             Executor::new(cores, true, Arc::new(Profiler::new(false))).unwrap_or_else(|e| panic!("{e}"));
         let (inputs, output) = (built.inputs.clone(), built.output);

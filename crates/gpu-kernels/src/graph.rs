@@ -33,6 +33,16 @@ impl GpuSlot {
             Err(e) => Err(format!("no GPU extractor: {e}")),
         }
     }
+
+    /// Runs `f` on the frame's extractor after a run — to read its pyramid
+    /// ([`GpuOrbExtractor::levels`], with `pyramid_readback`) — or says why there is none.
+    pub fn inspect<R>(&self, f: impl FnOnce(&GpuOrbExtractor) -> R) -> Result<R, String> {
+        let guard = self.0.lock().map_err(|_| "a GPU node panicked earlier".to_string())?;
+        match &guard.0 {
+            Ok(extractor) => Ok(f(extractor)),
+            Err(e) => Err(format!("no GPU extractor: {e}")),
+        }
+    }
 }
 
 /// The GPU extraction graph with the handles a caller feeds and reads.
@@ -43,16 +53,21 @@ pub struct BuiltGpuOrbGraph {
     pub inputs: Vec<DataId<GrayFrame>>,
     /// One [`Features`] per image.
     pub output: DataId<Vec<Features>>,
+    /// The instance's extractor, for [`GpuSlot::inspect`] after a run.
+    pub gpu: DataId<GpuSlot>,
 }
 
 /// Builds the GPU extraction graph for `images` images of `width × height` per frame. The
 /// parameters and size are checked here, with a clear error; each instance then opens its own
-/// buffers on `ctx`. An executor for it needs its GPU queue (`Executor::new(_, true, _)`).
+/// buffers on `ctx`. With `pyramid_readback` each run also maps the pyramid back (what stereo
+/// matching reads: [`GpuSlot::inspect`]). An executor for it needs its GPU queue
+/// (`Executor::new(_, true, _)`).
 pub fn gpu_orb_graph(
     ctx: &GpuContext,
     params: OrbParams,
     (width, height): (usize, usize),
     images: usize,
+    pyramid_readback: bool,
     profiler: Option<Arc<Profiler>>,
 ) -> Result<BuiltGpuOrbGraph, GpuError> {
     // Fails here, once, on what every instance would fail on.
@@ -70,7 +85,10 @@ pub fn gpu_orb_graph(
         .collect();
     let ctx_for_init = ctx.clone();
     let gpu = g.data("gpu", move || {
-        GpuSlot(Mutex::new((GpuOrbExtractor::new(&ctx_for_init, params, width, height, images), 0)))
+        let extractor = GpuOrbExtractor::new(&ctx_for_init, params, width, height, images);
+        let extractor =
+            if pyramid_readback { extractor.map(GpuOrbExtractor::with_pyramid_readback) } else { extractor };
+        GpuSlot(Mutex::new((extractor, 0)))
     });
     let found = g.data("candidates", Vec::<LevelCandidates>::new);
     let output = g.data("features", Vec::<Features>::new);
@@ -143,7 +161,7 @@ pub fn gpu_orb_graph(
         .add();
 
     let graph = g.build(Target::Gpu).map_err(|e| GpuError::Input(e.to_string()))?;
-    Ok(BuiltGpuOrbGraph { graph: Arc::new(graph), inputs, output })
+    Ok(BuiltGpuOrbGraph { graph: Arc::new(graph), inputs, output, gpu })
 }
 
 /// Puts the GPU passes of a frame on the `gpu passes` track: the four detection passes back to
@@ -155,9 +173,10 @@ fn record_passes(profiler: &Profiler, frame: u64, t: GpuTimings, detect_end_ns: 
         [("resize", t.resize_ms), ("fast", t.fast_ms), ("cells", t.cells_ms), ("blur", t.blur_ms)];
     let mut start = detect_end_ns.saturating_sub(detection.iter().map(|&(_, ms)| ns(ms)).sum());
     for (name, ms) in detection {
-        profiler.record_span("gpu passes", name, frame, start, start + ns(ms));
+        profiler.record_span("gpu passes", name, Target::Gpu, frame, start, start + ns(ms));
         start += ns(ms);
     }
     let end = profiler.now_ns();
-    profiler.record_span("gpu passes", "descriptors", frame, end.saturating_sub(ns(t.descriptors_ms)), end);
+    let start = end.saturating_sub(ns(t.descriptors_ms));
+    profiler.record_span("gpu passes", "descriptors", Target::Gpu, frame, start, end);
 }

@@ -147,7 +147,8 @@ fn the_pipelined_graph_equals_the_cpu() {
         (0..5).map(|k| [textured(w, h, 3 * k), textured(w, h, 3 * k + 1)]).collect();
     let profiler = Arc::new(Profiler::new(true));
     let built =
-        gpu_kernels::graph::gpu_orb_graph(&ctx, params, (w, h), 2, Some(Arc::clone(&profiler))).unwrap();
+        gpu_kernels::graph::gpu_orb_graph(&ctx, params, (w, h), 2, false, Some(Arc::clone(&profiler)))
+            .unwrap();
     let executor = Executor::new(2, true, Arc::clone(&profiler)).unwrap();
     let (inputs, output) = (built.inputs.clone(), built.output);
     let mut pipeline = Pipeline::new(

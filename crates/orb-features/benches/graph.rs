@@ -40,7 +40,7 @@ fn stereo_frames() -> Vec<GrayFrame> {
 }
 
 fn pipeline(depth: usize, workers: usize, w: usize, h: usize) -> Pipeline<GrayFrame, usize> {
-    let orb_features::graph::BuiltOrbGraph { graph, input, output } =
+    let orb_features::graph::BuiltOrbGraph { graph, input, output, .. } =
         OrbGraph::new(OrbParams::default(), w, h).unwrap().build(Target::Cpu).unwrap();
     let executor = Executor::new(workers, false, Arc::new(Profiler::new(false))).unwrap();
     Pipeline::new(

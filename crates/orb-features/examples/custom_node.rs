@@ -64,7 +64,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             Ok(())
         })?;
     }
-    let orb_features::graph::BuiltOrbGraph { graph, input, output } = orb.build(Target::Cpu)?;
+    let orb_features::graph::BuiltOrbGraph { graph, input, output, .. } = orb.build(Target::Cpu)?;
     let executor = Executor::new(2, false, Arc::new(Profiler::new(false)))?;
     let instance = Arc::new(graph.instance());
     *instance.write(input).ok_or("input")? = frame.clone();

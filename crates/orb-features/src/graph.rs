@@ -76,6 +76,8 @@ pub struct BuiltOrbGraph {
     pub input: DataId<GrayFrame>,
     /// The features.
     pub output: DataId<Features>,
+    /// The pyramid levels, finest first (what stereo matching reads after a run).
+    pub levels: Vec<DataId<LevelImage>>,
 }
 
 /// The extraction graph, ready to build, with the handles of its input and output.
@@ -86,11 +88,39 @@ pub struct OrbGraph {
     pub input: DataId<GrayFrame>,
     /// The features, in [`crate::OrbExtractor`]'s order.
     pub output: DataId<Features>,
+    /// The pyramid levels, finest first.
+    pub levels: Vec<DataId<LevelImage>>,
+}
+
+/// The handles of one image's extraction declared into a larger graph by [`OrbGraph::declare`].
+#[derive(Clone, Debug)]
+pub struct OrbHandles {
+    /// The image to extract from.
+    pub input: DataId<GrayFrame>,
+    /// The features, in [`crate::OrbExtractor`]'s order.
+    pub output: DataId<Features>,
+    /// The pyramid levels, finest first.
+    pub levels: Vec<DataId<LevelImage>>,
 }
 
 impl OrbGraph {
     /// Declares the extraction of `params` for images of `width × height`.
     pub fn new(params: OrbParams, width: usize, height: usize) -> Result<Self, ExtractError> {
+        let mut builder = GraphBuilder::new();
+        let OrbHandles { input, output, levels } = Self::declare(&mut builder, "", params, width, height)?;
+        Ok(Self { builder, input, output, levels })
+    }
+
+    /// Declares one image's extraction into `g`, every data object and node name starting with
+    /// `prefix` (`left/` and `right/` make a stereo pair's graph: one run per frame, the two
+    /// images' levels in parallel). With an empty prefix the names are those of the module doc.
+    pub fn declare(
+        g: &mut GraphBuilder,
+        prefix: &str,
+        params: OrbParams,
+        width: usize,
+        height: usize,
+    ) -> Result<OrbHandles, ExtractError> {
         params.validate()?;
         if width < MIN_IMAGE_SIDE || height < MIN_IMAGE_SIDE {
             return Err(ExtractError::TooSmall { width, height, min: MIN_IMAGE_SIDE });
@@ -98,10 +128,10 @@ impl OrbGraph {
         let scales = params.scales();
         let per_level = params.features_per_level();
         let (ini, min) = (params.ini_th_fast, params.min_th_fast);
-        let mut g = GraphBuilder::new();
-        let input = g.input("image", GrayFrame::default);
+        let input = g.input(&format!("{prefix}image"), GrayFrame::default);
         g.set_shape(input, &[width, height]);
-        let output = g.data("features", Features::default);
+        let output = g.data(&format!("{prefix}features"), Features::default);
+        let mut levels = Vec::with_capacity(scales.len());
         let mut previous: Option<DataId<LevelImage>> = None;
         let mut merged: Vec<LevelOutputs> = Vec::new();
         for (l, &scale) in scales.iter().enumerate() {
@@ -110,19 +140,20 @@ impl OrbGraph {
                 (width as f32 * inv).round_ties_even() as usize,
                 (height as f32 * inv).round_ties_even() as usize,
             );
-            let level = g.data(&format!("level/{l}"), LevelImage::default);
+            let level = g.data(&format!("{prefix}level/{l}"), LevelImage::default);
             g.set_shape(level, &[w, h]);
-            let scores = g.data(&format!("scores/{l}"), ScoreMap::default);
-            let cells = g.data(&format!("cells/{l}"), CellCorners::default);
-            let keys = g.data(&format!("keys/{l}"), Vec::<LevelKeypoint>::new);
-            let oriented = g.data(&format!("oriented/{l}"), Vec::<LevelKeypoint>::new);
-            let blurred = g.data(&format!("blurred/{l}"), Blurred::default);
-            let descriptors = g.data(&format!("descriptors/{l}"), Vec::<Descriptor>::new);
-            let scaled = g.data(&format!("scaled/{l}"), Vec::<Keypoint>::new);
+            levels.push(level);
+            let scores = g.data(&format!("{prefix}scores/{l}"), ScoreMap::default);
+            let cells = g.data(&format!("{prefix}cells/{l}"), CellCorners::default);
+            let keys = g.data(&format!("{prefix}keys/{l}"), Vec::<LevelKeypoint>::new);
+            let oriented = g.data(&format!("{prefix}oriented/{l}"), Vec::<LevelKeypoint>::new);
+            let blurred = g.data(&format!("{prefix}blurred/{l}"), Blurred::default);
+            let descriptors = g.data(&format!("{prefix}descriptors/{l}"), Vec::<Descriptor>::new);
+            let scaled = g.data(&format!("{prefix}scaled/{l}"), Vec::<Keypoint>::new);
 
             match previous {
                 None => g
-                    .node("resize/0")
+                    .node(&format!("{prefix}resize/0"))
                     .reads_shaped(input, &[width, height])
                     .writes(level)
                     .kernel(Target::Cpu, move |ctx| {
@@ -139,7 +170,7 @@ impl OrbGraph {
                     })
                     .add(),
                 Some(finer) => g
-                    .node(&format!("resize/{l}"))
+                    .node(&format!("{prefix}resize/{l}"))
                     .reads(finer)
                     .writes(level)
                     .kernel(Target::Cpu, move |ctx| {
@@ -153,7 +184,7 @@ impl OrbGraph {
                     })
                     .add(),
             }
-            g.node(&format!("fast/{l}"))
+            g.node(&format!("{prefix}fast/{l}"))
                 .reads(level)
                 .writes(scores)
                 .kernel(Target::Cpu, move |ctx| {
@@ -164,7 +195,7 @@ impl OrbGraph {
                     Ok(())
                 })
                 .add();
-            g.node(&format!("cells/{l}"))
+            g.node(&format!("{prefix}cells/{l}"))
                 .reads(level)
                 .reads(scores)
                 .writes(cells)
@@ -177,7 +208,7 @@ impl OrbGraph {
                 })
                 .add();
             let wanted = per_level[l];
-            g.node(&format!("quadtree/{l}"))
+            g.node(&format!("{prefix}quadtree/{l}"))
                 .reads(level)
                 .reads(cells)
                 .writes(keys)
@@ -188,7 +219,7 @@ impl OrbGraph {
                     Ok(())
                 })
                 .add();
-            g.node(&format!("angle/{l}"))
+            g.node(&format!("{prefix}angle/{l}"))
                 .reads(level)
                 .reads(keys)
                 .writes(oriented)
@@ -201,7 +232,7 @@ impl OrbGraph {
                     Ok(())
                 })
                 .add();
-            g.node(&format!("gaussian/{l}"))
+            g.node(&format!("{prefix}gaussian/{l}"))
                 .reads(level)
                 .writes(blurred)
                 .kernel(Target::Cpu, move |ctx| {
@@ -212,7 +243,7 @@ impl OrbGraph {
                     Ok(())
                 })
                 .add();
-            g.node(&format!("descriptor/{l}"))
+            g.node(&format!("{prefix}descriptor/{l}"))
                 .reads(blurred)
                 .reads(oriented)
                 .writes(descriptors)
@@ -224,7 +255,7 @@ impl OrbGraph {
                     Ok(())
                 })
                 .add();
-            g.node(&format!("scale/{l}"))
+            g.node(&format!("{prefix}scale/{l}"))
                 .reads(oriented)
                 .writes(scaled)
                 .kernel(Target::Cpu, move |ctx| {
@@ -239,7 +270,7 @@ impl OrbGraph {
             previous = Some(level);
         }
         let parts = Arc::new(merged);
-        let mut merge = g.node("merge");
+        let mut merge = g.node(&format!("{prefix}merge"));
         for &(k, d) in parts.iter() {
             merge = merge.reads(k).reads(d);
         }
@@ -256,7 +287,7 @@ impl OrbGraph {
                 Ok(())
             })
             .add();
-        Ok(Self { builder: g, input, output })
+        Ok(OrbHandles { input, output, levels })
     }
 
     /// Verifies the graph (preferring `target` where a node has it) and returns it with its handles.
@@ -265,6 +296,7 @@ impl OrbGraph {
             graph: Arc::new(self.builder.build(target)?),
             input: self.input,
             output: self.output,
+            levels: self.levels,
         })
     }
 }

@@ -44,7 +44,7 @@ fn graph_equals_the_sequential_extractor() {
     let frames = frames();
     let (w, h) = (frames[0].width, frames[0].height);
     let orb = OrbGraph::new(OrbParams::default(), w, h).unwrap();
-    let orb_features::graph::BuiltOrbGraph { graph, input, output } = orb.build(Target::Cpu).unwrap();
+    let orb_features::graph::BuiltOrbGraph { graph, input, output, .. } = orb.build(Target::Cpu).unwrap();
     assert_eq!(graph.node_count(), 65, "8 levels × 8 stages and a merge");
     let executor = Executor::new(2, false, Arc::new(Profiler::new(true))).unwrap();
     let instance = Arc::new(graph.instance());
@@ -64,7 +64,7 @@ fn graph_equals_the_sequential_extractor() {
 fn pipelined_outputs_come_back_in_order_and_equal() {
     let frames = frames();
     let (w, h) = (frames[0].width, frames[0].height);
-    let orb_features::graph::BuiltOrbGraph { graph, input, output } =
+    let orb_features::graph::BuiltOrbGraph { graph, input, output, .. } =
         OrbGraph::new(OrbParams::default(), w, h).unwrap().build(Target::Cpu).unwrap();
     let executor = Executor::new(2, false, Arc::new(Profiler::new(false))).unwrap();
     let mut pipeline: Pipeline<GrayFrame, Features> = Pipeline::new(
@@ -97,7 +97,7 @@ fn a_custom_stage_can_replace_a_node() {
     // Replace level 7's detection by "no corners": the features of the other levels are unchanged.
     orb.builder.replace("quadtree/7", Target::Cpu, |_ctx| Ok(())).unwrap();
     assert!(orb.builder.replace("no/such/node", Target::Cpu, |_| Ok(())).is_err());
-    let orb_features::graph::BuiltOrbGraph { graph, input, output } = orb.build(Target::Cpu).unwrap();
+    let orb_features::graph::BuiltOrbGraph { graph, input, output, .. } = orb.build(Target::Cpu).unwrap();
     let executor = Executor::new(1, false, Arc::new(Profiler::new(false))).unwrap();
     let instance = Arc::new(graph.instance());
     *instance.write(input).unwrap() = frames[0].clone();

@@ -233,6 +233,7 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
                 global_ba: true,
                 initial_map: None,
                 stop: None,
+                profiler: None,
             };
             let mut speed = Vec::new();
             let mut paced = Vec::new();

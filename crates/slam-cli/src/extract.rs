@@ -135,7 +135,7 @@ fn run_graph(args: &ExtractArgs, params: OrbParams) -> Result<()> {
     let profiler = Arc::new(Profiler::new(args.trace.is_some()));
     let (mut pipeline, nodes): (Pipeline<GrayFrame, Features>, usize) = match args.backend {
         Backend::Cpu => {
-            let slam::orb_features::graph::BuiltOrbGraph { graph, input, output } =
+            let slam::orb_features::graph::BuiltOrbGraph { graph, input, output, .. } =
                 OrbGraph::new(params, width, height)?.build(Target::Cpu)?;
             let executor = Executor::new(threads, false, Arc::clone(&profiler))?;
             let nodes = graph.node_count();
@@ -154,7 +154,7 @@ fn run_graph(args: &ExtractArgs, params: OrbParams) -> Result<()> {
         Backend::Gpu => {
             let ctx = GpuContext::new().context("--backend gpu")?;
             println!("GPU: {}", ctx.name());
-            let built = gpu_orb_graph(&ctx, params, (width, height), 1, Some(Arc::clone(&profiler)))
+            let built = gpu_orb_graph(&ctx, params, (width, height), 1, false, Some(Arc::clone(&profiler)))
                 .with_context(|| format!("{}", args.images[0].display()))?;
             let (input, output) = (built.inputs[0], built.output);
             let executor = Executor::new(threads, true, Arc::clone(&profiler))?;

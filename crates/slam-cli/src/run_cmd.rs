@@ -17,6 +17,7 @@ use slam::synth::{Layout, SynthConfig, builtin_trajectory, cached_sequence};
 use slam::system::{Backend, FrameReport, Mode, RunReport, SequenceSetup, SystemConfig, run_sequence};
 use slam::tracking::tracker::{TrackerConfig, TrackingState};
 use slam::vocabulary;
+use slam::vx_graph::Profiler;
 
 use crate::progress::Progress;
 
@@ -109,6 +110,11 @@ pub(crate) struct RunArgs {
     /// keyframes or points, no local mapping, no loop closing).
     #[arg(long, requires = "load_map")]
     localize: bool,
+    /// Frames whose timeline goes into `trace.json` (every extraction-graph node, tracking and
+    /// keyframe work, per thread; open it in ui.perfetto.dev): the first N; 0 writes none.
+    /// `timeline.svg` draws the last three of them.
+    #[arg(long, default_value_t = 300)]
+    trace_frames: u64,
     /// Output folder.
     #[arg(long, default_value = "out/run")]
     out: PathBuf,
@@ -265,6 +271,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
         global_ba: !args.no_global_ba,
         initial_map,
         stop: Some(stop_on_signals()?),
+        profiler: (args.trace_frames > 0).then(|| Arc::new(Profiler::bounded(true, args.trace_frames))),
     };
     let total = args.frames.map_or(sequence.len(), |n| n.min(sequence.len()));
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
@@ -298,6 +305,18 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
     dataset_io::write_atomically(&args.out.join("frames.csv"), frames_csv(&report).as_bytes())?;
     let plot_path = args.out.join("trajectory.svg");
     write_plot(&plot_path, &report, sequence.ground_truth(), &estimate, evaluation.as_ref())?;
+    let mut written =
+        "trajectory_kitti.txt, trajectory_tum.txt, summary.json, frames.csv, trajectory.svg".to_string();
+    if let Some(profiler) = &config.profiler {
+        dataset_io::write_atomically(&args.out.join("trace.json"), profiler.to_chrome_trace().as_bytes())?;
+        written.push_str(", trace.json");
+        // The picture: the last three frames of the traced ones (steady state, past the start).
+        let end = args.trace_frames.min(report.frames.len() as u64);
+        if let Some(svg) = profiler.to_timeline_svg(end.saturating_sub(3)..end, 1400.0) {
+            dataset_io::write_atomically(&args.out.join("timeline.svg"), svg.as_bytes())?;
+            written.push_str(", timeline.svg");
+        }
+    }
     if report.stopped {
         println!(
             "stopped by a signal after {} of {total} frames; what was done is written",
@@ -313,10 +332,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
             path.display()
         );
     }
-    println!(
-        "wrote {}/{{trajectory_kitti.txt, trajectory_tum.txt, summary.json, frames.csv, trajectory.svg}}",
-        args.out.display()
-    );
+    println!("wrote {}/{{{written}}}", args.out.display());
     Ok(())
 }
 

@@ -46,6 +46,51 @@ fn gpu_backend_without_a_gpu_falls_back_to_the_cpu() {
     assert_eq!(trajectories[0], trajectories[1]);
 }
 
+/// `slam run` records the extraction graph's nodes, tracking and keyframe work of the first
+/// `--trace-frames` frames into `trace.json` (Chrome trace events) and draws the last three in
+/// `timeline.svg`.
+#[test]
+fn run_writes_the_dataflow_trace_and_timeline() {
+    let dir = tempfile::tempdir().unwrap();
+    let seq = dir.path().join("seq");
+    let seq = seq.to_str().unwrap();
+    let (ok, _, stderr) = slam(&["synth", "--out", seq, "--frames", "8"], &[]);
+    assert!(ok, "{stderr}");
+    let out = dir.path().join("run");
+    let args = ["run", "--dataset", seq, "--trace-frames", "5", "--out", out.to_str().unwrap()];
+    let (ok, stdout, stderr) = slam(&args, &[]);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("trace.json, timeline.svg"), "{stdout}");
+    let trace: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("trace.json")).unwrap()).unwrap();
+    let events: Vec<&serde_json::Value> =
+        trace["traceEvents"].as_array().unwrap().iter().filter(|e| e["ph"] == "X").collect();
+    let count = |name: &str, frame: u64| {
+        events.iter().filter(|e| e["name"] == name && e["args"]["frame"] == frame).count()
+    };
+    for frame in 0..5 {
+        // Both images' graphs: 8 levels × 8 stages + merge each, once a frame; one tracking span.
+        for side in ["left", "right"] {
+            for level in 0..8 {
+                for stage in
+                    ["resize", "fast", "cells", "quadtree", "angle", "gaussian", "descriptor", "scale"]
+                {
+                    assert_eq!(
+                        count(&format!("{side}/{stage}/{level}"), frame),
+                        1,
+                        "{side}/{stage}/{level} of {frame}"
+                    );
+                }
+            }
+            assert_eq!(count(&format!("{side}/merge"), frame), 1);
+        }
+        assert_eq!(count("track", frame), 1);
+    }
+    assert_eq!(events.len(), 5 * (2 * 65 + 1) + events.iter().filter(|e| e["name"] == "keyframe").count());
+    let timeline = std::fs::read_to_string(out.join("timeline.svg")).unwrap();
+    assert!(timeline.starts_with("<svg") && timeline.contains("frames 2–4"), "{timeline}");
+}
+
 /// `slam bench paper` on a short synthetic sequence: both tables and the results file, and the
 /// two CPU versions give the same trajectory (pipelining changes the speed, not the result).
 #[test]

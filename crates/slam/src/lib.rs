@@ -5,6 +5,7 @@
 //! mapping — pipelined, in real time, or with mapping on its own thread when asked — and the
 //! [`vocabulary`] a run recognizes places with.
 
+mod extraction;
 mod keyframes;
 pub mod map_file;
 pub mod pose_graph_io;

@@ -13,17 +13,18 @@ use std::time::{Duration, Instant};
 
 use dataset_io::{Calibration, DatasetFormat, Sequence, Settings};
 use geometry::{CalibratedCamera, Pinhole, RadTan, Se3, StereoRectification, StereoRig, Trajectory};
-use gpu_kernels::{GpuContext, GpuOrbExtractor};
 use loop_closing::{DetectedLoop, GlobalBaReport, LoopCorrection, Vocabulary};
 use map::{KeyFrameId, Map, SharedMap};
 use mapping::{LocalMapper, MapperCamera, MappingConfig, MappingReport};
 
 pub use crate::keyframes::{GLOBAL_BA_JOIN_KEYFRAMES, KeyframeReport};
 use crate::keyframes::{KeyframeWorker, WorkerConfig};
-use orb_features::{ExtractError, Features, ImageView, OrbExtractor, OrbParams};
-use tracking::frame::{CameraSetup, Frame};
-use tracking::stereo::StereoView;
+use orb_features::{ExtractError, OrbParams};
+use tracking::frame::CameraSetup;
 use tracking::tracker::{Tracker, TrackerConfig, TrackingState};
+use vx_graph::{Profiler, Target};
+
+use crate::extraction::{Extracted, Extraction, Outcome};
 
 /// Which sensor the run uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -87,6 +88,10 @@ pub struct SystemConfig {
     /// more frames are read, keyframes still queued for the mapping thread are left unmapped, a
     /// running global BA is abandoned, and the report covers the frames processed so far.
     pub stop: Option<Arc<AtomicBool>>,
+    /// Where the run records its timeline: every node of the extraction graph for every frame,
+    /// plus `tracking` and `keyframes` tracks (open its [`Profiler::to_chrome_trace`] in
+    /// ui.perfetto.dev). `None` records nothing.
+    pub profiler: Option<Arc<Profiler>>,
 }
 
 /// Why a run could not start or stopped.
@@ -101,6 +106,9 @@ pub enum SystemError {
     /// The extractor refused its parameters or an image.
     #[error(transparent)]
     Extract(#[from] ExtractError),
+    /// The extraction graph could not be built or failed on a frame.
+    #[error("extraction graph: {0}")]
+    Graph(#[from] vx_graph::GraphError),
     /// The configuration does not fit the dataset.
     #[error("{0}")]
     Config(String),
@@ -345,235 +353,6 @@ impl RunReport {
     }
 }
 
-/// A decoded frame turned into a tracking frame, with the time its extraction took.
-struct Extracted {
-    frame: Frame,
-    extract_ms: f64,
-    warnings: Vec<String>,
-}
-
-/// Left and right extractors, run on two threads for a stereo pair, and the GPU extractor when
-/// the GPU backend is asked for and works.
-struct Extraction {
-    left: OrbExtractor,
-    right: OrbExtractor,
-    gpu: Option<GpuOrbExtractor>,
-    gpu_out: Vec<Features>,
-    /// What ran, e.g. `gpu (NVIDIA H100 …)` or `cpu`.
-    backend: String,
-    /// Said once, with the next frame's warnings (the GPU fallback).
-    notes: Vec<String>,
-    setup: SequenceSetup,
-    mode: Mode,
-}
-
-impl Extraction {
-    fn new(setup: SequenceSetup, mode: Mode, backend: Backend) -> Result<Self, SystemError> {
-        let (mut gpu, mut notes, mut name) = (None, Vec::new(), "cpu".to_string());
-        if backend == Backend::Gpu {
-            let (w, h) = setup.camera.size;
-            let images = if mode == Mode::Stereo { 2 } else { 1 };
-            let opened = GpuContext::new().and_then(|ctx| {
-                let extractor = GpuOrbExtractor::new(&ctx, setup.orb, w, h, images)?;
-                Ok(if mode == Mode::Stereo { extractor.with_pyramid_readback() } else { extractor })
-            });
-            match opened {
-                Ok(extractor) => {
-                    name = format!("gpu ({})", extractor.context().name());
-                    gpu = Some(extractor);
-                }
-                Err(e) => notes.push(format!("GPU extraction unavailable ({e}); extracting on the CPU")),
-            }
-        }
-        Ok(Self {
-            left: OrbExtractor::new(setup.orb)?,
-            right: OrbExtractor::new(setup.orb)?,
-            gpu,
-            gpu_out: Vec::new(),
-            backend: name,
-            notes,
-            setup,
-            mode,
-        })
-    }
-
-    /// Both images of a stereo pair on the GPU: the frame, or `None` (with a warning) when the
-    /// GPU failed and the CPU must take over.
-    fn gpu_stereo(
-        &mut self,
-        input: &dataset_io::Frame,
-        right_image: &dataset_io::GrayImage,
-        warnings: &mut Vec<String>,
-    ) -> Result<Option<Frame>, SystemError> {
-        let Some(gpu) = self.gpu.as_mut() else { return Ok(None) };
-        let (w, h) = self.setup.camera.size;
-        let views = [view(input.left.as_raw(), w, h)?, view(right_image.as_raw(), w, h)?];
-        if let Err(e) = gpu.extract(&views, &mut self.gpu_out) {
-            warnings.push(format!(
-                "frame {}: GPU extraction failed ({e}); extracting on the CPU from now on",
-                input.index
-            ));
-            self.gpu = None;
-            return Ok(None);
-        }
-        let left_features = std::mem::take(&mut self.gpu_out[0]);
-        let (left_levels, right_levels) = (gpu.levels(0), gpu.levels(1));
-        Ok(Some(Frame::stereo(
-            input.index,
-            input.timestamp_s,
-            left_features,
-            &left_levels,
-            StereoView { features: &self.gpu_out[1], levels: &right_levels },
-            self.left.scales(),
-            self.setup.camera,
-        )))
-    }
-
-    /// The left image alone on the GPU (RGB-D), or `None` (with a warning) when the GPU failed.
-    fn gpu_single(&mut self, input: &dataset_io::Frame, warnings: &mut Vec<String>) -> Option<Features> {
-        let gpu = self.gpu.as_mut()?;
-        if gpu.shape().2 != 1 {
-            return None;
-        }
-        let (w, h) = self.setup.camera.size;
-        let view = view(input.left.as_raw(), w, h).ok()?;
-        match gpu.extract(&[view], &mut self.gpu_out) {
-            Ok(()) => Some(std::mem::take(&mut self.gpu_out[0])),
-            Err(e) => {
-                warnings.push(format!(
-                    "frame {}: GPU extraction failed ({e}); extracting on the CPU from now on",
-                    input.index
-                ));
-                self.gpu = None;
-                None
-            }
-        }
-    }
-
-    /// Extracts a decoded frame; a frame that cannot be read or used becomes `Unusable`.
-    fn outcome(&mut self, index: usize, frame: Result<dataset_io::Frame, dataset_io::Error>) -> Outcome {
-        match frame.map_err(SystemError::from).and_then(|f| self.extract(f)) {
-            Ok(extracted) => Outcome::Frame(Box::new(extracted)),
-            Err(error) => Outcome::Unusable(index, error.to_string()),
-        }
-    }
-
-    fn extract(&mut self, input: dataset_io::Frame) -> Result<Extracted, SystemError> {
-        let start = Instant::now();
-        let camera = self.setup.camera;
-        let (w, h) = camera.size;
-        let mut warnings: Vec<String> = input.warnings.iter().map(ToString::to_string).collect();
-        warnings.append(&mut self.notes);
-        let size_of = |image: &dataset_io::GrayImage| (image.width() as usize, image.height() as usize);
-        if size_of(&input.left) != (w, h) {
-            return Err(SystemError::Config(format!(
-                "frame {}: left image is {}×{}, the sequence's is {w}×{h}",
-                input.index,
-                input.left.width(),
-                input.left.height()
-            )));
-        }
-        let mut input = input;
-        if let Some(rectification) = &self.setup.rectification {
-            let rectify = |table: &geometry::RemapTable, image: &dataset_io::GrayImage| {
-                let mut out = Vec::new();
-                table.remap(image.as_raw(), &mut out);
-                dataset_io::GrayImage::from_raw(w as u32, h as u32, out).ok_or_else(|| {
-                    SystemError::Config(format!("frame {}: rectification failed", input.index))
-                })
-            };
-            input.left = rectify(&rectification.left, &input.left)?;
-            if let Some(right) = input.right.take() {
-                input.right = Some(if size_of(&right) == (w, h) {
-                    rectify(&rectification.right, &right)?
-                } else {
-                    right
-                });
-            }
-        }
-        let mut left_features = Features::default();
-        let right = match (self.mode, &input.right) {
-            (Mode::Stereo, Some(right)) if size_of(right) == (w, h) => Some(right),
-            (Mode::Stereo, Some(right)) => {
-                warnings.push(format!(
-                    "frame {}: right image is {}×{}, not {w}×{h}; tracked from the left image alone",
-                    input.index,
-                    right.width(),
-                    right.height()
-                ));
-                None
-            }
-            (Mode::Stereo, None) => {
-                // The reader said why (a missing or unreadable file); add what happens next.
-                let why = warnings.pop().unwrap_or_else(|| format!("frame {}: no right image", input.index));
-                warnings.push(format!("{why}; tracked from the left image alone"));
-                None
-            }
-            (Mode::Rgbd, _) => None,
-        };
-        let gpu_frame = match right {
-            Some(right_image) => self.gpu_stereo(&input, right_image, &mut warnings)?,
-            None => None,
-        };
-        let frame = if let Some(frame) = gpu_frame {
-            frame
-        } else if let Some(right_image) = right {
-            let mut right_features = Features::default();
-            let (left, right) = (&mut self.left, &mut self.right);
-            let (l, r) = std::thread::scope(|scope| {
-                let worker =
-                    scope.spawn(|| right.extract(view(right_image.as_raw(), w, h)?, &mut right_features));
-                let l = left.extract(view(input.left.as_raw(), w, h)?, &mut left_features);
-                Ok::<_, ExtractError>((l, worker.join()))
-            })?;
-            l?;
-            r.map_err(|_| SystemError::Thread("right extraction"))??;
-            let right_levels = self.right.pyramid().views();
-            Frame::stereo(
-                input.index,
-                input.timestamp_s,
-                left_features,
-                &self.left.pyramid().views(),
-                StereoView { features: &right_features, levels: &right_levels },
-                self.left.scales(),
-                camera,
-            )
-        } else {
-            match self.gpu_single(&input, &mut warnings) {
-                Some(features) => left_features = features,
-                None => self.left.extract(view(input.left.as_raw(), w, h)?, &mut left_features)?,
-            }
-            let scales = self.left.scales();
-            match (self.mode, &input.depth, self.setup.depth_per_metre) {
-                (Mode::Rgbd, Some(depth), Some(per_metre)) if size_of_depth(depth) == (w, h) => {
-                    let metres: Vec<f32> =
-                        depth.as_raw().iter().map(|&d| (f64::from(d) / per_metre) as f32).collect();
-                    Frame::rgbd(input.index, input.timestamp_s, left_features, &metres, scales, camera)
-                }
-                (Mode::Rgbd, _, _) => {
-                    warnings.push(format!(
-                        "frame {}: no usable depth image; tracked from the gray image alone",
-                        input.index
-                    ));
-                    Frame::monocular(input.index, input.timestamp_s, left_features, scales, camera)
-                }
-                (Mode::Stereo, _, _) => {
-                    Frame::monocular(input.index, input.timestamp_s, left_features, scales, camera)
-                }
-            }
-        };
-        Ok(Extracted { frame, extract_ms: start.elapsed().as_secs_f64() * 1e3, warnings })
-    }
-}
-
-fn view(data: &[u8], width: usize, height: usize) -> Result<ImageView<'_>, ExtractError> {
-    Ok(ImageView::packed(data, width, height)?)
-}
-
-fn size_of_depth(depth: &dataset_io::DepthImage) -> (usize, usize) {
-    (depth.width() as usize, depth.height() as usize)
-}
-
 /// Whether a stop flag ([`SystemConfig::stop`]) is there and up.
 fn raised(flag: Option<&Arc<AtomicBool>>) -> bool {
     flag.is_some_and(|f| f.load(Ordering::Relaxed))
@@ -623,14 +402,6 @@ impl Camera {
     }
 }
 
-/// What the extraction stage hands to tracking for one camera frame.
-enum Outcome {
-    /// A frame ready to track.
-    Frame(Box<Extracted>),
-    /// A frame that cannot be used (unreadable left image, wrong size): reported, then skipped.
-    Unusable(usize, String),
-}
-
 /// Runs the whole sequence and reports every frame to `on_frame` as it is done.
 pub fn run_sequence(
     sequence: Arc<Sequence>,
@@ -649,7 +420,8 @@ pub fn run_sequence(
         rate_hz: config.realtime_rate_hz,
         start,
     };
-    let mut extraction = Extraction::new(setup.clone(), config.mode, config.backend)?;
+    let profiler = config.profiler.clone().unwrap_or_else(|| Arc::new(Profiler::new(false)));
+    let mut extraction = Extraction::new(setup.clone(), config.mode, config.backend, Arc::clone(&profiler))?;
     let backend = extraction.backend.clone();
     let localizing = config.tracker.localization_only;
     if localizing && config.initial_map.is_none() {
@@ -710,14 +482,21 @@ pub fn run_sequence(
         let mut mapping_thread = None;
         let mut lock_step = None;
         if config.mapping_thread {
-            let (sender, receiver) = crossbeam_channel::unbounded::<KeyFrameId>();
+            let (sender, receiver) = crossbeam_channel::unbounded::<(KeyFrameId, u64)>();
             let (shared, mut worker, stop) = (shared.clone(), worker, config.stop.clone());
             let stopped = move || raised(stop.as_ref());
+            let profiler = Arc::clone(&profiler);
             let handle = scope.spawn(move || {
                 let reports: Vec<_> = receiver
                     .into_iter()
                     .take_while(|_| !stopped())
-                    .map(|kf| worker.process(&shared, kf))
+                    .map(|(kf, frame_no)| {
+                        let start = profiler.now_ns();
+                        let report = worker.process(&shared, kf);
+                        let end = profiler.now_ns();
+                        profiler.record_span("keyframes", "keyframe", Target::Cpu, frame_no, start, end);
+                        report
+                    })
                     .collect();
                 (reports, if stopped() { worker.cancel() } else { worker.finish(&shared) })
             });
@@ -742,7 +521,16 @@ pub fn run_sequence(
                     return;
                 }
             };
+            let (frame_no, tracking_start) = (extracted.frame.index as u64, profiler.now_ns());
             let mut report = track(tracker, extracted);
+            profiler.record_span(
+                "tracking",
+                "track",
+                Target::Cpu,
+                frame_no,
+                tracking_start,
+                profiler.now_ns(),
+            );
             // Poses of the rectified camera are reported for the raw left camera.
             if let Some(raw_from_rectified) = raw_from_rectified {
                 report.camera_from_world = report.camera_from_world.map(|p| raw_from_rectified * p);
@@ -751,9 +539,18 @@ pub fn run_sequence(
                 && let Some(kf) = tracker.reference_keyframe()
             {
                 if let Some(sender) = &keyframes {
-                    let _ = sender.send(kf);
+                    let _ = sender.send((kf, frame_no));
                 } else if let Some(worker) = lock_step.as_mut() {
+                    let start = profiler.now_ns();
                     report.keyframe = Some(worker.process(&shared, kf));
+                    profiler.record_span(
+                        "keyframes",
+                        "keyframe",
+                        Target::Cpu,
+                        frame_no,
+                        start,
+                        profiler.now_ns(),
+                    );
                 }
             }
             on_frame(&report);

@@ -19,6 +19,7 @@ mod builder;
 mod exec;
 mod pipeline;
 mod profile;
+mod timeline;
 
 pub use builder::{DataId, GraphBuilder, NodeBuilder, Target};
 pub use exec::{Ctx, Executor, Graph, Instance};

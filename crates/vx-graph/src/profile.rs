@@ -2,6 +2,7 @@
 //! for the GPU queue).
 
 use std::fmt::Write as _;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
 use parking_lot::Mutex;
@@ -33,6 +34,9 @@ pub struct Event {
 #[derive(Debug)]
 pub struct Profiler {
     enabled: bool,
+    /// Events of frames from this one on are only counted, in `dropped`.
+    frame_limit: u64,
+    dropped: AtomicU64,
     epoch: Instant,
     events: Mutex<Vec<Event>>,
     tracks: Mutex<Vec<(usize, String)>>,
@@ -41,11 +45,33 @@ pub struct Profiler {
 impl Profiler {
     /// A profiler; a disabled one records nothing.
     pub fn new(enabled: bool) -> Self {
+        Self::bounded(enabled, u64::MAX)
+    }
+
+    /// A profiler that keeps the events of frames `0..frames` and only counts later ones
+    /// ([`Profiler::dropped_events`]): a long run's trace stays a bounded size.
+    pub fn bounded(enabled: bool, frames: u64) -> Self {
         Self {
             enabled,
+            frame_limit: frames,
+            dropped: AtomicU64::new(0),
             epoch: Instant::now(),
             events: Mutex::new(Vec::new()),
             tracks: Mutex::new(Vec::new()),
+        }
+    }
+
+    /// Events not kept because their frame is past the limit of [`Profiler::bounded`].
+    pub fn dropped_events(&self) -> u64 {
+        self.dropped.load(Ordering::Relaxed)
+    }
+
+    /// Keeps `event` unless its frame is past the limit.
+    fn push(&self, event: Event) {
+        if event.frame < self.frame_limit {
+            self.events.lock().push(event);
+        } else {
+            self.dropped.fetch_add(1, Ordering::Relaxed);
         }
     }
 
@@ -54,9 +80,18 @@ impl Profiler {
         if self.enabled { self.epoch.elapsed().as_nanos() as u64 } else { 0 }
     }
 
-    /// Records a span something else measured — a GPU pass from timestamp queries, say — on the
-    /// track named `track` (made on first use, after the executor's tracks).
-    pub fn record_span(&self, track: &str, name: &str, frame: u64, start_ns: u64, end_ns: u64) {
+    /// Records a span something else measured — a GPU pass from timestamp queries, or a stage
+    /// outside the graph such as tracking — on the track named `track` (made on first use, after
+    /// the executor's tracks), as work of `target`.
+    pub fn record_span(
+        &self,
+        track: &str,
+        name: &str,
+        target: Target,
+        frame: u64,
+        start_ns: u64,
+        end_ns: u64,
+    ) {
         if !self.enabled {
             return;
         }
@@ -71,16 +106,21 @@ impl Profiler {
                 }
             }
         };
-        self.events.lock().push(Event {
+        self.push(Event {
             node: usize::MAX,
             name: name.to_string(),
-            target: Target::Gpu,
+            target,
             frame,
             track: id,
             start_ns,
             end_ns: end_ns.max(start_ns),
             batch: None,
         });
+    }
+
+    /// The named tracks: (track, name).
+    pub(crate) fn track_names(&self) -> Vec<(usize, String)> {
+        self.tracks.lock().clone()
     }
 
     pub(crate) fn name_track(&self, track: usize, name: &str) {
@@ -100,16 +140,7 @@ impl Profiler {
         batch: Option<u64>,
     ) {
         if self.enabled {
-            self.events.lock().push(Event {
-                node,
-                name: name.to_string(),
-                target,
-                frame,
-                track,
-                start_ns,
-                end_ns,
-                batch,
-            });
+            self.push(Event { node, name: name.to_string(), target, frame, track, start_ns, end_ns, batch });
         }
     }
 

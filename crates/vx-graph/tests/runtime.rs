@@ -406,3 +406,22 @@ fn a_refused_input_keeps_its_place_in_the_output_order() {
         assert_eq!(out[v as usize].as_ref().ok(), Some(&((v + 1) * 2 * v)), "frame {v}");
     }
 }
+
+#[test]
+fn a_bounded_profiler_keeps_the_first_frames_and_counts_the_rest() {
+    let d = diamond(Target::Cpu, false);
+    let profiler = Arc::new(Profiler::bounded(true, 3));
+    let executor = Executor::new(2, false, Arc::clone(&profiler)).unwrap();
+    let instance = Arc::new(d.graph.instance());
+    for frame in 0..5 {
+        *instance.write(d.input).unwrap() = frame as i64;
+        executor.run(&d.graph, &instance, frame).unwrap();
+    }
+    profiler.record_span("tracking", "track", Target::Cpu, 2, 0, 1);
+    profiler.record_span("tracking", "track", Target::Cpu, 3, 0, 1);
+    // Three nodes a frame: frames 0–2 kept with one span, frames 3 and 4 and the other span counted.
+    let events = profiler.events();
+    assert_eq!(events.len(), 3 * 3 + 1);
+    assert!(events.iter().all(|e| e.frame < 3), "{events:?}");
+    assert_eq!(profiler.dropped_events(), 2 * 3 + 1);
+}
