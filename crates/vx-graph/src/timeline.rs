@@ -11,7 +11,7 @@ use crate::profile::{Event, Profiler};
 /// Bar colours, one per stage in order of first appearance.
 const PALETTE: [&str; 12] = [
     "#4e79a7", "#f28e2b", "#e15759", "#76b7b2", "#59a14f", "#edc948", "#b07aa1", "#ff9da7", "#9c755f",
-    "#bab0ac", "#86bcb6", "#d37295",
+    "#bab0ac", "#1b7f5e", "#d37295",
 ];
 
 /// The stage of a node name: its last segment that is not a number (`left/resize/3` → `resize`,
