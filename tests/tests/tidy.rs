@@ -101,3 +101,37 @@ fn every_crate_uses_the_workspace_lints() {
         assert!(manifest.contains("[lints]\nworkspace = true"), "{name} must set [lints] workspace = true");
     }
 }
+
+/// Every `.rs` file under `dir`, recursively.
+fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
+    for entry in std::fs::read_dir(dir).expect("readable folder") {
+        let path = entry.expect("entry").path();
+        if path.is_dir() {
+            rust_files(&path, out);
+        } else if path.extension().is_some_and(|e| e == "rs") {
+            out.push(path);
+        }
+    }
+}
+
+/// `unsafe_code` is denied workspace-wide; the one audited exception is the SSE2 call of the
+/// FAST segment test (`orb_features::fast::simd`), whose only requirement is a CPU feature
+/// every x86-64 processor has. A new `unsafe` anywhere else fails here and needs a reason.
+#[test]
+fn unsafe_code_stays_in_its_one_audited_place() {
+    let mut files = Vec::new();
+    rust_files(&workspace_root().join("crates"), &mut files);
+    let mut found = Vec::new();
+    for file in &files {
+        let text = std::fs::read_to_string(file).expect("readable source");
+        for (i, line) in text.lines().enumerate() {
+            let code = line.split("//").next().unwrap_or("");
+            if code.contains("unsafe {") || code.contains("unsafe fn") || code.contains("unsafe impl") {
+                let relative = file.strip_prefix(workspace_root()).unwrap_or(file).display().to_string();
+                found.push(format!("{relative}:{}", i + 1));
+            }
+        }
+    }
+    assert_eq!(found.len(), 1, "unsafe code outside its audited place: {found:?}");
+    assert!(found[0].starts_with("crates/orb-features/src/fast.rs:"), "{found:?}");
+}

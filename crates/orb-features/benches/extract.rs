@@ -4,9 +4,10 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use orb_features::blur::BlurScratch;
+use orb_features::fast::FastScratch;
 use orb_features::{
     DetectScratch, Features, ImageView, LevelKeypoint, OrbExtractor, OrbParams, Pyramid, blur_level,
-    compute_descriptors, compute_orientations, detect_level,
+    compute_descriptors, compute_orientations, detect_level, fast_scores,
 };
 
 fn frame() -> (Vec<u8>, usize, usize) {
@@ -47,6 +48,15 @@ fn benches(c: &mut Criterion) {
             for (l, level) in pyramid.levels().iter().enumerate() {
                 keys[l].clear();
                 detect_level(level, 20, 7, per_level[l], &mut scratch, &mut keys[l]);
+            }
+        })
+    });
+    // The first part of the one above: the FAST score maps of every level at iniThFAST.
+    let (mut map, mut fast) = (Vec::new(), FastScratch::default());
+    group.bench_function("stage_fast_score_maps", |b| {
+        b.iter(|| {
+            for level in pyramid.levels() {
+                fast_scores(level, 20, &mut map, &mut fast);
             }
         })
     });

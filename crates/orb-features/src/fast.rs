@@ -80,33 +80,32 @@ fn quick_test(
     }
 }
 
-/// OpenCV's `cornerScore<16>`: `max(t, strongest darker arc, strongest brighter arc) − 1`, where
-/// an arc's strength is the smallest contrast over its 9 contiguous circle pixels. Computed by
-/// doubling sliding minima over the circle unrolled twice, which the compiler vectorizes.
+/// The strongest arc of one polarity: the largest, over the 16 arcs of 9 contiguous circle
+/// pixels, of the smallest contrast on the arc (`v − p` for darker pixels, `p − v` for brighter
+/// ones; `ring_d` holds `v − p`). Doubling sliding minima over the circle unrolled twice, which
+/// the compiler vectorizes.
+fn strongest_arc(ring_d: &[i16; 16], darker: bool) -> i16 {
+    let d: [i16; 32] = std::array::from_fn(|k| if darker { ring_d[k % 16] } else { -ring_d[k % 16] });
+    let mut m2 = [0i16; 31];
+    for k in 0..31 {
+        m2[k] = d[k].min(d[k + 1]);
+    }
+    let mut m4 = [0i16; 29];
+    for k in 0..29 {
+        m4[k] = m2[k].min(m2[k + 2]);
+    }
+    let mut best = i16::MIN;
+    for k in 0..16 {
+        best = best.max(m4[k].min(m4[k + 4]).min(d[k + 8]));
+    }
+    best
+}
+
+/// OpenCV's `cornerScore<16>`: `max(t, strongest darker arc, strongest brighter arc) − 1`.
+#[cfg(test)]
 fn corner_score(ring_d: &[i16; 16], threshold: i32) -> u8 {
-    fn strongest_arc(d: &[i16; 32]) -> i16 {
-        let mut m2 = [0i16; 31];
-        for k in 0..31 {
-            m2[k] = d[k].min(d[k + 1]);
-        }
-        let mut m4 = [0i16; 29];
-        for k in 0..29 {
-            m4[k] = m2[k].min(m2[k + 2]);
-        }
-        let mut best = i16::MIN;
-        for k in 0..16 {
-            best = best.max(m4[k].min(m4[k + 4]).min(d[k + 8]));
-        }
-        best
-    }
-    let mut darker = [0i16; 32];
-    let mut brighter = [0i16; 32];
-    for k in 0..32 {
-        darker[k] = ring_d[k % 16];
-        brighter[k] = -ring_d[k % 16];
-    }
-    let best = i32::from(strongest_arc(&darker)).max(i32::from(strongest_arc(&brighter))).max(threshold);
-    (best - 1) as u8
+    let best = i32::from(strongest_arc(ring_d, true)).max(i32::from(strongest_arc(ring_d, false)));
+    (best.max(threshold) - 1) as u8
 }
 
 /// Whether the 16-bit circular mask has 9 consecutive set bits (OpenCV's run count over the
@@ -120,8 +119,119 @@ fn has_arc_of_nine(mask: u32) -> bool {
     run != 0
 }
 
+/// Pixels per chunk of the segment test: one 128-bit vector of bytes.
+const CHUNK: usize = 16;
+
+/// Per lane of a 16-bit mask over the 16 circle positions, whether 9 circularly contiguous
+/// positions are all set: runs of 2, 4, 8, then 9 by doubling. `m[k]` holds bit `j` for centre
+/// `j` of a chunk; the result has bit `j` set where centre `j` passes.
+fn arc_of_nine_lanes(m: &[u32; 16]) -> u32 {
+    let mut runs2 = [0u32; 16];
+    for k in 0..16 {
+        runs2[k] = m[k] & m[(k + 1) & 15];
+    }
+    let mut runs4 = [0u32; 16];
+    for k in 0..16 {
+        runs4[k] = runs2[k] & runs2[(k + 2) & 15];
+    }
+    let mut any = 0u32;
+    for k in 0..16 {
+        any |= runs4[k] & runs4[(k + 4) & 15] & m[(k + 8) & 15];
+    }
+    any
+}
+
+/// FAST's segment test for the 16 centres starting at `data[centre]`: bit `j` of the first mask
+/// is set where 9 contiguous circle pixels of centre `j` are all darker than `v − t`, of the
+/// second where they are all brighter than `v + t`. `None` if the circle leaves `data`.
+fn segment_masks(data: &[u8], centre: usize, offsets: &[isize; 16], threshold: u8) -> Option<(u32, u32)> {
+    let (mut darker, mut brighter) = ([0u32; 16], [0u32; 16]);
+    let c = data.get(centre..)?.first_chunk::<CHUNK>()?;
+    let compare = |k: usize| -> Option<(u32, u32)> {
+        let ring = data.get(centre.checked_add_signed(offsets[k])?..)?.first_chunk::<CHUNK>()?;
+        Some(simd::compare(ring, c, threshold))
+    };
+    // OpenCV's quick rejection: a run of 9 holds one of positions k and k + 8, for every k; test
+    // k = 0 and 4 first and skip the chunk when no centre can pass.
+    for k in [0, 8, 4, 12] {
+        (darker[k], brighter[k]) = compare(k)?;
+    }
+    let maybe = |m: &[u32; 16]| (m[0] | m[8]) & (m[4] | m[12]);
+    if maybe(&darker) | maybe(&brighter) == 0 {
+        return Some((0, 0));
+    }
+    for k in [1, 2, 3, 5, 6, 7, 9, 10, 11, 13, 14, 15] {
+        (darker[k], brighter[k]) = compare(k)?;
+    }
+    Some((arc_of_nine_lanes(&darker), arc_of_nine_lanes(&brighter)))
+}
+
+/// The per-lane comparisons of the segment test: bit `j` of the first mask where
+/// `ring[j] < centre[j] − t`, of the second where `ring[j] > centre[j] + t` (saturating, which is
+/// exact: no pixel is below 0 or above 255).
+#[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+mod simd {
+    use std::arch::x86_64::{
+        __m128i, _mm_adds_epu8, _mm_cmpeq_epi8, _mm_max_epu8, _mm_min_epu8, _mm_movemask_epi8,
+        _mm_set_epi64x, _mm_set1_epi8, _mm_subs_epu8,
+    };
+
+    #[target_feature(enable = "sse2")]
+    fn load(bytes: &[u8; 16]) -> __m128i {
+        let (lo, hi) = bytes.split_at(8);
+        let word = |half: &[u8]| i64::from_le_bytes(half.try_into().unwrap_or([0; 8]));
+        _mm_set_epi64x(word(hi), word(lo))
+    }
+
+    #[target_feature(enable = "sse2")]
+    fn compare_sse2(ring: &[u8; 16], centre: &[u8; 16], threshold: u8) -> (u32, u32) {
+        let (r, c, t) = (load(ring), load(centre), _mm_set1_epi8(threshold as i8));
+        let (lo, hi) = (_mm_subs_epu8(c, t), _mm_adds_epu8(c, t));
+        // r ≥ lo ⇔ max(r, lo) = r; r ≤ hi ⇔ min(r, hi) = r.
+        let not_darker = _mm_movemask_epi8(_mm_cmpeq_epi8(_mm_max_epu8(r, lo), r)) as u32;
+        let not_brighter = _mm_movemask_epi8(_mm_cmpeq_epi8(_mm_min_epu8(r, hi), r)) as u32;
+        (!not_darker & 0xFFFF, !not_brighter & 0xFFFF)
+    }
+
+    pub(super) fn compare(ring: &[u8; 16], centre: &[u8; 16], threshold: u8) -> (u32, u32) {
+        // SAFETY: `compare_sse2` only needs SSE2, which this build enables for the whole target
+        // (the `cfg` on the module), so every CPU that runs the binary has it. It touches memory
+        // only through the two array references.
+        #[allow(unsafe_code)]
+        unsafe {
+            compare_sse2(ring, centre, threshold)
+        }
+    }
+}
+
+/// The portable comparisons (targets without SSE2): the same masks, lane by lane.
+#[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
+mod simd {
+    pub(super) fn compare(ring: &[u8; 16], centre: &[u8; 16], threshold: u8) -> (u32, u32) {
+        let (mut darker, mut brighter) = (0u32, 0u32);
+        for j in 0..16 {
+            darker |= u32::from(ring[j] < centre[j].saturating_sub(threshold)) << j;
+            brighter |= u32::from(ring[j] > centre[j].saturating_add(threshold)) << j;
+        }
+        (darker, brighter)
+    }
+}
+
+/// The score of the corner at `data[centre]` whose arc of 9 is `darker` (else brighter) than the
+/// centre: OpenCV's `cornerScore<16>`, which is that arc polarity's strength minus one — the other
+/// polarity has no arc above 0 (two arcs of 9 on 16 pixels share a pixel), and the strength is
+/// above the threshold.
+fn score_at(data: &[u8], centre: usize, offsets: &[isize; 16], darker: bool) -> u8 {
+    let v = i32::from(data[centre]);
+    let diffs: [i16; 16] =
+        std::array::from_fn(|k| (v - i32::from(data[(centre as isize + offsets[k]) as usize])) as i16);
+    (strongest_arc(&diffs, darker) - 1) as u8
+}
+
 /// Scores pixels `[3, 3 + n)` of the row starting at `row_start` (an index into `data`): writes
-/// each corner's score to `scores[j]` and pushes `j`; leaves the other entries alone.
+/// each corner's score to `scores[j]` and pushes `j` (in increasing order); leaves the other
+/// entries alone. Whole 16-pixel chunks that the quick test rejects are skipped; the others get
+/// the full segment test of [`segment_masks`]; the last, partial chunk goes pixel by pixel.
 #[allow(clippy::too_many_arguments)]
 fn score_row(
     data: &[u8],
@@ -134,28 +244,52 @@ fn score_row(
     positions: &mut Vec<u16>,
 ) {
     let t = i32::from(threshold);
-    scratch.quick.resize(n, 0);
-    quick_test(data, row_start + 3, n, offsets, threshold, scratch);
-    for jj in 0..n {
-        let d = scratch.quick[jj];
-        if d == 0 {
-            continue;
+    if n < CHUNK {
+        scratch.quick.resize(n, 0);
+        quick_test(data, row_start + 3, n, offsets, threshold, scratch);
+        // Too narrow for one chunk: pixel by pixel.
+        for jj in 0..n {
+            let d = scratch.quick[jj];
+            if d == 0 {
+                continue;
+            }
+            let j = jj + 3;
+            let centre = row_start + j;
+            let v = i32::from(data[centre]);
+            // Bit k set where circle pixel k is darker (brighter) than the centre by more than t.
+            let (mut darker, mut brighter) = (0u32, 0u32);
+            for (k, &offset) in offsets.iter().enumerate() {
+                let p = i32::from(data[(centre as isize + offset) as usize]);
+                darker |= u32::from(p < v - t) << k;
+                brighter |= u32::from(p > v + t) << k;
+            }
+            let dark = d & 1 != 0 && has_arc_of_nine(darker);
+            if dark || (d & 2 != 0 && has_arc_of_nine(brighter)) {
+                scores[j] = score_at(data, centre, offsets, dark);
+                positions.push(j as u16);
+            }
         }
-        let j = jj + 3;
-        let centre = row_start + j;
-        let v = i32::from(data[centre]);
-        let ring: [i32; 16] =
-            std::array::from_fn(|k| i32::from(data[(centre as isize + offsets[k]) as usize]));
-        // Bit k set where circle pixel k is darker (brighter) than the centre by more than t.
-        let (mut darker, mut brighter) = (0u32, 0u32);
-        for (k, &p) in ring.iter().enumerate() {
-            darker |= u32::from(p < v - t) << k;
-            brighter |= u32::from(p > v + t) << k;
+        return;
+    }
+    // Chunks of 16 from the left; the last one ends at the row's end and overlaps the one before,
+    // its lanes already done masked off.
+    let mut chunk = 0;
+    loop {
+        let start = chunk.min(n - CHUNK);
+        let fresh = u32::MAX << (chunk - start);
+        if let Some((darker, brighter)) = segment_masks(data, row_start + 3 + start, offsets, threshold) {
+            let mut corners = (darker | brighter) & fresh;
+            while corners != 0 {
+                let lane = corners.trailing_zeros();
+                corners &= corners - 1;
+                let j = start + lane as usize + 3;
+                scores[j] = score_at(data, row_start + j, offsets, (darker >> lane) & 1 != 0);
+                positions.push(j as u16);
+            }
         }
-        if (d & 1 != 0 && has_arc_of_nine(darker)) || (d & 2 != 0 && has_arc_of_nine(brighter)) {
-            let diffs: [i16; 16] = std::array::from_fn(|k| (v - ring[k]) as i16);
-            scores[j] = corner_score(&diffs, t);
-            positions.push(j as u16);
+        chunk += CHUNK;
+        if chunk >= n {
+            break;
         }
     }
 }
@@ -262,33 +396,40 @@ pub fn window_corners(
         let s = map[y * width + x];
         if s >= threshold { s } else { 0 }
     };
+    let mut consider = |x: usize, y: usize, s: u8| {
+        if s < threshold {
+            return;
+        }
+        let neighbours = [
+            score(x - 1, y - 1),
+            score(x, y - 1),
+            score(x + 1, y - 1),
+            score(x - 1, y),
+            score(x + 1, y),
+            score(x - 1, y + 1),
+            score(x, y + 1),
+            score(x + 1, y + 1),
+        ];
+        if neighbours.iter().all(|&n| s > n) {
+            out.push(Corner { x: (x - x0) as u16, y: (y - y0) as u16, score: s });
+        }
+    };
     for y in top..bottom {
-        let row = &map[y * width..];
+        let row = &map[y * width..(y + 1) * width];
         let mut x = left;
-        while x < right {
-            // Most of a score map is zero: skip it eight bytes at a time.
-            if x + 8 <= right && u64::from_le_bytes(row[x..x + 8].try_into().unwrap_or([1; 8])) == 0 {
-                x += 8;
-                continue;
+        // Most of a score map is zero: read it eight bytes at a time and visit the nonzero ones.
+        while x + 8 <= right {
+            let mut word = u64::from_le_bytes(row[x..x + 8].try_into().unwrap_or([0; 8]));
+            while word != 0 {
+                let byte = word.trailing_zeros() as usize / 8;
+                word &= !(0xFF << (byte * 8));
+                consider(x + byte, y, row[x + byte]);
             }
-            let s = row[x];
-            x += 1;
-            if s < threshold || s == 0 {
-                continue;
-            }
-            let x = x - 1;
-            let neighbours = [
-                score(x - 1, y - 1),
-                score(x, y - 1),
-                score(x + 1, y - 1),
-                score(x - 1, y),
-                score(x + 1, y),
-                score(x - 1, y + 1),
-                score(x, y + 1),
-                score(x + 1, y + 1),
-            ];
-            if neighbours.iter().all(|&n| s > n) {
-                out.push(Corner { x: (x - x0) as u16, y: (y - y0) as u16, score: s });
+            x += 8;
+        }
+        for (x, &s) in row.iter().enumerate().take(right).skip(x) {
+            if s != 0 {
+                consider(x, y, s);
             }
         }
     }
@@ -362,6 +503,21 @@ mod tests {
             let want = naive(&data, w, h, i32::from(t));
             assert!(want.len() > 10, "the test image has corners at {t}");
             assert_eq!(corners, want, "threshold {t}");
+        }
+        // Blocks over the whole 0–255 range, so that `v ∓ t` saturates.
+        let extremes: Vec<u8> = (0..w * h)
+            .map(|i| {
+                let (x, y) = (i % w, i / w);
+                [0u8, 255, 3, 250, 128, 30][((((x / 5) * 31 + (y / 4) * 17) * 2654435761usize) >> 7) % 6]
+            })
+            .collect();
+        let image = ImageView::packed(&extremes, w, h).unwrap();
+        for t in [7u8, 20, 40] {
+            let mut corners = Vec::new();
+            detect(image, t, &mut corners, &mut FastScratch::default());
+            let want = naive(&extremes, w, h, i32::from(t));
+            assert!(want.len() > 10, "the saturating image has corners at {t}");
+            assert_eq!(corners, want, "saturating, threshold {t}");
         }
         // A flat image has none.
         let flat = vec![90u8; 32 * 32];
