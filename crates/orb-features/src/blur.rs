@@ -30,6 +30,10 @@ pub fn gaussian_taps_q8(sigma: f64) -> [u32; 7] {
     taps
 }
 
+/// The Q8 taps of ORB-SLAM2's blur (σ = 2), as constants so that the passes multiply by shifts
+/// and adds ([`gaussian_taps_q8`]`(2.0)`, checked by a test).
+const TAPS: [u16; 7] = [18, 34, 48, 56, 48, 34, 18];
+
 /// Scratch of [`gaussian_blur`], reused across calls.
 #[derive(Clone, Debug, Default)]
 pub struct BlurScratch {
@@ -39,7 +43,7 @@ pub struct BlurScratch {
 
 /// Blurs a tightly packed `width × height` image into `dst` (same size).
 pub fn gaussian_blur(src: &[u8], width: usize, height: usize, dst: &mut [u8], scratch: &mut BlurScratch) {
-    let taps = gaussian_taps_q8(2.0).map(|t| t as u16);
+    let taps = TAPS;
     let h = &mut scratch.horizontal;
     h.clear();
     h.resize(width * height, 0);
@@ -47,8 +51,11 @@ pub fn gaussian_blur(src: &[u8], width: usize, height: usize, dst: &mut [u8], sc
     for y in 0..height {
         let row = &src[y * width..(y + 1) * width];
         // The row with 3 reflected pixels on each side, so the inner loop has no branches.
+        let reflected = |i: isize| u16::from(row[reflect101(i, width)]);
         row_buf.clear();
-        row_buf.extend((0..width + 6).map(|i| u16::from(row[reflect101(i as isize - 3, width)])));
+        row_buf.extend((-3..0).map(reflected));
+        row_buf.extend(row.iter().map(|&v| u16::from(v)));
+        row_buf.extend((width as isize..width as isize + 3).map(reflected));
         let out = &mut h[y * width..(y + 1) * width];
         let p = &row_buf[..width + 6];
         for x in 0..width {
@@ -89,6 +96,7 @@ mod tests {
     #[test]
     fn taps_sum_to_one() {
         assert_eq!(gaussian_taps_q8(2.0), [18, 34, 48, 56, 48, 34, 18]);
+        assert_eq!(gaussian_taps_q8(2.0).map(|t| t as u16), TAPS);
     }
 
     #[test]
