@@ -1,27 +1,10 @@
 use nalgebra::{Matrix3, Point3, UnitQuaternion, Vector3};
 
-/// A similarity transform `target ≈ scale · rotation · source + translation` found by [`umeyama`].
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Alignment {
-    /// Rotation from the source frame to the target frame.
-    pub rotation: UnitQuaternion<f64>,
-    /// Translation in the target frame's units (metres).
-    pub translation: Vector3<f64>,
-    /// Scale factor; exactly 1 when the alignment was asked without scale.
-    pub scale: f64,
-}
+use crate::Sim3;
 
-impl Alignment {
-    /// The identity: no rotation, no translation, unit scale.
-    pub fn identity() -> Self {
-        Self { rotation: UnitQuaternion::identity(), translation: Vector3::zeros(), scale: 1.0 }
-    }
-
-    /// Maps a point of the source frame into the target frame.
-    pub fn apply(&self, point: &Point3<f64>) -> Point3<f64> {
-        Point3::from(self.scale * (self.rotation * point.coords) + self.translation)
-    }
-}
+/// A least-squares alignment: the similarity `p ↦ s R p + t` from the source frame to the target
+/// frame (scale exactly 1 when asked without scale).
+pub type Alignment = Sim3;
 
 /// Why an alignment could not be computed.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -110,7 +93,7 @@ mod tests {
             scale: 2.5,
         };
         let source = cloud();
-        let target: Vec<_> = source.iter().map(|p| truth.apply(p)).collect();
+        let target: Vec<_> = source.iter().map(|p| truth.transform_point(p)).collect();
         let found = umeyama(&source, &target, true).unwrap();
         assert!(found.rotation.angle_to(&truth.rotation) < 1e-12);
         assert!((found.translation - truth.translation).norm() < 1e-11);

@@ -17,6 +17,7 @@ pub mod pnp;
 mod random;
 mod rectify;
 mod rotation;
+pub mod sim3;
 mod trajectory;
 pub mod two_view;
 
@@ -26,6 +27,7 @@ pub use lie::{se3_exp, se3_log, skew};
 pub use random::SplitMix64;
 pub use rectify::{CalibratedCamera, RadTan, RemapTable, StereoRectification};
 pub use rotation::{rotation_angle_rad, rotation_from_matrix};
+pub use sim3::Sim3;
 pub use trajectory::{Trajectory, TrajectoryError};
 
 /// Re-exported so that callers name the same nalgebra types as this crate.

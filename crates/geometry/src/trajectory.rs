@@ -99,7 +99,7 @@ impl Trajectory {
             .world_from_camera
             .iter()
             .map(|pose| {
-                let centre = alignment.apply(&Point3::from(pose.translation.vector));
+                let centre = alignment.transform_point(&Point3::from(pose.translation.vector));
                 Se3::from_parts(centre.coords.into(), alignment.rotation * pose.rotation)
             })
             .collect();

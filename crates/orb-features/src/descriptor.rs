@@ -6,28 +6,49 @@ pub use crate::pattern::PAIRS;
 /// A 256-bit binary descriptor.
 pub type Descriptor = [u8; 32];
 
+/// The pattern's 512 test points in pair order (`[first, second]` of each pair), as `f32`
+/// columns so that the rotation of all of them runs as vector code.
+const POINTS: ([f32; 512], [f32; 512]) = {
+    let (mut xs, mut ys) = ([0f32; 512], [0f32; 512]);
+    let mut i = 0;
+    while i < 256 {
+        xs[2 * i] = PAIRS[i][0] as f32;
+        ys[2 * i] = PAIRS[i][1] as f32;
+        xs[2 * i + 1] = PAIRS[i][2] as f32;
+        ys[2 * i + 1] = PAIRS[i][3] as f32;
+        i += 1;
+    }
+    (xs, ys)
+};
+
 /// The descriptor of the keypoint at pixel `(x, y)` (rounded level coordinates) with angle
 /// `angle_deg`, from the blurred level `blurred` (`width` pixels a row, tightly packed).
 ///
 /// Like ORB-SLAM2, the sampling addresses the level's buffer directly, so a rotated test point
 /// that falls a pixel or two past the left or right edge reads the neighbouring row; points
-/// beyond the buffer read 0.
+/// beyond the buffer read 0. The 512 rotated offsets are computed first, in one loop the
+/// compiler vectorizes (the same `f32` products, sums and roundings as one point at a time), then
+/// sampled.
 pub fn compute(blurred: &[u8], width: usize, x: usize, y: usize, angle_deg: f32) -> Descriptor {
     let (a, b) = rotation(angle_deg);
+    let (xs, ys) = (&POINTS.0, &POINTS.1);
+    let w = width as i32;
+    let mut offsets = [0i32; 512];
+    for k in 0..512 {
+        let dy = round_even(xs[k] * b + ys[k] * a);
+        let dx = round_even(xs[k] * a - ys[k] * b);
+        offsets[k] = dy * w + dx;
+    }
     let centre = (y * width + x) as isize;
-    let w = width as isize;
-    let sample = |px: i8, py: i8| -> u8 {
-        let (px, py) = (f32::from(px), f32::from(py));
-        let dy = round_even(px * b + py * a) as isize;
-        let dx = round_even(px * a - py * b) as isize;
-        let i = centre + dy * w + dx;
+    let sample = |offset: i32| -> u8 {
+        let i = centre + offset as isize;
         if i >= 0 && (i as usize) < blurred.len() { blurred[i as usize] } else { 0 }
     };
     let mut descriptor = [0u8; 32];
-    for (byte, pairs) in descriptor.iter_mut().zip(PAIRS.chunks_exact(8)) {
+    for (byte, points) in descriptor.iter_mut().zip(offsets.chunks_exact(16)) {
         let mut value = 0u8;
-        for (bit, p) in pairs.iter().enumerate() {
-            value |= u8::from(sample(p[0], p[1]) < sample(p[2], p[3])) << bit;
+        for (bit, pair) in points.chunks_exact(2).enumerate() {
+            value |= u8::from(sample(pair[0]) < sample(pair[1])) << bit;
         }
         *byte = value;
     }

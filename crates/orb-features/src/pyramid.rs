@@ -78,10 +78,13 @@ pub fn resize_linear(src: ImageView<'_>, dst: &mut PaddedImage, scratch: &mut Re
     }
     scratch.row_index = [usize::MAX, usize::MAX];
     let horizontal = |row: &[u8], out: &mut [i32], x_taps: &[Tap]| {
+        // Past the right end the second weight is 0 (`clamp_fraction`), so the clipped neighbour
+        // adds nothing: one branch-free form for every tap.
+        let last = row.len() - 1;
         for (o, t) in out.iter_mut().zip(x_taps) {
             let a = i32::from(row[t.index]);
-            let b = i32::from(row[(t.index + 1).min(row.len() - 1)]);
-            *o = if t.w1 == 0 { a * t.w0 } else { a * t.w0 + b * t.w1 };
+            let b = i32::from(row[(t.index + 1).min(last)]);
+            *o = a * t.w0 + b * t.w1;
         }
     };
     for y in 0..dh {

@@ -513,7 +513,7 @@ fn write_plot(
     estimate: &Trajectory,
     evaluation: Option<&Evaluation>,
 ) -> Result<()> {
-    let align = |p: Point3<f64>| evaluation.map_or(p, |e| e.alignment.apply(&p));
+    let align = |p: Point3<f64>| evaluation.map_or(p, |e| e.alignment.transform_point(&p));
     let points: Vec<Point3<f64>> = {
         let map = report.map.read();
         map.point_ids().filter_map(|p| map.point(p)).map(|mp| align(mp.position)).collect()
