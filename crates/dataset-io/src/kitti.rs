@@ -77,7 +77,9 @@ impl KittiCalibration {
     }
 }
 
-/// Reads a KITTI `times.txt`: one timestamp (seconds) per line, never decreasing.
+/// Reads a KITTI `times.txt`: one timestamp (seconds) per line, in file order. A timestamp that
+/// is not after the one before (a duplicate, frames out of order) is kept where it is; the
+/// opened sequence reports it ([`crate::Sequence::warnings`]).
 pub fn read_timestamps(path: &Path) -> Result<Vec<f64>> {
     let content = read_to_string(path)?;
     let mut times = Vec::new();
@@ -86,11 +88,7 @@ pub fn read_timestamps(path: &Path) -> Result<Vec<f64>> {
         let (Some(token), None) = (tokens.next(), tokens.next()) else {
             return Err(Error::parse(path, line.number, "expected one timestamp"));
         };
-        let t = parse_f64(token, path, line.number, 1)?;
-        if times.last().is_some_and(|&previous| t < previous) {
-            return Err(Error::parse(path, line.number, "timestamps go backwards"));
-        }
-        times.push(t);
+        times.push(parse_f64(token, path, line.number, 1)?);
     }
     if times.is_empty() {
         return Err(Error::invalid(path, "no timestamps in the file"));

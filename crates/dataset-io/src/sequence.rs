@@ -89,6 +89,49 @@ pub struct Sequence {
     calibration: Calibration,
     ground_truth: Option<Trajectory>,
     image_size: (u32, u32),
+    warnings: Vec<String>,
+}
+
+/// Timestamp problems reported at most, before a count of the rest.
+const MAX_TIMESTAMP_WARNINGS: usize = 10;
+
+/// The file a layout's frame timestamps come from, for messages.
+fn timestamp_file(root: &Path, format: DatasetFormat) -> PathBuf {
+    match format {
+        DatasetFormat::Kitti => root.join("times.txt"),
+        DatasetFormat::Tum => root.join("rgb.txt"),
+        DatasetFormat::Euroc if root.join("mav0").is_dir() => root.join("mav0/cam0/data.csv"),
+        DatasetFormat::Euroc => root.join("cam0/data.csv"),
+    }
+}
+
+/// One line per frame whose timestamp is not after the one before it (a duplicate, or a frame
+/// out of order), the first [`MAX_TIMESTAMP_WARNINGS`] of them and a count of the rest.
+fn timestamp_warnings(frames: &[FrameRecord], file: &Path) -> Vec<String> {
+    let late: Vec<(&FrameRecord, &FrameRecord)> =
+        frames.windows(2).filter(|w| w[1].timestamp_s <= w[0].timestamp_s).map(|w| (&w[0], &w[1])).collect();
+    let mut out: Vec<String> = late
+        .iter()
+        .take(MAX_TIMESTAMP_WARNINGS)
+        .map(|(before, frame)| {
+            format!(
+                "{}: frame {} at {} s is not after frame {} at {} s; frames are processed in the order listed",
+                file.display(),
+                frame.index,
+                frame.timestamp_s,
+                before.index,
+                before.timestamp_s
+            )
+        })
+        .collect();
+    if late.len() > MAX_TIMESTAMP_WARNINGS {
+        out.push(format!(
+            "{}: {} more frames whose timestamp is not after the one before",
+            file.display(),
+            late.len() - MAX_TIMESTAMP_WARNINGS
+        ));
+    }
+    out
 }
 
 impl Sequence {
@@ -101,7 +144,15 @@ impl Sequence {
         };
         let first = frames.first().ok_or_else(|| Error::invalid(root, "the dataset has no frames"))?;
         let image_size = image_size(&first.left)?;
-        Ok(Self { format, root: root.to_path_buf(), frames, calibration, ground_truth, image_size })
+        let warnings = timestamp_warnings(&frames, &timestamp_file(root, format));
+        Ok(Self { format, root: root.to_path_buf(), frames, calibration, ground_truth, image_size, warnings })
+    }
+
+    /// What is odd about the folder but does not stop a run: frames whose timestamp is not after
+    /// the previous one (duplicates, or out of order), each naming the file. Frames stay in the
+    /// order the files list them.
+    pub fn warnings(&self) -> &[String] {
+        &self.warnings
     }
 
     /// Guesses the layout of a folder from the files in it.

@@ -227,6 +227,9 @@ pub(crate) fn rate_of(sequence: &Sequence) -> f64 {
 
 pub(crate) fn run(args: &RunArgs) -> Result<()> {
     let (sequence, settings_path) = open_dataset(args)?;
+    for warning in sequence.warnings() {
+        eprintln!("warning: {warning}");
+    }
     let settings = settings_path.as_deref().map(Settings::read).transpose()?;
     let mode = match args.mode {
         ModeArg::Stereo => Mode::Stereo,

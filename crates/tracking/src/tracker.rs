@@ -102,8 +102,8 @@ pub struct Tracker {
     state: TrackingState,
     /// The last tracked frame's `(keypoint, map point)` inlier matches, with its pose.
     last: Option<(Frame, Vec<(usize, MapPointId)>)>,
-    /// Motion between the last two tracked frames, `current_from_previous`, with the time it
-    /// took (seconds).
+    /// Motion between the last two tracked frames, `current_from_previous`, with the number of
+    /// camera frames it spans (1 unless frames were dropped between them).
     velocity: Option<(Se3, f64)>,
     reference: Option<KeyFrameId>,
     /// The last frame's pose relative to its reference keyframe, `last_from_reference`: local
@@ -444,7 +444,7 @@ impl Tracker {
         self.velocity = last
             .as_ref()
             .filter(|_| !relocalizing)
-            .map(|(last_frame, _)| (velocity, frame.timestamp_s - last_frame.timestamp_s));
+            .map(|(last_frame, _)| (velocity, frame.index as f64 - last_frame.index as f64));
 
         // 4. Keyframe decision (ORB-SLAM2's stereo criteria; local mapping is always idle here).
         let tracked: BTreeSet<usize> = inliers.iter().map(|&(i, _)| i).collect();
@@ -497,9 +497,11 @@ impl Tracker {
         let mut inliers = Vec::new();
         let mut pose = last_pose;
         if let Some((velocity, dt)) = self.velocity {
-            // Constant velocity in time, not per frame: when frames were dropped in between, the
-            // motion is extrapolated over the real gap (ORB-SLAM2 assumes one frame).
-            let gap = frame.timestamp_s - last_frame.timestamp_s;
+            // Constant velocity per camera frame: when frames were dropped in between, the motion
+            // is extrapolated over the gap in frame numbers (ORB-SLAM2 assumes one frame). Frame
+            // numbers, not timestamps: a duplicated or out-of-order timestamp must not throw the
+            // prediction off.
+            let gap = frame.index as f64 - last_frame.index as f64;
             let factor = if dt > 0.0 && gap > 0.0 { gap / dt } else { 1.0 };
             let mut motion =
                 if (factor - 1.0).abs() < 1e-6 { velocity } else { se3_exp(&(se3_log(&velocity) * factor)) };
