@@ -496,14 +496,6 @@ mod tests {
                 ((block >> 7) % 200) as u8 + (((i * 2246822519usize) >> 13) % 40) as u8
             })
             .collect();
-        let image = ImageView::packed(&data, w, h).unwrap();
-        for t in [7u8, 20, 40] {
-            let mut corners = Vec::new();
-            detect(image, t, &mut corners, &mut FastScratch::default());
-            let want = naive(&data, w, h, i32::from(t));
-            assert!(want.len() > 10, "the test image has corners at {t}");
-            assert_eq!(corners, want, "threshold {t}");
-        }
         // Blocks over the whole 0–255 range, so that `v ∓ t` saturates.
         let extremes: Vec<u8> = (0..w * h)
             .map(|i| {
@@ -511,13 +503,15 @@ mod tests {
                 [0u8, 255, 3, 250, 128, 30][((((x / 5) * 31 + (y / 4) * 17) * 2654435761usize) >> 7) % 6]
             })
             .collect();
-        let image = ImageView::packed(&extremes, w, h).unwrap();
-        for t in [7u8, 20, 40] {
-            let mut corners = Vec::new();
-            detect(image, t, &mut corners, &mut FastScratch::default());
-            let want = naive(&extremes, w, h, i32::from(t));
-            assert!(want.len() > 10, "the saturating image has corners at {t}");
-            assert_eq!(corners, want, "saturating, threshold {t}");
+        for (name, pixels) in [("noisy blocks", &data), ("saturating blocks", &extremes)] {
+            let image = ImageView::packed(pixels, w, h).unwrap();
+            for t in [7u8, 20, 40] {
+                let mut corners = Vec::new();
+                detect(image, t, &mut corners, &mut FastScratch::default());
+                let want = naive(pixels, w, h, i32::from(t));
+                assert!(want.len() > 10, "{name} have corners at {t}");
+                assert_eq!(corners, want, "{name}, threshold {t}");
+            }
         }
         // A flat image has none.
         let flat = vec![90u8; 32 * 32];

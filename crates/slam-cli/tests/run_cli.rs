@@ -15,15 +15,22 @@ fn slam(args: &[&str], env: &[(&str, &str)]) -> (bool, String, String) {
     )
 }
 
+/// A short synthetic KITTI sequence written by `slam synth` into a temporary folder: the folder
+/// (kept alive by the caller) and the sequence's path.
+fn synthetic(frames: usize) -> (tempfile::TempDir, String) {
+    let dir = tempfile::tempdir().unwrap();
+    let seq = dir.path().join("seq").to_str().unwrap().to_string();
+    let (ok, _, stderr) = slam(&["synth", "--out", &seq, "--frames", &frames.to_string()], &[]);
+    assert!(ok, "{stderr}");
+    (dir, seq)
+}
+
 /// Asked for the GPU on a machine without one (no Vulkan driver is found), `slam run` says so,
 /// extracts on the CPU and writes the same trajectory as `--backend cpu`.
 #[test]
 fn gpu_backend_without_a_gpu_falls_back_to_the_cpu() {
-    let dir = tempfile::tempdir().unwrap();
-    let seq = dir.path().join("seq");
-    let seq = seq.to_str().unwrap();
-    let (ok, _, stderr) = slam(&["synth", "--out", seq, "--frames", "8"], &[]);
-    assert!(ok, "{stderr}");
+    let (dir, seq) = synthetic(8);
+    let seq = seq.as_str();
     let no_driver =
         [("VK_DRIVER_FILES", "/nonexistent/icd.json"), ("VK_ICD_FILENAMES", "/nonexistent/icd.json")];
     let mut trajectories = Vec::new();
@@ -51,11 +58,8 @@ fn gpu_backend_without_a_gpu_falls_back_to_the_cpu() {
 /// `timeline.svg`.
 #[test]
 fn run_writes_the_dataflow_trace_and_timeline() {
-    let dir = tempfile::tempdir().unwrap();
-    let seq = dir.path().join("seq");
-    let seq = seq.to_str().unwrap();
-    let (ok, _, stderr) = slam(&["synth", "--out", seq, "--frames", "8"], &[]);
-    assert!(ok, "{stderr}");
+    let (dir, seq) = synthetic(8);
+    let seq = seq.as_str();
     let out = dir.path().join("run");
     let args = ["run", "--dataset", seq, "--trace-frames", "5", "--out", out.to_str().unwrap()];
     let (ok, stdout, stderr) = slam(&args, &[]);
@@ -95,11 +99,8 @@ fn run_writes_the_dataflow_trace_and_timeline() {
 /// two CPU versions give the same trajectory (pipelining changes the speed, not the result).
 #[test]
 fn bench_paper_writes_both_tables() {
-    let dir = tempfile::tempdir().unwrap();
-    let seq = dir.path().join("seq");
-    let seq = seq.to_str().unwrap();
-    let (ok, _, stderr) = slam(&["synth", "--out", seq, "--frames", "60"], &[]);
-    assert!(ok, "{stderr}");
+    let (dir, seq) = synthetic(60);
+    let seq = seq.as_str();
     let out = dir.path().join("paper");
     let args = ["bench", "paper", "--sequences", seq, "--runs", "1", "--versions", "cpu,cpu-pipe"];
     let (ok, stdout, stderr) = slam(&[&args[..], &["--out", out.to_str().unwrap()]].concat(), &[]);
