@@ -158,3 +158,48 @@ fn a_frozen_stream_is_tracked_in_place() {
     assert!(ate_percent < 1.0, "ATE {ate_percent} % of the path");
     check_trajectory_files(&report, n);
 }
+
+/// The camera covered for 50 frames while the route comes back into its first street (the car
+/// goes on moving): lost on exactly those frames, and one relocalization against the first
+/// pass's keyframes when the images return; the trajectory after it stays accurate.
+#[test]
+fn a_camera_covered_for_fifty_frames_relocalizes_when_uncovered() {
+    let source = synthetic(builtin_trajectory(800), Layout::KittiStereo);
+    let dir = copy_sequence(&source);
+    let covered = 630..680;
+    let black = dataset_io::GrayImage::new(1241, 376);
+    for i in covered.clone() {
+        for sub in ["image_0", "image_1"] {
+            replace_image(dir.path(), sub, i, &black);
+        }
+    }
+    let (sequence, report) = run(dir.path(), DatasetFormat::Kitti, Mode::Stereo, true, Some(720));
+    let lost: Vec<usize> = report
+        .frames
+        .iter()
+        .filter(|f| f.state == slam::tracking::tracker::TrackingState::Lost)
+        .map(|f| f.index)
+        .collect();
+    let back = report.frames[covered.end..]
+        .iter()
+        .position(|f| f.camera_from_world.is_some())
+        .map(|p| p + covered.end);
+    let e = score(&sequence, &report);
+    let ate_percent = 100.0 * e.ape_translation.rmse / e.path_length_m;
+    eprintln!(
+        "covered {covered:?}: lost on {} frames ({:?} to {:?}), back at {back:?}, {} relocalization(s), ATE {:.3} m ({ate_percent:.3} %)",
+        lost.len(),
+        lost.first(),
+        lost.last(),
+        report.relocalizations,
+        e.ape_translation.rmse
+    );
+    assert_eq!(lost.first(), Some(&covered.start), "lost from the first covered frame");
+    assert!(lost.len() >= covered.len(), "lost on every covered frame: {lost:?}");
+    let back = back.expect("tracked again after the cover");
+    assert!(back <= covered.end + 5, "relocalized at {back}");
+    assert_eq!(report.relocalizations, 1);
+    assert!(report.frames[back..].iter().all(|f| f.camera_from_world.is_some()), "lost again after {back}");
+    assert!(ate_percent <= 0.1, "ATE {ate_percent} % of the path");
+    check_trajectory_files(&report, 720);
+}
