@@ -6,12 +6,10 @@
 
 mod support;
 
-use std::path::Path;
-
 use dataset_io::{DatasetFormat, Sequence, TrajectoryFormat};
 use slam::synth::{Layout, builtin_trajectory};
 use slam::system::{Mode, RunReport};
-use support::{copy_sequence, run, score, synthetic};
+use support::{copy_sequence, replace_image, run, score, synthetic};
 
 /// Frames of the sequence the faults are injected into.
 const FRAMES: usize = 120;
@@ -19,13 +17,6 @@ const FRAMES: usize = 120;
 /// The clean sequence (rendered once) and a copy of it to damage.
 fn damaged_copy() -> tempfile::TempDir {
     copy_sequence(&synthetic(builtin_trajectory(FRAMES), Layout::KittiStereo))
-}
-
-/// Replaces image `sub/NNNNNN.png` of `dir` (a hard link to the clean copy: unlinked first).
-fn replace_image(dir: &Path, sub: &str, index: usize, image: &dataset_io::GrayImage) {
-    let path = dir.join(format!("{sub}/{index:06}.png"));
-    std::fs::remove_file(&path).expect("unlink");
-    image.save(&path).expect("write the damaged image");
 }
 
 /// The trajectory files a run writes hold one line per processed frame in order (KITTI: every
@@ -164,42 +155,6 @@ fn a_frozen_stream_is_tracked_in_place() {
 /// pass's keyframes when the images return; the trajectory after it stays accurate.
 #[test]
 fn a_camera_covered_for_fifty_frames_relocalizes_when_uncovered() {
-    let source = synthetic(builtin_trajectory(800), Layout::KittiStereo);
-    let dir = copy_sequence(&source);
-    let covered = 630..680;
-    let black = dataset_io::GrayImage::new(1241, 376);
-    for i in covered.clone() {
-        for sub in ["image_0", "image_1"] {
-            replace_image(dir.path(), sub, i, &black);
-        }
-    }
-    let (sequence, report) = run(dir.path(), DatasetFormat::Kitti, Mode::Stereo, true, Some(720));
-    let lost: Vec<usize> = report
-        .frames
-        .iter()
-        .filter(|f| f.state == slam::tracking::tracker::TrackingState::Lost)
-        .map(|f| f.index)
-        .collect();
-    let back = report.frames[covered.end..]
-        .iter()
-        .position(|f| f.camera_from_world.is_some())
-        .map(|p| p + covered.end);
-    let e = score(&sequence, &report);
-    let ate_percent = 100.0 * e.ape_translation.rmse / e.path_length_m;
-    eprintln!(
-        "covered {covered:?}: lost on {} frames ({:?} to {:?}), back at {back:?}, {} relocalization(s), ATE {:.3} m ({ate_percent:.3} %)",
-        lost.len(),
-        lost.first(),
-        lost.last(),
-        report.relocalizations,
-        e.ape_translation.rmse
-    );
-    assert_eq!(lost.first(), Some(&covered.start), "lost from the first covered frame");
-    assert!(lost.len() >= covered.len(), "lost on every covered frame: {lost:?}");
-    let back = back.expect("tracked again after the cover");
-    assert!(back <= covered.end + 5, "relocalized at {back}");
-    assert_eq!(report.relocalizations, 1);
-    assert!(report.frames[back..].iter().all(|f| f.camera_from_world.is_some()), "lost again after {back}");
-    assert!(ate_percent <= 0.1, "ATE {ate_percent} % of the path");
+    let report = support::blind_then_relocalized(630..680, 720);
     check_trajectory_files(&report, 720);
 }

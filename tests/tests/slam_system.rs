@@ -10,7 +10,7 @@ use std::sync::Arc;
 use dataset_io::{DatasetFormat, Sequence, Settings, TrajectoryFormat};
 use slam::synth::{Layout, builtin_trajectory};
 use slam::system::{Backend, Mode, RunReport, SequenceSetup, SystemConfig, run_sequence};
-use slam::tracking::tracker::{TrackerConfig, TrackingState};
+use slam::tracking::tracker::TrackerConfig;
 use support::{config, copy_sequence, poses, run, run_with, score, synthetic, vocabulary};
 
 fn check_accuracy(
@@ -323,40 +323,7 @@ fn broken_and_missing_images_do_not_stop_the_run() {
 /// relocalize against: ORB-SLAM2 stays lost there too.)
 #[test]
 fn relocalizes_after_twenty_blank_frames() {
-    let source = synthetic(builtin_trajectory(800), Layout::KittiStereo);
-    let dir = copy_sequence(&source);
-    let blank = dataset_io::GrayImage::new(1241, 376);
-    let gap = 640..660;
-    for i in gap.clone() {
-        for sub in ["image_0", "image_1"] {
-            let path = dir.path().join(format!("{sub}/{i:06}.png"));
-            std::fs::remove_file(&path).expect("unlink");
-            blank.save(&path).expect("blank frame");
-        }
-    }
-    let (sequence, report) = run(dir.path(), DatasetFormat::Kitti, Mode::Stereo, true, Some(700));
-    let lost: Vec<usize> =
-        report.frames.iter().filter(|f| f.state == TrackingState::Lost).map(|f| f.index).collect();
-    let back =
-        report.frames[gap.end..].iter().position(|f| f.camera_from_world.is_some()).map(|p| p + gap.end);
-    let e = score(&sequence, &report);
-    let ate_percent = 100.0 * e.ape_translation.rmse / e.path_length_m;
-    eprintln!(
-        "blank {gap:?}: lost on {} frames ({:?} to {:?}), tracked again from {back:?} ({} relocalizations), ATE {:.3} m ({ate_percent:.3} % of {:.0} m) over {} tracked frames",
-        lost.len(),
-        lost.first(),
-        lost.last(),
-        report.relocalizations,
-        e.ape_translation.rmse,
-        e.path_length_m,
-        report.tracked()
-    );
-    assert!(lost.first() == Some(&gap.start) && lost.len() >= gap.len(), "lost on {lost:?}");
-    assert_eq!(report.relocalizations, 1);
-    let back = back.expect("tracked again");
-    assert!(back <= gap.end + 5, "relocalized at {back}");
-    assert!(report.frames[back..].iter().all(|f| f.camera_from_world.is_some()), "lost again after {back}");
-    assert!(ate_percent <= 0.1, "ATE {ate_percent} % of the path");
+    support::blind_then_relocalized(640..660, 700);
 }
 
 /// Local mapping and loop closing on their own thread (ORB-SLAM2's layout), the global BA on

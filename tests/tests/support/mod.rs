@@ -9,9 +9,10 @@ use dataset_io::{DatasetFormat, Sequence, Settings};
 use metrics::{AlignMode, Delta, EvalOptions, Evaluation, evaluate};
 use slam::loop_closing::Vocabulary;
 use slam::mapping::MappingConfig;
+use slam::synth::builtin_trajectory;
 use slam::synth::{Layout, SynthConfig, cached_sequence};
 use slam::system::{Backend, Mode, RunReport, SequenceSetup, SystemConfig, run_sequence};
-use slam::tracking::tracker::TrackerConfig;
+use slam::tracking::tracker::{TrackerConfig, TrackingState};
 
 /// Renders (once, cached under the target folder) a synthetic sequence along `poses`.
 pub(crate) fn synthetic(poses: Vec<geometry::Se3>, layout: Layout) -> PathBuf {
@@ -119,4 +120,51 @@ pub(crate) fn copy_sequence(source: &Path) -> tempfile::TempDir {
         std::fs::copy(source.join(file), dir.path().join(file)).expect("copy");
     }
     dir
+}
+
+/// Replaces image `sub/NNNNNN.png` of `dir` (a hard link to the clean copy: unlinked first).
+pub(crate) fn replace_image(dir: &Path, sub: &str, index: usize, image: &dataset_io::GrayImage) {
+    let path = dir.join(format!("{sub}/{index:06}.png"));
+    std::fs::remove_file(&path).expect("unlink");
+    image.save(&path).expect("write the damaged image");
+}
+
+/// The built-in route's first `frames` frames with both cameras black on `blind`, while the route
+/// comes back into its first street (the camera goes on moving), run through the whole system:
+/// tracking must be lost from the first black frame on every one of them, come back within five
+/// frames of the images by one relocalization against the first pass's keyframes, stay tracked,
+/// and keep the ATE within 0.1 % of the path. Returns the run for further checks.
+pub(crate) fn blind_then_relocalized(blind: std::ops::Range<usize>, frames: usize) -> RunReport {
+    let source = synthetic(builtin_trajectory(800), Layout::KittiStereo);
+    let dir = copy_sequence(&source);
+    let black = dataset_io::GrayImage::new(1241, 376);
+    for i in blind.clone() {
+        for sub in ["image_0", "image_1"] {
+            replace_image(dir.path(), sub, i, &black);
+        }
+    }
+    let (sequence, report) = run(dir.path(), DatasetFormat::Kitti, Mode::Stereo, true, Some(frames));
+    let lost: Vec<usize> =
+        report.frames.iter().filter(|f| f.state == TrackingState::Lost).map(|f| f.index).collect();
+    let back =
+        report.frames[blind.end..].iter().position(|f| f.camera_from_world.is_some()).map(|p| p + blind.end);
+    let e = score(&sequence, &report);
+    let ate_percent = 100.0 * e.ape_translation.rmse / e.path_length_m;
+    eprintln!(
+        "black {blind:?}: lost on {} frames ({:?} to {:?}), tracked again from {back:?} ({} relocalizations), ATE {:.3} m ({ate_percent:.3} % of {:.0} m) over {} tracked frames",
+        lost.len(),
+        lost.first(),
+        lost.last(),
+        report.relocalizations,
+        e.ape_translation.rmse,
+        e.path_length_m,
+        report.tracked()
+    );
+    assert!(lost.first() == Some(&blind.start) && lost.len() >= blind.len(), "lost on {lost:?}");
+    assert_eq!(report.relocalizations, 1);
+    let back = back.expect("tracked again");
+    assert!(back <= blind.end + 5, "relocalized at {back}");
+    assert!(report.frames[back..].iter().all(|f| f.camera_from_world.is_some()), "lost again after {back}");
+    assert!(ate_percent <= 0.1, "ATE {ate_percent} % of the path");
+    report
 }
