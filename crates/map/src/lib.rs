@@ -231,6 +231,12 @@ impl Map {
         Self::default()
     }
 
+    /// Empties the map (ORB-SLAM2's reset after a failed monocular start) but keeps counting ids
+    /// from where it was, so an id handed out before never names a different keyframe or point.
+    pub fn clear(&mut self) {
+        *self = Self { next_keyframe: self.next_keyframe, next_point: self.next_point, ..Self::default() };
+    }
+
     /// Adds a keyframe and returns its id.
     pub fn add_keyframe(&mut self, keyframe: KeyFrame) -> KeyFrameId {
         let id = self.next_keyframe;

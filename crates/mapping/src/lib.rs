@@ -12,6 +12,9 @@
 //!   Here a stereo keypoint without a point is projected into each neighbour with its own depth and
 //!   matched there by descriptor in a small window; the point keeps the stereo depth of the new
 //!   keyframe and local BA refines it. Monocular keypoints are not triangulated yet.
+//! - Monocular keyframes (no depth) take ORB-SLAM2's way: keypoints without a point are matched
+//!   with each neighbour's through the direct index and the epipolar constraint, and triangulated
+//!   where the rays have parallax ([`MapperCamera::monocular`]).
 //! - Local BA runs to completion (ORB-SLAM2's can be interrupted by a new keyframe).
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
@@ -19,10 +22,10 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use bundle_adjust::ba::{BaObservation, Problem, solve_rejecting_outliers};
-use geometry::Pinhole;
-use geometry::nalgebra::Point3;
-use map::{Feature, KeyFrameId, Map, MapPointId, SharedMap, Window};
+use bundle_adjust::ba::solve_rejecting_outliers;
+use geometry::nalgebra::{Matrix3, Matrix4, Point3, Vector3};
+use geometry::{Pinhole, Se3};
+use map::{Feature, KeyFrame, KeyFrameId, Map, MapPointId, SharedMap, Window};
 
 /// Descriptor distance for accepting a match (ORB-SLAM2's `TH_LOW`).
 pub const TH_LOW: u32 = 50;
@@ -40,6 +43,11 @@ pub struct MapperCamera {
     pub scales: Vec<f32>,
     /// Image width and height, pixels.
     pub size: (usize, usize),
+    /// No depth (a monocular camera): new points are triangulated between keyframes, and
+    /// ORB-SLAM2's monocular thresholds apply — [`MappingConfig::monocular_neighbours`]
+    /// neighbours, a recent point culled when two keyframes later it has at most two
+    /// observations, keyframe redundancy judged over all of a keyframe's points.
+    pub monocular: bool,
 }
 
 /// Thresholds (ORB-SLAM2's stereo values by default).
@@ -47,6 +55,8 @@ pub struct MapperCamera {
 pub struct MappingConfig {
     /// Neighbours searched for new points and fused with (ORB-SLAM2 stereo: 10).
     pub neighbours: usize,
+    /// The same for a monocular camera (ORB-SLAM2: 20).
+    pub monocular_neighbours: usize,
     /// Second-order neighbours per neighbour for fusion (5).
     pub second_neighbours: usize,
     /// Search radius of fusion at level 0, pixels, scaled by the level (3).
@@ -63,6 +73,7 @@ impl Default for MappingConfig {
     fn default() -> Self {
         Self {
             neighbours: 10,
+            monocular_neighbours: 20,
             second_neighbours: 5,
             fuse_radius: 3.0,
             ba_iterations: (5, 10),
@@ -77,7 +88,7 @@ impl Default for MappingConfig {
 pub struct MappingReport {
     /// Recent points erased by culling.
     pub culled_points: usize,
-    /// Points created from stereo keypoints matched in neighbours.
+    /// Points created from stereo keypoints matched in neighbours, or triangulated.
     pub created_points: usize,
     /// Observations added or points merged by fusion.
     pub fused: usize,
@@ -238,7 +249,14 @@ impl LocalMapper {
         // is built once for both.
         let neighbours = self.neighbours(map, keyframe);
         let mut grids = BTreeMap::new();
-        report.created_points = self.create_points(map, keyframe, &neighbours, &mut grids);
+        report.created_points = if self.camera.monocular {
+            let created = self.triangulate_points(map, keyframe, &neighbours);
+            let count = created.len();
+            self.recent.extend(created);
+            count
+        } else {
+            self.create_points(map, keyframe, &neighbours, &mut grids)
+        };
         report.fused = self.fuse(map, keyframe, &neighbours, &mut grids);
     }
 
@@ -253,7 +271,8 @@ impl LocalMapper {
             let Some(mp) = map.point(p) else { continue };
             let age = current.saturating_sub(mp.reference);
             let found_ratio = f64::from(mp.found) / f64::from(mp.visible.max(1));
-            if found_ratio < 0.25 || (age >= 2 && map.weighted_observations(p) <= 3) {
+            let min_observations = if self.camera.monocular { 2 } else { 3 };
+            if found_ratio < 0.25 || (age >= 2 && map.weighted_observations(p) <= min_observations) {
                 let _ = map.erase_point(p);
                 culled += 1;
             } else if age < 3 {
@@ -267,10 +286,11 @@ impl LocalMapper {
     /// The neighbours to search: the best covisible keyframes, or the latest ones while the
     /// covisibility graph is still thin.
     fn neighbours(&self, map: &Map, keyframe: KeyFrameId) -> Vec<KeyFrameId> {
-        let mut out = map.covisible(keyframe, self.config.neighbours);
-        if out.len() < self.config.neighbours {
+        let n = if self.camera.monocular { self.config.monocular_neighbours } else { self.config.neighbours };
+        let mut out = map.covisible(keyframe, n);
+        if out.len() < n {
             for k in map.keyframe_ids().filter(|&k| k < keyframe).collect::<Vec<_>>().into_iter().rev() {
-                if out.len() >= self.config.neighbours {
+                if out.len() >= n {
                     break;
                 }
                 if !out.contains(&k) {
@@ -386,6 +406,66 @@ impl LocalMapper {
         created
     }
 
+    /// ORB-SLAM2's `CreateNewMapPoints` for a monocular keyframe: with each neighbour whose
+    /// baseline is at least 1 % of its median scene depth, the keypoints of both without a point
+    /// are matched through the direct index ([`epipolar_matches`]) and triangulated where the
+    /// rays differ by more than 0.0115° (cosine < 0.9998); a point must lie in front of both
+    /// cameras, reproject within χ² 5.991 at its level, and be seen at levels that fit the
+    /// ratio of its distances (within 1.5 × the scale factor). Returns the new points.
+    fn triangulate_points(
+        &self,
+        map: &mut Map,
+        keyframe: KeyFrameId,
+        neighbours: &[KeyFrameId],
+    ) -> Vec<MapPointId> {
+        let mut created = Vec::new();
+        let scales = &self.camera.scales;
+        let ratio_factor = 1.5 * f64::from(scales.get(1).copied().unwrap_or(1.2));
+        for &other in neighbours {
+            let (Some(kf1), Some(kf2)) = (map.keyframe(keyframe), map.keyframe(other)) else { continue };
+            let (pose1, pose2) = (kf1.camera_from_world, kf2.camera_from_world);
+            let (centre1, centre2) = (pose1.inverse().translation.vector, pose2.inverse().translation.vector);
+            let Some(median) = median_depth(map, other) else { continue };
+            if (centre2 - centre1).norm() / median < 0.01 {
+                continue;
+            }
+            let matches = epipolar_matches(&self.camera, kf1, kf2);
+            let mut points = Vec::new();
+            for (i, j) in matches {
+                let (f1, f2) = (&kf1.features[i], &kf2.features[j]);
+                let Some(x) = triangulate(&self.camera.camera, &pose1, f1, &pose2, f2) else { continue };
+                let (s1, s2) = (f64::from(scales[f1.octave as usize]), f64::from(scales[f2.octave as usize]));
+                let reprojects = |pose: &Se3, f: &Feature, s: f64| {
+                    let p = pose * x;
+                    p.z > 0.0
+                        && self.camera.camera.project(&p).is_some_and(|uv| {
+                            let (ex, ey) = (uv.x - f64::from(f.x), uv.y - f64::from(f.y));
+                            ex * ex + ey * ey <= bundle_adjust::pose::CHI2_MONO * s * s
+                        })
+                };
+                if !reprojects(&pose1, f1, s1) || !reprojects(&pose2, f2, s2) {
+                    continue;
+                }
+                let (d1, d2) = ((x.coords - centre1).norm(), (x.coords - centre2).norm());
+                if d1 == 0.0 || d2 == 0.0 {
+                    continue;
+                }
+                let (ratio_dist, ratio_octave) = (d2 / d1, s1 / s2);
+                if ratio_dist * ratio_factor < ratio_octave || ratio_dist > ratio_octave * ratio_factor {
+                    continue;
+                }
+                points.push((i, j, x, kf1.descriptors[i]));
+            }
+            for (i, j, x, descriptor) in points {
+                let Ok(point) = map.add_point(x, descriptor, keyframe) else { continue };
+                let _ = map.add_observation(point, keyframe, i);
+                let _ = map.add_observation(point, other, j);
+                created.push(point);
+            }
+        }
+        created
+    }
+
     /// The window-search grid of keyframe `k`, built on first use.
     fn grid<'g>(
         &self,
@@ -486,20 +566,11 @@ impl LocalMapper {
 
     /// Local BA's schedule on a window (needs no map); returns which observations are inliers.
     fn optimize(&self, window: &mut Window) -> Vec<bool> {
-        let observations = window.observations.iter();
-        let mut problem = Problem::new(
-            window.poses.clone(),
-            window.fixed.clone(),
-            window.positions.clone(),
-            observations
-                .map(|o| BaObservation::new(o.pose, o.point, o.uv, o.u_right, o.information))
-                .collect(),
-        );
+        let mut problem = window.problem();
         let abort = || self.abort.as_ref().is_some_and(|f| f.load(Ordering::Relaxed));
         let (camera, bf) = (&self.camera.camera, self.camera.bf);
         let inliers = solve_rejecting_outliers(&mut problem, camera, bf, self.config.ba_iterations, &abort);
-        window.poses = problem.poses;
-        window.positions = problem.points;
+        window.adopt(problem);
         inliers
     }
 
@@ -522,7 +593,8 @@ impl LocalMapper {
             let (mut total, mut redundant) = (0usize, 0usize);
             for (i, p) in kf.points() {
                 let f = &kf.features[i];
-                if f.stereo.is_none_or(|(_, depth)| f64::from(depth) > self.camera.close_depth_m) {
+                let far = f.stereo.is_none_or(|(_, depth)| f64::from(depth) > self.camera.close_depth_m);
+                if far && !self.camera.monocular {
                     continue;
                 }
                 total += 1;
@@ -554,4 +626,125 @@ impl LocalMapper {
         }
         culled
     }
+}
+
+/// The median depth of the points keyframe `k` observes, in its camera (ORB-SLAM2's
+/// `ComputeSceneMedianDepth(2)`); `None` without points.
+fn median_depth(map: &Map, k: KeyFrameId) -> Option<f64> {
+    let kf = map.keyframe(k)?;
+    let mut depths: Vec<f64> = kf
+        .points()
+        .filter_map(|(_, p)| map.point(p).map(|mp| (kf.camera_from_world * mp.position).z))
+        .collect();
+    depths.sort_by(f64::total_cmp);
+    depths.get(depths.len().checked_sub(1)? / 2).copied()
+}
+
+/// ORB-SLAM2's `SearchForTriangulation`: pairs `(keypoint of kf1, keypoint of kf2)`, neither with
+/// a point, under the same vocabulary node, the closest descriptor within `TH_LOW` whose keypoint
+/// lies within χ²(1 dof, 95 %) = 3.84 of the epipolar line at its level and not near the
+/// epipole; each keypoint of `kf2` is taken once. Needs the keyframes' direct indices (a
+/// vocabulary).
+fn epipolar_matches(camera: &MapperCamera, kf1: &KeyFrame, kf2: &KeyFrame) -> Vec<(usize, usize)> {
+    let k = Matrix3::new(
+        camera.camera.fx,
+        0.0,
+        camera.camera.cx,
+        0.0,
+        camera.camera.fy,
+        camera.camera.cy,
+        0.0,
+        0.0,
+        1.0,
+    );
+    let Some(k_inv) = k.try_inverse() else { return Vec::new() };
+    // x1ᵀ F12 x2 = 0 for a point seen at x1 in kf1 and x2 in kf2.
+    let one_from_two = kf1.camera_from_world * kf2.camera_from_world.inverse();
+    let r12 = one_from_two.rotation.to_rotation_matrix().into_inner();
+    let t12 = one_from_two.translation.vector;
+    let fundamental = k_inv.transpose() * t12.cross_matrix() * r12 * k_inv;
+    // kf1's centre seen from kf2.
+    let epipole = camera
+        .camera
+        .project(&(kf2.camera_from_world * Point3::from(kf1.camera_from_world.inverse().translation.vector)));
+    let scales = &camera.scales;
+    let mut taken = vec![false; kf2.features.len()];
+    let mut matches = Vec::new();
+    for (in1, in2) in kf1.feature_vector().common(kf2.feature_vector()) {
+        for &i in in1 {
+            let i = i as usize;
+            if kf1.point(i).is_some() {
+                continue;
+            }
+            let f1 = &kf1.features[i];
+            let (x1, y1) = (f64::from(f1.x), f64::from(f1.y));
+            let a = x1 * fundamental[(0, 0)] + y1 * fundamental[(1, 0)] + fundamental[(2, 0)];
+            let b = x1 * fundamental[(0, 1)] + y1 * fundamental[(1, 1)] + fundamental[(2, 1)];
+            let c = x1 * fundamental[(0, 2)] + y1 * fundamental[(1, 2)] + fundamental[(2, 2)];
+            let den = a * a + b * b;
+            if den == 0.0 {
+                continue;
+            }
+            let mut best: Option<(u32, usize)> = None;
+            for &j in in2 {
+                let j = j as usize;
+                if taken[j] || kf2.point(j).is_some() {
+                    continue;
+                }
+                let d = hamming(&kf1.descriptors[i], &kf2.descriptors[j]);
+                if d > TH_LOW || best.is_some_and(|(bd, _)| d > bd) {
+                    continue;
+                }
+                let f2 = &kf2.features[j];
+                let s2 = f64::from(scales.get(f2.octave as usize).copied().unwrap_or(1.0));
+                let (x2, y2) = (f64::from(f2.x), f64::from(f2.y));
+                if let Some(e) = epipole
+                    && (e.x - x2).powi(2) + (e.y - y2).powi(2) < 100.0 * s2
+                {
+                    continue;
+                }
+                let num = a * x2 + b * y2 + c;
+                if num * num / den < 3.84 * s2 * s2 {
+                    best = Some((d, j));
+                }
+            }
+            if let Some((_, j)) = best {
+                taken[j] = true;
+                matches.push((i, j));
+            }
+        }
+    }
+    matches
+}
+
+/// Linear (DLT) triangulation of keypoints `f1` and `f2` seen from `pose1` and `pose2`
+/// (`camera_from_world`), when their rays have parallax (cosine in (0, 0.9998)); world frame.
+fn triangulate(
+    camera: &Pinhole,
+    pose1: &Se3,
+    f1: &Feature,
+    pose2: &Se3,
+    f2: &Feature,
+) -> Option<Point3<f64>> {
+    let ray = |f: &Feature| {
+        Vector3::new((f64::from(f.x) - camera.cx) / camera.fx, (f64::from(f.y) - camera.cy) / camera.fy, 1.0)
+    };
+    let (n1, n2) = (ray(f1), ray(f2));
+    let (w1, w2) = (pose1.rotation.inverse() * n1, pose2.rotation.inverse() * n2);
+    let cos = w1.dot(&w2) / (w1.norm() * w2.norm());
+    if cos <= 0.0 || cos >= 0.9998 {
+        return None;
+    }
+    let rows = |pose: &Se3| pose.to_homogeneous().fixed_view::<3, 4>(0, 0).into_owned();
+    let (p1, p2) = (rows(pose1), rows(pose2));
+    let mut a = Matrix4::zeros();
+    a.set_row(0, &(p1.row(2) * n1.x - p1.row(0)));
+    a.set_row(1, &(p1.row(2) * n1.y - p1.row(1)));
+    a.set_row(2, &(p2.row(2) * n2.x - p2.row(0)));
+    a.set_row(3, &(p2.row(2) * n2.y - p2.row(1)));
+    let svd = a.svd(false, true);
+    let v_t = svd.v_t?;
+    let (k, _) = svd.singular_values.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1))?;
+    let x = v_t.row(k);
+    (x[3] != 0.0).then(|| Point3::new(x[0] / x[3], x[1] / x[3], x[2] / x[3]))
 }

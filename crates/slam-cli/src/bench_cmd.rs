@@ -43,7 +43,7 @@ struct PaperArgs {
     /// Where KITTI's `poses/NN.txt` files are, for the default replays.
     #[arg(long, default_value = "../shared/data/kitti/poses")]
     poses_dir: PathBuf,
-    /// Sensor modes, comma-separated (only `stereo` runs yet; monocular is the next issue).
+    /// Sensor modes, comma-separated: `stereo`, `mono` (monocular ATE after a Sim(3) alignment).
     #[arg(long, default_value = "stereo")]
     modes: String,
     /// Versions, comma-separated: cpu, cpu-pipe, gpu, gpu-pipe.
@@ -150,7 +150,7 @@ struct Measured {
 fn measure(sequence: &Arc<Sequence>, setup: &SequenceSetup, config: &SystemConfig) -> Result<Measured> {
     let report: RunReport = run_sequence(Arc::clone(sequence), setup.clone(), config, &mut |_| {})?;
     let estimate = report.trajectory();
-    let evaluation = sequence.ground_truth().and_then(|gt| evaluate(gt, &estimate, sequence));
+    let evaluation = sequence.ground_truth().and_then(|gt| evaluate(gt, &estimate, sequence, config.mode));
     let total = config.max_frames.map_or(sequence.len(), |n| n.min(sequence.len()));
     Ok(Measured {
         fps: report.processed() as f64 / report.wall_s.max(1e-9),
@@ -174,11 +174,15 @@ fn median(values: &[f64]) -> f64 {
 }
 
 fn run_paper(args: &PaperArgs) -> Result<()> {
-    for mode in args.modes.split(',') {
-        if mode != "stereo" {
-            bail!("--modes {mode}: only stereo runs yet (monocular SLAM is not built)");
-        }
-    }
+    let modes: Vec<(Mode, &str)> = args
+        .modes
+        .split(',')
+        .map(|m| match m {
+            "stereo" => Ok((Mode::Stereo, "stereo")),
+            "mono" => Ok((Mode::Monocular, "mono")),
+            other => bail!("--modes {other}: the modes are stereo and mono"),
+        })
+        .collect::<Result<_>>()?;
     let versions: Vec<Version> = args
         .versions
         .split(',')
@@ -194,33 +198,36 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
         vocabulary_from(&args.vocabulary, &cache)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let benches = sequences(args, &cache)?;
+    // One column group per mode and sequence.
+    let columns: Vec<((Mode, &str), &Bench)> =
+        modes.iter().flat_map(|&m| benches.iter().map(move |b| (m, b))).collect();
     let mut results = Vec::new();
     let mut table1 = String::from("| version |");
     let mut table2 = String::from("| version |");
-    for b in &benches {
-        let _ = write!(table1, " {} |", b.name);
-        let _ = write!(table2, " {} ATE (m) | RPE /100 m | frames with a pose |", b.name);
+    for ((_, mode_name), b) in &columns {
+        let _ = write!(table1, " {} {mode_name} |", b.name);
+        let _ = write!(table2, " {} {mode_name} ATE (m) | RPE /100 m | frames with a pose |", b.name);
     }
     table1 += "\n| --- |";
     table2 += "\n| --- |";
-    for _ in &benches {
+    for _ in &columns {
         table1 += " --- |";
         table2 += " --- | --- | --- |";
     }
     let mut rows1 = vec![String::new(); versions.len()];
     let mut rows2 = vec![String::new(); versions.len()];
-    for b in &benches {
+    for &((mode, mode_name), b) in &columns {
         let sequence = Arc::new(
             Sequence::open(&b.dir, DatasetFormat::Kitti)
                 .with_context(|| format!("opening {}", b.dir.display()))?,
         );
         let settings = Settings::read(&b.dir.join("settings.yaml")).ok();
-        let setup = SequenceSetup::new(&sequence, settings.as_ref(), Mode::Stereo)?;
+        let setup = SequenceSetup::new(&sequence, settings.as_ref(), mode)?;
         let mut identical: Option<Vec<[f64; 7]>> = None;
         let mut cpu_gpu_identical = true;
         for (row, v) in versions.iter().enumerate() {
             let base = SystemConfig {
-                mode: Mode::Stereo,
+                mode,
                 backend: v.backend,
                 tracker: TrackerConfig::default(),
                 mapping: Some(MappingConfig::default()),
@@ -238,7 +245,7 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
             let mut speed = Vec::new();
             let mut paced = Vec::new();
             for run in 0..args.runs {
-                eprintln!("{}: {} run {}/{}", b.name, v.name, run + 1, args.runs);
+                eprintln!("{} {mode_name}: {} run {}/{}", b.name, v.name, run + 1, args.runs);
                 let m = measure(&sequence, &setup, &base)?;
                 // Every lock-step run of every version gives the same trajectory.
                 match &identical {
@@ -259,7 +266,7 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
             };
             let _ = write!(rows2[row], " {} | {} | {:.2} % |", cell(&ate), cell(&rpe), median(&coverage));
             results.push(json!({
-                "sequence": b.name, "dir": b.dir.display().to_string(), "version": v.name,
+                "sequence": b.name, "mode": mode_name, "dir": b.dir.display().to_string(), "version": v.name,
                 "backend": speed.first().map(|m| m.backend.clone()),
                 "fps": fps, "fps_median": median(&fps),
                 "realtime_rate_hz": args.realtime_rate,
@@ -267,7 +274,9 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
                 "dropped": paced.iter().map(|m| m.dropped).collect::<Vec<_>>(),
             }));
         }
-        results.push(json!({ "sequence": b.name, "every_version_same_trajectory": cpu_gpu_identical }));
+        results.push(json!({
+            "sequence": b.name, "mode": mode_name, "every_version_same_trajectory": cpu_gpu_identical,
+        }));
     }
     for (row, v) in versions.iter().enumerate() {
         let _ = write!(table1, "\n| {} |{}", v.name, rows1[row]);

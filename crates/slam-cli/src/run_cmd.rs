@@ -38,6 +38,8 @@ enum BackendArg {
 enum ModeArg {
     Stereo,
     Rgbd,
+    /// The left images alone (KITTI, EuRoC cam0) or the gray images (TUM).
+    Mono,
 }
 
 #[derive(Args, Debug)]
@@ -178,7 +180,8 @@ fn open_dataset(args: &RunArgs) -> Result<(Arc<Sequence>, Option<PathBuf>)> {
             let mut config = SynthConfig::kitti_like(0, 1);
             config.trajectory = builtin_trajectory(frames);
             let (layout, format) = match args.mode {
-                ModeArg::Stereo => (Layout::KittiStereo, DatasetFormat::Kitti),
+                // Monocular reads the left images of the stereo rendering (one cache for both).
+                ModeArg::Stereo | ModeArg::Mono => (Layout::KittiStereo, DatasetFormat::Kitti),
                 ModeArg::Rgbd => (Layout::TumRgbd, DatasetFormat::Tum),
             };
             let cache = cache_dir(args);
@@ -234,6 +237,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
     let mode = match args.mode {
         ModeArg::Stereo => Mode::Stereo,
         ModeArg::Rgbd => Mode::Rgbd,
+        ModeArg::Mono => Mode::Monocular,
     };
     let setup = SequenceSetup::new(&sequence, settings.as_ref(), mode)
         .with_context(|| format!("setting up {}", sequence.root().display()))?;
@@ -300,14 +304,14 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
         TrajectoryFormat::Kitti,
     )?;
     dataset_io::write_trajectory(&args.out.join("trajectory_tum.txt"), &estimate, TrajectoryFormat::Tum)?;
-    let evaluation = sequence.ground_truth().and_then(|gt| evaluate(gt, &estimate, &sequence));
+    let evaluation = sequence.ground_truth().and_then(|gt| evaluate(gt, &estimate, &sequence, mode));
     let mut summary = summary_json(args, &sequence, &config, &report, evaluation.as_ref());
     summary["vocabulary"] = json!(vocabulary_name);
     let text = serde_json::to_string_pretty(&summary)?;
     dataset_io::write_atomically(&args.out.join("summary.json"), format!("{text}\n").as_bytes())?;
     dataset_io::write_atomically(&args.out.join("frames.csv"), frames_csv(&report).as_bytes())?;
     let plot_path = args.out.join("trajectory.svg");
-    write_plot(&plot_path, &report, sequence.ground_truth(), &estimate, evaluation.as_ref())?;
+    write_plot(&plot_path, &report, sequence.ground_truth(), &estimate, evaluation.as_ref(), mode)?;
     let mut written =
         "trajectory_kitti.txt, trajectory_tum.txt, summary.json, frames.csv, trajectory.svg".to_string();
     if let Some(profiler) = &config.profiler {
@@ -326,7 +330,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
             report.frames.len()
         );
     }
-    print!("{}", table(&report, evaluation.as_ref()));
+    print!("{}", table(&report, evaluation.as_ref(), mode));
     if let Some(path) = &args.save_map {
         println!(
             "map    {} keyframes, {} points saved to {}",
@@ -339,11 +343,24 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
     Ok(())
 }
 
-/// ATE (SE(3)-aligned) and RPE per 100 m of the tracked frames; `None` when nothing can be paired.
+/// How a run of `mode` is aligned to the ground truth before scoring: SE(3), or Sim(3) for a
+/// monocular run (its map has no metric scale).
+pub(crate) fn alignment_of(mode: Mode) -> AlignMode {
+    if mode == Mode::Monocular { AlignMode::Sim3 } else { AlignMode::Se3 }
+}
+
+/// The alignment's name in what a run prints and writes.
+fn alignment_name(mode: Mode) -> &'static str {
+    if mode == Mode::Monocular { "Sim(3)" } else { "SE(3)" }
+}
+
+/// ATE and RPE per 100 m of the tracked frames, aligned as [`alignment_of`] says; `None` when
+/// nothing can be paired.
 pub(crate) fn evaluate(
     ground_truth: &Trajectory,
     estimate: &Trajectory,
     sequence: &Sequence,
+    mode: Mode,
 ) -> Option<Evaluation> {
     // KITTI ground truth has no timestamps of its own: it takes the frames'.
     let reference = if ground_truth.timestamps_s().is_some() {
@@ -356,7 +373,7 @@ pub(crate) fn evaluate(
         return None;
     }
     let options = EvalOptions {
-        align: AlignMode::Se3,
+        align: alignment_of(mode),
         delta: Delta::Metres(100.0),
         frame_times_s: Some(sequence.frames().iter().map(|f| f.timestamp_s).collect()),
         ..EvalOptions::default()
@@ -493,7 +510,7 @@ fn summary_json(
             "mapping_per_keyframe_median": median(&mut t.mapping_ms),
         },
         "evaluation": evaluation.map(|e| json!({
-            "alignment": "SE(3)",
+            "alignment": alignment_name(config.mode),
             "path_length_m": e.path_length_m,
             "ate_rmse_m": e.ape_translation.rmse,
             "ate_percent_of_path": 100.0 * e.ape_translation.rmse / e.path_length_m.max(1e-9),
@@ -515,6 +532,7 @@ fn write_plot(
     ground_truth: Option<&Trajectory>,
     estimate: &Trajectory,
     evaluation: Option<&Evaluation>,
+    mode: Mode,
 ) -> Result<()> {
     let align = |p: Point3<f64>| evaluation.map_or(p, |e| e.alignment.transform_point(&p));
     let points: Vec<Point3<f64>> = {
@@ -539,7 +557,7 @@ fn write_plot(
                     dashed: true,
                 },
                 plot::Series {
-                    label: "estimate (SE(3)-aligned)",
+                    label: &format!("estimate ({}-aligned)", alignment_name(mode)),
                     trajectory: &e.aligned_estimate,
                     colour: "#1f77b4",
                     dashed: false,
@@ -556,7 +574,7 @@ fn write_plot(
     Ok(dataset_io::write_atomically(path, svg.as_bytes())?)
 }
 
-fn table(report: &RunReport, evaluation: Option<&Evaluation>) -> String {
+fn table(report: &RunReport, evaluation: Option<&Evaluation>, mode: Mode) -> String {
     let mut t = timings(report);
     let lost = report.frames.iter().filter(|f| !f.dropped && f.state == TrackingState::Lost).count();
     let mut out = format!(
@@ -597,10 +615,11 @@ fn table(report: &RunReport, evaluation: Option<&Evaluation>) -> String {
     }
     if let Some(e) = evaluation {
         out += &format!(
-            "ATE    {:.3} m ({:.3} % of {:.0} m, SE(3)-aligned)   rotation {:.3}°\n",
+            "ATE    {:.3} m ({:.3} % of {:.0} m, {}-aligned)   rotation {:.3}°\n",
             e.ape_translation.rmse,
             100.0 * e.ape_translation.rmse / e.path_length_m.max(1e-9),
             e.path_length_m,
+            alignment_name(mode),
             e.ape_rotation_deg.rmse
         );
         match e.rpe_translation {

@@ -40,6 +40,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             close_depth_m: setup.close_depth_m,
             scales,
             size: setup.size,
+            monocular: false,
         },
         MappingConfig::default(),
     );

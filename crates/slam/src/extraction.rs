@@ -15,7 +15,7 @@ use std::time::Instant;
 use gpu_kernels::GpuContext;
 use gpu_kernels::graph::{BuiltGpuOrbGraph, gpu_orb_graph};
 use orb_features::graph::{LevelImage, OrbHandles};
-use orb_features::{ExtractError, Features, GrayFrame, ImageView, OrbGraph};
+use orb_features::{ExtractError, Features, GrayFrame, ImageView, OrbGraph, OrbParams};
 use tracking::frame::Frame;
 use tracking::stereo::StereoView;
 use vx_graph::{Executor, Graph, GraphBuilder, Instance, Profiler, Target};
@@ -45,12 +45,12 @@ struct CpuGraph {
 }
 
 impl CpuGraph {
-    fn new(setup: &SequenceSetup, prefixes: &[&str]) -> Result<Self, SystemError> {
+    fn new(setup: &SequenceSetup, orb: OrbParams, prefixes: &[&str]) -> Result<Self, SystemError> {
         let (w, h) = setup.camera.size;
         let mut g = GraphBuilder::new();
         let images = prefixes
             .iter()
-            .map(|prefix| OrbGraph::declare(&mut g, prefix, setup.orb, w, h))
+            .map(|prefix| OrbGraph::declare(&mut g, prefix, orb, w, h))
             .collect::<Result<Vec<_>, ExtractError>>()?;
         let graph = Arc::new(g.build(Target::Cpu)?);
         let instance = Arc::new(graph.instance());
@@ -128,8 +128,11 @@ pub(crate) struct Extraction {
     executor: Executor,
     /// `left/…` + `right/…` in stereo mode, else `None`.
     stereo: Option<CpuGraph>,
-    /// One image: RGB-D, and stereo frames without a usable right image.
+    /// One image: RGB-D, monocular, and stereo frames without a usable right image.
     single: CpuGraph,
+    /// Monocular: the one-image graph with twice the features, for the frames offered to the
+    /// initializer (ORB-SLAM2's `mpIniORBextractor`).
+    initial: Option<CpuGraph>,
     gpu: Option<GpuGraph>,
     scales: Vec<f32>,
     /// What ran, e.g. `gpu (NVIDIA H100 …)` or `cpu`.
@@ -168,12 +171,22 @@ impl Extraction {
             }
         }
         let executor = Executor::new(workers, gpu.is_some(), profiler)?;
-        let stereo =
-            if mode == Mode::Stereo { Some(CpuGraph::new(&setup, &["left/", "right/"])?) } else { None };
+        let stereo = if mode == Mode::Stereo {
+            Some(CpuGraph::new(&setup, setup.orb, &["left/", "right/"])?)
+        } else {
+            None
+        };
+        let initial = if mode == Mode::Monocular {
+            let orb = OrbParams { n_features: 2 * setup.orb.n_features, ..setup.orb };
+            Some(CpuGraph::new(&setup, orb, &[""])?)
+        } else {
+            None
+        };
         Ok(Self {
             executor,
             stereo,
-            single: CpuGraph::new(&setup, &[""])?,
+            single: CpuGraph::new(&setup, setup.orb, &[""])?,
+            initial,
             gpu,
             scales: setup.orb.scales(),
             backend: name,
@@ -191,19 +204,22 @@ impl Extraction {
         self.gpu = None;
     }
 
-    /// Extracts a decoded frame; a frame that cannot be read or used becomes `Unusable`.
+    /// Extracts a decoded frame; a frame that cannot be read or used becomes `Unusable`. With
+    /// `initializing` a monocular frame gets the initializer's twice-the-features extraction
+    /// (on the CPU).
     pub(crate) fn outcome(
         &mut self,
         index: usize,
         frame: Result<dataset_io::Frame, dataset_io::Error>,
+        initializing: bool,
     ) -> Outcome {
-        match frame.map_err(SystemError::from).and_then(|f| self.extract(f)) {
+        match frame.map_err(SystemError::from).and_then(|f| self.extract(f, initializing)) {
             Ok(extracted) => Outcome::Frame(Box::new(extracted)),
             Err(error) => Outcome::Unusable(index, error.to_string()),
         }
     }
 
-    fn extract(&mut self, input: dataset_io::Frame) -> Result<Extracted, SystemError> {
+    fn extract(&mut self, input: dataset_io::Frame, initializing: bool) -> Result<Extracted, SystemError> {
         let start = Instant::now();
         let camera = self.setup.camera;
         let (w, h) = camera.size;
@@ -253,7 +269,7 @@ impl Extraction {
                 warnings.push(format!("{why}; tracked from the left image alone"));
                 None
             }
-            (Mode::Rgbd, _) => None,
+            (Mode::Rgbd | Mode::Monocular, _) => None,
         };
         let (index, timestamp_s, frame_no) = (input.index, input.timestamp_s, input.index as u64);
         let gray = |image: dataset_io::GrayImage| GrayFrame { data: image.into_raw(), width: w, height: h };
@@ -307,7 +323,10 @@ impl Extraction {
         }
         let mut images = vec![left];
         let mut features = None;
-        if let Some(gpu) = self.gpu.as_ref().filter(|g| g.built.inputs.len() == 1) {
+        if initializing && let Some(graph) = &self.initial {
+            graph.run(&self.executor, frame_no, std::mem::take(&mut images))?;
+            features = Some(graph.take_features(0)?);
+        } else if let Some(gpu) = self.gpu.as_ref().filter(|g| g.built.inputs.len() == 1) {
             match gpu.run(&self.executor, frame_no, std::mem::take(&mut images)).map(|mut f| f.pop()) {
                 Ok(Some(f)) => features = Some(f),
                 failed => {
@@ -340,7 +359,9 @@ impl Extraction {
                     .push(format!("frame {index}: no usable depth image; tracked from the gray image alone"));
                 Frame::monocular(index, timestamp_s, features, scales, camera)
             }
-            (Mode::Stereo, _, _) => Frame::monocular(index, timestamp_s, features, scales, camera),
+            (Mode::Stereo | Mode::Monocular, _, _) => {
+                Frame::monocular(index, timestamp_s, features, scales, camera)
+            }
         };
         Ok(done(frame, warnings))
     }

@@ -33,6 +33,10 @@ pub enum Mode {
     Stereo,
     /// A gray image and a registered depth image.
     Rgbd,
+    /// The left (or only) image: the map starts from two views and has no metric scale (ATE is
+    /// then taken after a Sim(3) alignment). Needs a vocabulary: new points are triangulated
+    /// between keyframes matched through its direct index, as in ORB-SLAM2.
+    Monocular,
 }
 
 /// Where ORB extraction runs.
@@ -177,6 +181,7 @@ impl SequenceSetup {
                 let (fx, fy, cx, cy) = k.intrinsics();
                 (Pinhole { fx, fy, cx, cy }, k.baseline_m())
             }
+            (_, Some((camera, None))) if mode == Mode::Monocular => (camera, 0.0),
             (_, Some((_, None))) => {
                 return Err(SystemError::Config(format!(
                     "the settings file has no Camera.bf, needed for {mode:?} with a {:?} dataset",
@@ -432,7 +437,15 @@ pub fn run_sequence(
             "starting from a map needs the vocabulary its keyframes were indexed with".into(),
         ));
     }
-    let mut tracker = Tracker::new(config.tracker);
+    if config.mode == Mode::Monocular && config.vocabulary.is_none() {
+        return Err(SystemError::Config(
+            "monocular mode needs a vocabulary: new points are matched between keyframes through its \
+             direct index (use --vocabulary builtin or a file)"
+                .into(),
+        ));
+    }
+    let monocular = config.mode == Mode::Monocular;
+    let mut tracker = Tracker::new(TrackerConfig { monocular, ..config.tracker });
     if let Some(map) = &config.initial_map {
         tracker = tracker.with_map(Map::clone(map));
     }
@@ -447,6 +460,7 @@ pub fn run_sequence(
         close_depth_m: setup.camera.close_depth_m,
         scales,
         size: setup.camera.size,
+        monocular,
     };
     let mapper = config.mapping.filter(|_| !localizing).map(|c| {
         let mapper = LocalMapper::new(mapper_camera.clone(), c);
@@ -522,7 +536,15 @@ pub fn run_sequence(
                 }
             };
             let (frame_no, tracking_start) = (extracted.frame.index as u64, profiler.now_ns());
+            let resets = tracker.resets();
             let mut report = track(tracker, extracted);
+            if tracker.resets() != resets {
+                // A monocular map was thrown away: earlier poses were in its world.
+                for earlier in reports.iter_mut() {
+                    earlier.camera_from_world = None;
+                    earlier.reference = None;
+                }
+            }
             profiler.record_span(
                 "tracking",
                 "track",
@@ -556,6 +578,17 @@ pub fn run_sequence(
             on_frame(&report);
             reports.push(report);
         };
+        // Monocular: the frames offered to the initializer get twice the features. Whether frame
+        // m (counting the frames extracted) is one is decided by the tracker's state after frame
+        // m − 2, the newest a pipelined extraction can wait for without losing its overlap, so
+        // that the choice, and the trajectory, are the same with and without pipelining.
+        let (state_sender, state_receiver) = crossbeam_channel::unbounded::<bool>();
+        let mut initializing = InitialFrames { receiver: state_receiver, extracted: 0, monocular };
+        let report_state = |tracker: &Tracker| {
+            if monocular {
+                let _ = state_sender.send(tracker.state() == TrackingState::NotInitialized);
+            }
+        };
         if config.pipeline {
             std::thread::scope(|scope| -> Result<(), SystemError> {
                 // The channel lives inside the scope: if tracking returns early or panics, the
@@ -563,20 +596,23 @@ pub fn run_sequence(
                 let (sender, receiver) = crossbeam_channel::bounded::<(Outcome, Vec<usize>)>(1);
                 let producer = scope.spawn(move || {
                     while let Some((index, frame, dropped)) = camera.next() {
-                        if sender.send((extraction.outcome(index, frame), dropped)).is_err() {
+                        let outcome = extraction.outcome(index, frame, initializing.next());
+                        if sender.send((outcome, dropped)).is_err() {
                             break;
                         }
                     }
                 });
                 for (outcome, dropped) in receiver {
                     finish(&mut tracker, outcome, dropped);
+                    report_state(&tracker);
                 }
                 producer.join().map_err(|_| SystemError::Thread("extraction"))
             })?;
         } else {
             while let Some((index, frame, dropped)) = camera.next() {
-                let outcome = extraction.outcome(index, frame);
+                let outcome = extraction.outcome(index, frame, initializing.next());
                 finish(&mut tracker, outcome, dropped);
+                report_state(&tracker);
             }
         }
         // The last sender goes (`finish` only borrowed it), so the mapping thread sees the end.
@@ -619,6 +655,24 @@ pub fn run_sequence(
         map: tracker.shared_map(),
         stopped,
     })
+}
+
+/// Which extracted frames go to the monocular initializer (see `run_sequence`).
+struct InitialFrames {
+    /// Per tracked (or skipped) frame, in order: whether the tracker was still initializing.
+    receiver: crossbeam_channel::Receiver<bool>,
+    extracted: usize,
+    monocular: bool,
+}
+
+impl InitialFrames {
+    /// Whether the next frame to extract is one for the initializer.
+    fn next(&mut self) -> bool {
+        let m = self.extracted;
+        self.extracted += 1;
+        // Frame m waits for the state after frame m − 2; a closed channel means the run ends.
+        self.monocular && (m < 2 || self.receiver.recv().unwrap_or(false))
+    }
 }
 
 fn dropped_report(index: usize, timestamp_s: f64, state: TrackingState) -> FrameReport {

@@ -24,15 +24,17 @@ use std::collections::BTreeSet;
 use std::sync::Arc;
 
 use bundle_adjust::pose::{Observation, optimize_pose};
-use geometry::nalgebra::Vector2;
+use geometry::nalgebra::{Point3, Vector2};
 use geometry::pnp::{Correspondence, PnpRansac, RansacParams};
+use geometry::two_view::TwoViewConfig;
 use geometry::{Se3, se3_exp, se3_log};
 use map::bow::BowEncoder;
-use map::{Feature, KeyFrame, KeyFrameId, Map, MapPointId, SharedMap};
+use map::{Feature, KeyFrame, KeyFrameId, Map, MapPointId, SharedMap, Window};
 use orb_features::matching::TH_HIGH;
 use parking_lot::{RwLockReadGuard, RwLockWriteGuard};
 
 use crate::frame::Frame;
+use crate::monocular::{Initializer, MIN_INITIAL_MATCHES};
 use crate::search::{ProjectedPoint, SearchParams, search_by_bow, search_by_projection};
 
 /// Tracking state after a frame.
@@ -74,6 +76,11 @@ pub struct TrackerConfig {
     /// ORB-SLAM2's localization mode: track against the map (and relocalize in it) without
     /// adding keyframes or points to it.
     pub localization_only: bool,
+    /// Frames have no depth: the map starts from two views ([`crate::monocular`]), the
+    /// motion-model search window is 15 px (not 7), a keyframe is inserted below 90 % of the
+    /// reference keyframe's points (not 75 %), and a tracker lost while the map has at most five
+    /// keyframes starts over, as ORB-SLAM2's monocular tracking does.
+    pub monocular: bool,
 }
 
 impl Default for TrackerConfig {
@@ -84,9 +91,20 @@ impl Default for TrackerConfig {
             min_inliers: 30,
             relocalization_frames: 10,
             localization_only: false,
+            monocular: false,
         }
     }
 }
+
+impl TrackerConfig {
+    /// ORB-SLAM2's monocular tracker.
+    pub fn monocular() -> Self {
+        Self { monocular: true, ..Self::default() }
+    }
+}
+
+/// Keyframes up to which a lost monocular map is thrown away and started again (ORB-SLAM2: 5).
+pub const RESET_KEYFRAMES: usize = 5;
 
 /// Tracks frames against a map it builds.
 ///
@@ -113,6 +131,9 @@ pub struct Tracker {
     /// Sequence index of the last relocalized frame.
     last_relocalization: Option<usize>,
     relocalizations: usize,
+    /// The monocular start, while the map has none.
+    initializer: Initializer,
+    resets: usize,
 }
 
 impl Tracker {
@@ -130,6 +151,8 @@ impl Tracker {
             vocabulary: None,
             last_relocalization: None,
             relocalizations: 0,
+            initializer: Initializer::new(TwoViewConfig::default()),
+            resets: 0,
         }
     }
 
@@ -161,6 +184,13 @@ impl Tracker {
     /// How many times the tracker relocalized after being lost.
     pub fn relocalizations(&self) -> usize {
         self.relocalizations
+    }
+
+    /// How many times a monocular map was thrown away (lost within its first
+    /// [`RESET_KEYFRAMES`] keyframes, or a start whose map came out too thin): poses given to
+    /// frames before a reset are in a world that no longer exists.
+    pub fn resets(&self) -> usize {
+        self.resets
     }
 
     /// Computes the frame's bag of words once, when there is a vocabulary.
@@ -340,6 +370,9 @@ impl Tracker {
     }
 
     fn track_locked(&mut self, mut frame: Frame) -> TrackResult {
+        if self.state == TrackingState::NotInitialized && self.config.monocular {
+            return self.initialize_monocular(frame);
+        }
         if self.state == TrackingState::NotInitialized {
             let stereo_points = frame.stereo.iter().flatten().count();
             if stereo_points < self.config.min_initial_points {
@@ -461,7 +494,13 @@ impl Tracker {
         let reference_matches = self.reference.and_then(|r| self.map.keyframe(r)).map_or(0, |kf| {
             kf.points().filter(|(_, p)| self.map.weighted_observations(*p) >= min_obs).count()
         });
-        let ratio = if self.map.keyframe_count() < 2 { 0.4 } else { 0.75 };
+        let ratio = if self.config.monocular {
+            0.9
+        } else if self.map.keyframe_count() < 2 {
+            0.4
+        } else {
+            0.75
+        };
         let n = inliers.len() as f64;
         // ORB-SLAM2 inserts when (c1a: max frames passed ∨ c1b: local mapping idle ∨ c1c: weak
         // tracking) ∧ c2. Local mapping runs in lock-step here, so it is always idle and c1 holds.
@@ -511,11 +550,12 @@ impl Tracker {
                 let kp = &last_frame.features.keypoints[i];
                 (p, kp.octave, kp.angle_deg)
             }));
+            let radius_factor = if self.config.monocular { 15.0 } else { 7.0 };
             let mut params =
-                SearchParams { radius_factor: 7.0, ratio: None, check_rotation: true, max_distance: TH_HIGH };
+                SearchParams { radius_factor, ratio: None, check_rotation: true, max_distance: TH_HIGH };
             (pose, inliers) = self.search_and_optimize(frame, predicted, &points, &ids, params, &[]);
             if inliers.len() < self.config.min_motion_matches {
-                params.radius_factor = 14.0;
+                params.radius_factor = 2.0 * radius_factor;
                 (pose, inliers) = self.search_and_optimize(frame, predicted, &points, &ids, params, &[]);
             }
         }
@@ -694,12 +734,101 @@ impl Tracker {
         self.search_and_optimize(frame, pose, &points, &ids, params, already)
     }
 
+    /// ORB-SLAM2's monocular start: the [`Initializer`] finds two views that reconstruct, they
+    /// become the first two keyframes with the triangulated matches as points, a global BA of
+    /// 20 iterations refines them, and the map is scaled to a median depth of 1 in the first
+    /// keyframe. A map whose second keyframe keeps fewer than 100 points is thrown away.
+    fn initialize_monocular(&mut self, mut frame: Frame) -> TrackResult {
+        let waiting = TrackResult {
+            state: TrackingState::NotInitialized,
+            camera_from_world: None,
+            tracked_points: 0,
+            new_keyframe: false,
+        };
+        if self.config.localization_only {
+            return waiting;
+        }
+        let Some(mut start) = self.initializer.push(&frame) else { return waiting };
+        self.compute_bow(&mut start.initial);
+        self.compute_bow(&mut frame);
+        let first = self.insert_keyframe(&start.initial, Se3::identity(), &[], false);
+        let second = self.insert_keyframe(&frame, start.second_from_first, &[], false);
+        for &(i, j, position) in &start.points {
+            let descriptor = start.initial.features.descriptors[i];
+            let Ok(point) = self.map.add_point(position, descriptor, first) else { continue };
+            let _ = self.map.add_observation(point, first, i);
+            let _ = self.map.add_observation(point, second, j);
+        }
+        let _ = self.map.update_connections(first);
+        let _ = self.map.update_connections(second);
+        if let Some(mut window) = Window::global(&self.map, &frame.scales) {
+            let mut problem = window.problem();
+            bundle_adjust::ba::solve(&mut problem, frame.camera(), frame.setup.rig.bf(), 20, true);
+            window.adopt(problem);
+            window.apply(&mut self.map, &[]);
+        }
+        let Some(kf) = self.map.keyframe(first) else { return waiting };
+        let mut depths: Vec<f64> = kf
+            .points()
+            .filter_map(|(_, p)| self.map.point(p).map(|mp| (kf.camera_from_world * mp.position).z))
+            .collect();
+        depths.sort_by(f64::total_cmp);
+        let median = depths.get(depths.len() / 2).copied().unwrap_or(-1.0);
+        let tracked = self.map.keyframe(second).map_or(0, |k| k.points().count());
+        if median <= 0.0 || tracked < MIN_INITIAL_MATCHES {
+            self.reset();
+            return waiting;
+        }
+        let scale = 1.0 / median;
+        let ids: Vec<MapPointId> = self.map.point_ids().collect();
+        for p in ids {
+            if let Some(position) = self.map.point(p).map(|mp| mp.position) {
+                let _ = self.map.set_position(p, Point3::from(position.coords * scale));
+            }
+        }
+        let mut pose = Se3::identity();
+        if let Some(kf) = self.map.keyframe_mut(second) {
+            kf.camera_from_world.translation.vector *= scale;
+            pose = kf.camera_from_world;
+        }
+        let matched: Vec<(usize, MapPointId)> =
+            self.map.keyframe(second).map(|k| k.points().collect()).unwrap_or_default();
+        frame.camera_from_world = Some(pose);
+        self.last = Some((frame, matched));
+        self.last_relative = Some((second, Se3::identity()));
+        self.reference = Some(second);
+        self.velocity = None;
+        self.state = TrackingState::Ok;
+        TrackResult {
+            state: self.state,
+            camera_from_world: Some(pose),
+            tracked_points: tracked,
+            new_keyframe: true,
+        }
+    }
+
+    /// Throws the map away and waits for a new monocular start.
+    fn reset(&mut self) {
+        self.map.clear();
+        self.initializer.reset();
+        self.state = TrackingState::NotInitialized;
+        self.last = None;
+        self.velocity = None;
+        self.reference = None;
+        self.last_relative = None;
+        self.last_relocalization = None;
+        self.resets += 1;
+    }
+
     fn lost(&mut self, last: Option<(Frame, Vec<(usize, MapPointId)>)>) -> TrackResult {
         // Keep the last good frame so that tracking can resume from it; its velocity goes (kept,
         // it resumed wrongly after long gaps in real-time runs at 20–30 Hz).
         self.last = last;
         self.velocity = None;
         self.state = TrackingState::Lost;
+        if self.config.monocular && self.map.keyframe_count() <= RESET_KEYFRAMES {
+            self.reset();
+        }
         TrackResult { state: self.state, camera_from_world: None, tracked_points: 0, new_keyframe: false }
     }
 }

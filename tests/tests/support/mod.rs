@@ -89,12 +89,17 @@ pub(crate) fn poses(report: &RunReport) -> Vec<[f64; 7]> {
 
 /// ATE (SE(3)), RPE per 100 m and coverage of a run against the sequence's ground truth.
 pub(crate) fn score(sequence: &Sequence, report: &RunReport) -> Evaluation {
+    score_aligned(sequence, report, AlignMode::Se3)
+}
+
+/// [`score`] after the alignment `align` (Sim(3) for a monocular run).
+pub(crate) fn score_aligned(sequence: &Sequence, report: &RunReport, align: AlignMode) -> Evaluation {
     let times: Vec<f64> = sequence.frames().iter().map(|f| f.timestamp_s).collect();
     let truth = sequence.ground_truth().expect("ground truth").clone();
     let truth =
         if truth.timestamps_s().is_some() { truth } else { truth.with_timestamps(times.clone()).unwrap() };
     let options = EvalOptions {
-        align: AlignMode::Se3,
+        align,
         delta: Delta::Metres(100.0),
         frame_times_s: Some(times),
         ..EvalOptions::default()
