@@ -83,7 +83,7 @@ fn check_loops(name: &str, sequence: &Sequence, report: &RunReport, min_loops: u
         let (a, b) = (truth.poses()[l.frames.0], truth.poses()[l.frames.1]);
         let relative = a.inverse() * b;
         let (metres, degrees) = (relative.translation.vector.norm(), relative.rotation.angle().to_degrees());
-        let error = relative.inverse() * l.current_from_matched;
+        let error = relative.inverse() * l.current_from_matched.to_se3();
         let (error_m, error_deg) = (error.translation.vector.norm(), error.rotation.angle().to_degrees());
         eprintln!(
             "{name}: loop {} → {} ({} inliers, {} matches): {metres:.2} m, {degrees:.1}° apart; estimated to {error_m:.3} m, {error_deg:.2}°",

@@ -355,7 +355,7 @@ struct ReducedSystem {
     /// from `pair_at[j]`.
     pair_at: Vec<usize>,
     pairs: Vec<usize>,
-    pattern: BlockPattern,
+    pattern: BlockPattern<6>,
 }
 
 impl ReducedSystem {

@@ -1,5 +1,6 @@
-//! Symmetric block-sparse systems of 6×6 pose blocks, solved by faer's sparse Cholesky: the
-//! reduced camera system of bundle adjustment and the normal equations of pose graphs.
+//! Symmetric block-sparse systems of `D × D` blocks (6 for SE(3) poses, 7 for Sim(3)), solved
+//! by faer's sparse Cholesky: the reduced camera system of bundle adjustment and the normal
+//! equations of pose graphs.
 //!
 //! The pattern (which blocks can be nonzero) is fixed for a problem, so the symbolic
 //! factorization is made once and every Levenberg–Marquardt try only refactors the values.
@@ -10,11 +11,11 @@ use faer::Side;
 use faer::linalg::solvers::Solve as _;
 use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
 use faer::sparse::{SparseColMat, SymbolicSparseColMat, Triplet};
-use geometry::nalgebra::Matrix6;
+use geometry::nalgebra::SMatrix;
 
-/// The lower-triangle block pattern of a `6·n × 6·n` symmetric system and its symbolic
+/// The lower-triangle block pattern of a `D·n × D·n` symmetric system and its symbolic
 /// Cholesky factorization.
-pub(crate) struct BlockPattern {
+pub(crate) struct BlockPattern<const D: usize> {
     dim: usize,
     symbolic: SymbolicSparseColMat<usize>,
     llt: SymbolicLlt<usize>,
@@ -22,14 +23,14 @@ pub(crate) struct BlockPattern {
     blocks: Vec<(usize, usize)>,
     index: HashMap<(usize, usize), usize>,
     /// For stored block `b` and its column `c`, the value index of the block's first row.
-    starts: Vec<[usize; 6]>,
+    starts: Vec<[usize; D]>,
 }
 
 /// Why a system could not be set up or solved.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) struct NotPositiveDefinite;
 
-impl BlockPattern {
+impl<const D: usize> BlockPattern<D> {
     /// The pattern of `n` diagonal blocks and the off-diagonal `pairs` (either order, repeats
     /// allowed; pairs of equal blocks are ignored).
     pub(crate) fn new(
@@ -48,17 +49,17 @@ impl BlockPattern {
                 blocks.len() - 1
             });
         }
-        let mut triplets = Vec::with_capacity(blocks.len() * 36);
+        let mut triplets = Vec::with_capacity(blocks.len() * D * D);
         for &(rb, cb) in &blocks {
-            for r in 0..6 {
-                for c in 0..6 {
+            for r in 0..D {
+                for c in 0..D {
                     if rb != cb || r >= c {
-                        triplets.push(Triplet { row: 6 * rb + r, col: 6 * cb + c, val: 0.0 });
+                        triplets.push(Triplet { row: D * rb + r, col: D * cb + c, val: 0.0 });
                     }
                 }
             }
         }
-        let dim = 6 * n;
+        let dim = D * n;
         let matrix = SparseColMat::<usize, f64>::try_new_from_triplets(dim, dim, &triplets)
             .map_err(|_| NotPositiveDefinite)?;
         let symbolic = matrix.symbolic().to_owned().map_err(|_| NotPositiveDefinite)?;
@@ -68,9 +69,9 @@ impl BlockPattern {
             .iter()
             .map(|&(rb, cb)| {
                 std::array::from_fn(|c| {
-                    let col = 6 * cb + c;
+                    let col = D * cb + c;
                     let rows = &row_idx[col_ptr[col]..col_ptr[col + 1]];
-                    col_ptr[col] + rows.partition_point(|&r| r < 6 * rb)
+                    col_ptr[col] + rows.partition_point(|&r| r < D * rb)
                 })
             })
             .collect();
@@ -96,17 +97,17 @@ impl BlockPattern {
     /// `blocks[b].0`, columns `blocks[b].1`) and `damp(v)` replaces each diagonal entry `v`.
     pub(crate) fn solve(
         &self,
-        values: &[Matrix6<f64>],
+        values: &[SMatrix<f64, D, D>],
         damp: impl Fn(f64) -> f64,
         rhs: &[f64],
     ) -> Result<Vec<f64>, NotPositiveDefinite> {
         let mut val = vec![0.0; self.symbolic.row_idx().len()];
         for (b, (m, starts)) in values.iter().zip(&self.starts).enumerate() {
             let diagonal = self.is_diagonal(b);
-            for c in 0..6 {
+            for c in 0..D {
                 // A diagonal block stores its lower triangle only, from row c down.
                 let first = if diagonal { c } else { 0 };
-                for r in first..6 {
+                for r in first..D {
                     let v = m[(r, c)];
                     val[starts[c] + r - first] = if diagonal && r == c { damp(v) } else { v };
                 }
@@ -124,13 +125,13 @@ impl BlockPattern {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use geometry::nalgebra::{DMatrix, DVector};
+    use geometry::nalgebra::{DMatrix, DVector, Matrix6};
 
     #[test]
     fn solves_what_a_dense_cholesky_solves() {
         // A chain of 4 blocks with one extra coupling (0, 3); diagonally dominant.
         let pairs = [(1, 0), (2, 1), (3, 2), (0, 3)];
-        let pattern = BlockPattern::new(4, pairs).unwrap_or_else(|_| panic!("pattern"));
+        let pattern = BlockPattern::<6>::new(4, pairs).unwrap_or_else(|_| panic!("pattern"));
         assert_eq!(pattern.len(), 8);
         let entry = |i: usize, j: usize| ((i * 7 + j * 3) % 11) as f64 / 11.0 - 0.5;
         let mut dense = DMatrix::<f64>::zeros(24, 24);

@@ -1,17 +1,19 @@
-//! Loop correction as ORB-SLAM2's `LoopClosing::CorrectLoop` for stereo / RGB-D (SE(3), the
-//! scale fixed): the current keyframe and its covisible neighbours move to where the loop puts
-//! them, their points with them; the loop's matched points are fused into the current keyframe,
-//! and the points of the loop keyframe's neighbourhood into every moved keyframe
-//! (`SearchAndFuse`); then the essential graph — spanning tree, strong covisibility (≥ 100
-//! shared points), earlier loop edges and the new loop connections — is optimized with the loop
-//! keyframe fixed, and every point follows its reference keyframe.
+//! Loop correction as ORB-SLAM2's `LoopClosing::CorrectLoop`, in Sim(3): the current keyframe and
+//! its covisible neighbours move to where the loop's similarity puts them, their points with
+//! them; the loop's matched points are fused into the current keyframe, and the points of the
+//! loop keyframe's neighbourhood into every moved keyframe (`SearchAndFuse`); then the essential
+//! graph — spanning tree, strong covisibility (≥ 100 shared points), earlier loop edges and the
+//! new loop connections — is optimized as a Sim(3) graph with the loop keyframe fixed, and every
+//! point follows the keyframe that corrected it (else its reference keyframe). Stereo and RGB-D
+//! hold every scale at 1 (ORB-SLAM2's `bFixScale`); a monocular map's scale drift is corrected.
+//! Keyframes keep rigid poses: a similarity `[sR | t]` becomes `[R | t/s]`.
 //!
 //! The global bundle adjustment that ORB-SLAM2 runs afterwards is [`crate::global`].
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use bundle_adjust::pose_graph::{PoseEdge, PoseGraph, PoseGraphOptions, optimize};
-use geometry::nalgebra::Matrix6;
+use bundle_adjust::pose_graph::{Matrix7, PoseGraphOptions, Sim3Edge, Sim3Graph, optimize_sim3};
+use geometry::sim3::Sim3;
 use geometry::{Pinhole, Se3};
 use map::{KeyFrameId, Map, MapPointId};
 
@@ -46,6 +48,7 @@ pub struct LoopCorrector {
     camera: Pinhole,
     /// Scale factor of each pyramid level.
     scales: Vec<f32>,
+    fix_scale: bool,
 }
 
 /// Search radius of `SearchAndFuse`, pixels at level 0 (ORB-SLAM2: 4).
@@ -58,9 +61,9 @@ fn centre_relative(a: &Se3, b: &Se3) -> Se3 {
 
 impl LoopCorrector {
     /// A corrector with no loop edges yet, projecting with `camera` (the rectified left camera)
-    /// and the pyramid's `scales`.
-    pub fn new(camera: Pinhole, scales: Vec<f32>) -> Self {
-        Self { loop_edges: BTreeSet::new(), camera, scales }
+    /// and the pyramid's `scales`; `fix_scale` holds every keyframe's scale (stereo, RGB-D).
+    pub fn new(camera: Pinhole, scales: Vec<f32>, fix_scale: bool) -> Self {
+        Self { loop_edges: BTreeSet::new(), camera, scales, fix_scale }
     }
 
     /// Corrects `map` for a detected loop (see the module documentation).
@@ -74,32 +77,36 @@ impl LoopCorrector {
         group.push(current);
         let before: BTreeMap<KeyFrameId, Se3> =
             map.keyframe_ids().filter_map(|k| map.keyframe(k).map(|kf| (k, kf.camera_from_world))).collect();
-        let mut corrected: BTreeMap<KeyFrameId, Se3> = BTreeMap::new();
+        // S_iw' = S_ic · S_cw', the group's corrected similarities `camera_from_world`.
+        let mut corrected: BTreeMap<KeyFrameId, Sim3> = BTreeMap::new();
         for &k in &group {
             if let Some(&pose) = before.get(&k) {
-                // T_iw' = T_ic · T_cw'.
-                let mut p = centre_relative(&pose, &current_pose) * found.corrected_camera_from_world;
-                p.rotation.renormalize();
-                corrected.insert(k, p);
+                let mut s = Sim3::from_se3(&centre_relative(&pose, &current_pose))
+                    .compose(&found.corrected_camera_from_world);
+                s.rotation.renormalize();
+                corrected.insert(k, s);
             }
         }
-        let mut moved: BTreeSet<MapPointId> = BTreeSet::new();
+        // Each moved point, with the keyframe that moved it (ORB-SLAM2's `mnCorrectedReference`).
+        let mut moved: BTreeMap<MapPointId, KeyFrameId> = BTreeMap::new();
         for &k in &group {
-            let (Some(&old), Some(&new)) = (before.get(&k), corrected.get(&k)) else { continue };
+            let (Some(&old), Some(new)) = (before.get(&k), corrected.get(&k)) else { continue };
             let points: Vec<MapPointId> =
                 map.keyframe(k).map(|kf| kf.points().map(|(_, p)| p).collect()).unwrap_or_default();
+            let world_from_new = new.inverse();
             for p in points {
-                if moved.insert(p)
+                if !moved.contains_key(&p)
                     && let Some(mp) = map.point(p)
                 {
-                    let position = new.inverse() * (old * mp.position);
+                    moved.insert(p, k);
+                    let position = world_from_new.transform_point(&(old * mp.position));
                     let _ = map.set_position(p, position);
                 }
             }
         }
-        for (&k, &pose) in &corrected {
+        for (&k, s) in &corrected {
             if let Some(kf) = map.keyframe_mut(k) {
-                kf.camera_from_world = pose;
+                kf.camera_from_world = s.to_se3();
             }
         }
         report.corrected_keyframes = corrected.len();
@@ -180,17 +187,24 @@ impl LoopCorrector {
         // 4. The essential graph.
         let ids: Vec<KeyFrameId> = map.keyframe_ids().collect();
         let index: BTreeMap<KeyFrameId, usize> = ids.iter().enumerate().map(|(i, k)| (*k, i)).collect();
-        // Vertex poses `world_from_camera`, the group at its corrected place.
-        let poses: Vec<Se3> = ids
+        // Each keyframe's similarity `camera_from_world` before the optimization: the group's
+        // corrected ones, the others' poses.
+        let before_graph: Vec<Sim3> = ids
             .iter()
-            .map(|k| map.keyframe(*k).map_or(Se3::identity(), |kf| kf.camera_from_world.inverse()))
+            .map(|k| match corrected.get(k) {
+                Some(s) => *s,
+                None => Sim3::from_se3(&map.keyframe(*k).map_or(Se3::identity(), |kf| kf.camera_from_world)),
+            })
             .collect();
+        // Vertex poses `world_from_camera`, the group at its corrected place.
+        let poses: Vec<Sim3> = before_graph.iter().map(Sim3::inverse).collect();
         // Measurements between keyframes from the poses before the loop (for the group) — the
         // relative motions tracking and mapping estimated — except across the loop itself,
         // where they come from the corrected poses.
-        let unchanged =
-            |k: KeyFrameId| -> Se3 { before.get(&k).copied().unwrap_or_else(Se3::identity).inverse() };
-        let corrected_pose = |k: KeyFrameId| -> Se3 { poses[index[&k]] };
+        let unchanged = |k: KeyFrameId| -> Sim3 {
+            Sim3::from_se3(&before.get(&k).copied().unwrap_or_else(Se3::identity).inverse())
+        };
+        let corrected_pose = |k: KeyFrameId| -> Sim3 { poses[index[&k]] };
         let mut pairs: BTreeMap<(KeyFrameId, KeyFrameId), bool> = BTreeMap::new(); // pair → across the loop
         for &(a, b) in &loop_connections {
             pairs.insert((a, b), true);
@@ -212,47 +226,46 @@ impl LoopCorrector {
         for &(a, b) in &self.loop_edges {
             pairs.entry((a, b)).or_insert(false);
         }
-        let edges: Vec<PoseEdge> = pairs
+        let edges: Vec<Sim3Edge> = pairs
             .iter()
             .filter(|((a, b), _)| index.contains_key(a) && index.contains_key(b) && a != b)
             .map(|(&(a, b), &across)| {
                 let measurement = if across {
-                    corrected_pose(a).inverse() * corrected_pose(b)
+                    corrected_pose(a).inverse().compose(&corrected_pose(b))
                 } else {
-                    unchanged(a).inverse() * unchanged(b)
+                    unchanged(a).inverse().compose(&unchanged(b))
                 };
-                PoseEdge { from: index[&a], to: index[&b], measurement, information: Matrix6::identity() }
+                Sim3Edge { from: index[&a], to: index[&b], measurement, information: Matrix7::identity() }
             })
             .collect();
         let fixed: Vec<bool> = ids.iter().map(|k| *k == found.matched).collect();
-        let mut graph = PoseGraph { poses, fixed, edges };
+        let mut graph = Sim3Graph { poses, fixed, edges, fix_scale: self.fix_scale };
         report.graph_vertices = graph.poses.len();
         report.graph_edges = graph.edges.len();
         let options = PoseGraphOptions { max_iterations: 20, ..PoseGraphOptions::default() };
-        if let Ok(summary) = optimize(&mut graph, &options) {
+        if let Ok(summary) = optimize_sim3(&mut graph, &options) {
             report.cost = (summary.initial_cost, summary.final_cost);
         }
-        // 5. Keyframes take their optimized poses; points follow their reference keyframe.
-        let after: BTreeMap<KeyFrameId, Se3> =
-            ids.iter().zip(&graph.poses).map(|(k, p)| (*k, p.inverse())).collect();
+        // 5. Points follow the keyframe that corrected them in step 1, else their reference
+        // keyframe (or any that sees them): `S_wr(after) · S_rw(before) · p`.
         let points: Vec<MapPointId> = map.point_ids().collect();
         for p in points {
             let Some(mp) = map.point(p) else { continue };
-            let reference = if mp.observations().contains_key(&mp.reference) {
-                Some(mp.reference)
-            } else {
-                mp.observations().keys().next().copied()
-            };
-            let Some(r) = reference else { continue };
-            // Where the point was relative to its reference keyframe after step 1.
-            let Some(now) = map.keyframe(r).map(|kf| kf.camera_from_world) else { continue };
-            let Some(&new) = after.get(&r) else { continue };
-            let position = new.inverse() * (now * mp.position);
+            let reference = moved.get(&p).copied().or_else(|| {
+                if mp.observations().contains_key(&mp.reference) {
+                    Some(mp.reference)
+                } else {
+                    mp.observations().keys().next().copied()
+                }
+            });
+            let Some(&r) = reference.as_ref().and_then(|r| index.get(r)) else { continue };
+            let position = graph.poses[r].transform_point(&before_graph[r].transform_point(&mp.position));
             let _ = map.set_position(p, position);
         }
-        for (k, pose) in after {
-            if let Some(kf) = map.keyframe_mut(k) {
-                let mut p = pose;
+        // Keyframes take their optimized poses, rigid: `[R | t/s]`.
+        for (k, world_from_camera) in ids.iter().zip(&graph.poses) {
+            if let Some(kf) = map.keyframe_mut(*k) {
+                let mut p = world_from_camera.inverse().to_se3();
                 p.rotation.renormalize();
                 kf.camera_from_world = p;
             }

@@ -1,9 +1,9 @@
-//! Loop detection as ORB-SLAM2's `LoopClosing::DetectLoop` and `ComputeSim3` (stereo: SE(3),
-//! the scale fixed): bag-of-words candidates that stay consistent over three keyframes, then a
-//! geometric check — keyframe-to-keyframe bag-of-words matches of map points, a rigid motion by
-//! RANSAC on them (three-point Umeyama, inliers by reprojection in both keyframes), and a
-//! projection of the candidate's neighbourhood into the current keyframe that must find enough
-//! matches.
+//! Loop detection as ORB-SLAM2's `LoopClosing::DetectLoop` and `ComputeSim3`: bag-of-words
+//! candidates that stay consistent over three keyframes, then a geometric check —
+//! keyframe-to-keyframe bag-of-words matches of map points, a similarity by RANSAC on them
+//! (three-point Umeyama/Horn fits, inliers by reprojection in both keyframes; the scale held at 1
+//! for stereo and RGB-D, free for a monocular map, [`LoopConfig::fix_scale`]), and a projection
+//! of the candidate's neighbourhood into the current keyframe that must find enough matches.
 //!
 //! This finds loops and the pose they imply for the current keyframe; correcting the map (loop
 //! fusion, essential graph, global BA) is the next stage and not here yet.
@@ -11,6 +11,7 @@
 use std::collections::BTreeSet;
 
 use geometry::nalgebra::{Point3, Vector2};
+use geometry::sim3::Sim3;
 use geometry::{Pinhole, Se3, SplitMix64, umeyama};
 use map::{KeyFrame, KeyFrameId, Map, MapPointId};
 use orb_features::matching::{HISTO_LENGTH, TH_LOW, nearest_two, rotation_bin, three_maxima};
@@ -33,6 +34,9 @@ pub struct LoopConfig {
     /// on periodic façades: on the KITTI 06 replay a false loop matched 57 of 3 744 points in
     /// view (1.5 %), every true loop at least 7 %.
     pub min_match_fraction: f64,
+    /// Hold the loop's scale at 1 (ORB-SLAM2's `bFixScale`: stereo and RGB-D maps are metric);
+    /// `false` for a monocular map, whose loops also correct its scale drift.
+    pub fix_scale: bool,
 }
 
 impl Default for LoopConfig {
@@ -44,6 +48,7 @@ impl Default for LoopConfig {
             min_matches: 40,
             keyframes_after_loop: 10,
             min_match_fraction: 0.04,
+            fix_scale: true,
         }
     }
 }
@@ -57,11 +62,13 @@ pub struct DetectedLoop {
     pub matched: KeyFrameId,
     /// Sequence indices of the frames the two keyframes were made from: `(current, matched)`.
     pub frames: (usize, usize),
-    /// `current_from_matched`, from the matched points.
-    pub current_from_matched: Se3,
+    /// `current_from_matched`, from the matched points (scale 1 unless
+    /// [`LoopConfig::fix_scale`] is off).
+    pub current_from_matched: Sim3,
     /// The current keyframe's pose the loop implies, `camera_from_world` in the matched
-    /// keyframe's world (what loop correction would move it to).
-    pub corrected_camera_from_world: Se3,
+    /// keyframe's world (what loop correction moves it to; a similarity whose scale tells how
+    /// much a monocular map's scale drifted since the matched keyframe).
+    pub corrected_camera_from_world: Sim3,
     /// RANSAC inliers among the bag-of-words matches.
     pub inliers: usize,
     /// Matches after projecting the matched keyframe's neighbourhood.
@@ -166,7 +173,7 @@ impl LoopDetector {
             .collect();
         let (current_from_matched, inliers) =
             self.ransac(kc, km, &matches, &in_current, &in_matched, current ^ candidate)?;
-        let corrected = current_from_matched * km.camera_from_world;
+        let corrected = current_from_matched.compose(&Sim3::from_se3(&km.camera_from_world));
         // The matched keyframe's neighbourhood, projected into the current keyframe.
         let mut region: Vec<KeyFrameId> = map.covisible(candidate, usize::MAX);
         region.push(candidate);
@@ -187,7 +194,7 @@ impl LoopDetector {
         matched_points.extend(project_and_match(
             map,
             kc,
-            &corrected,
+            &corrected.to_se3(),
             points.difference(&already).copied(),
             &self.camera,
             &self.scales,
@@ -219,8 +226,8 @@ impl LoopDetector {
         (uv - Vector2::new(f64::from(feature.x), f64::from(feature.y))).norm_squared() < 9.21 * s * s
     }
 
-    /// A rigid `current_from_matched` by RANSAC on three-point Umeyama fits, refined on the
-    /// inliers of the best one; `None` under `min_inliers`.
+    /// A similarity `current_from_matched` by RANSAC on three-point Umeyama fits (the scale 1
+    /// when it is fixed), refined on the inliers of the best one; `None` under `min_inliers`.
     fn ransac(
         &self,
         kc: &KeyFrame,
@@ -229,27 +236,27 @@ impl LoopDetector {
         in_current: &[Point3<f64>],
         in_matched: &[Point3<f64>],
         seed: u64,
-    ) -> Option<(Se3, Vec<usize>)> {
+    ) -> Option<(Sim3, Vec<usize>)> {
         let n = matches.len();
-        let inliers_of = |t: &Se3| -> Vec<usize> {
+        let inliers_of = |t: &Sim3| -> Vec<usize> {
+            let inverse = t.inverse();
             (0..n)
                 .filter(|&i| {
-                    self.reprojects(kc, matches[i].0, &(t * in_matched[i]))
-                        && self.reprojects(km, matches[i].1, &(t.inverse() * in_current[i]))
+                    self.reprojects(kc, matches[i].0, &t.transform_point(&in_matched[i]))
+                        && self.reprojects(km, matches[i].1, &inverse.transform_point(&in_current[i]))
                 })
                 .collect()
         };
-        let fit = |set: &[usize]| -> Option<Se3> {
+        let fit = |set: &[usize]| -> Option<Sim3> {
             let src: Vec<Point3<f64>> = set.iter().map(|&i| in_matched[i]).collect();
             let dst: Vec<Point3<f64>> = set.iter().map(|&i| in_current[i]).collect();
-            let a = umeyama(&src, &dst, false).ok()?;
-            Some(Se3::from_parts(a.translation.into(), a.rotation))
+            umeyama(&src, &dst, !self.config.fix_scale).ok()
         };
         let mut rng = SplitMix64::new(seed);
         // As ORB-SLAM2's Sim3Solver: probability 0.99, at most 300 sets.
         let epsilon = (self.config.min_inliers as f64 / n as f64).min(1.0);
         let iterations = ((0.01f64).ln() / (1.0 - epsilon.powi(3)).ln()).ceil().clamp(1.0, 300.0) as usize;
-        let mut best: Option<(Se3, Vec<usize>)> = None;
+        let mut best: Option<(Sim3, Vec<usize>)> = None;
         let mut order: Vec<usize> = (0..n).collect();
         for _ in 0..iterations {
             for k in 0..3 {

@@ -482,8 +482,13 @@ fn summary_json(
         // inliers, matches after projection; then what each correction did.
         "loops": report.loops().map(|l| json!({
             "frame": l.frames.0, "matched_frame": l.frames.1, "inliers": l.inliers, "matches": l.matches,
-            // The loop's estimated motion `current_from_matched`: tx ty tz (m), qx qy qz qw.
-            "current_from_matched": pose_array(&l.current_from_matched),
+            // The loop's estimated similarity `current_from_matched`: tx ty tz (m), qx qy qz qw,
+            // and its scale (1 unless monocular).
+            "current_from_matched": pose_array(&slam::geometry::Se3::from_parts(
+                l.current_from_matched.translation.into(),
+                l.current_from_matched.rotation,
+            )),
+            "current_from_matched_scale": l.current_from_matched.scale,
         })).collect::<Vec<_>>(),
         "loop_corrections": report.loop_corrections().map(|c| json!({
             "keyframes_moved": c.corrected_keyframes, "fused_points": c.fused_points,

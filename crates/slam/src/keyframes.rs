@@ -60,8 +60,12 @@ pub(crate) struct KeyframeWorker {
 impl KeyframeWorker {
     pub(crate) fn new(config: WorkerConfig, camera: MapperCamera, mapper: Option<LocalMapper>) -> Self {
         Self {
-            detector: LoopDetector::new(LoopConfig::default(), camera.camera, camera.scales.clone()),
-            corrector: LoopCorrector::new(camera.camera, camera.scales.clone()),
+            detector: LoopDetector::new(
+                LoopConfig { fix_scale: !camera.monocular, ..LoopConfig::default() },
+                camera.camera,
+                camera.scales.clone(),
+            ),
+            corrector: LoopCorrector::new(camera.camera, camera.scales.clone(), !camera.monocular),
             config,
             camera,
             mapper,
