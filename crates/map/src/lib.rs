@@ -370,6 +370,49 @@ impl Map {
         Ok(())
     }
 
+    /// ORB-SLAM2's `ComputeDistinctiveDescriptors`: the point's descriptor becomes the one, among
+    /// its observations' keypoint descriptors, with the least median Hamming distance to the
+    /// others (the first such in keyframe order), so that it stays matchable as the point is
+    /// seen from new places.
+    pub fn update_descriptor(&mut self, point: MapPointId) -> Result<(), MapError> {
+        let mp = self.points.get(&point).ok_or(MapError::UnknownPoint(point))?;
+        let descriptors: Vec<[u8; 32]> = mp
+            .observations
+            .iter()
+            .filter_map(|(k, &i)| self.keyframes.get(k).and_then(|kf| kf.descriptors.get(i)).copied())
+            .collect();
+        if descriptors.is_empty() {
+            return Ok(());
+        }
+        let distance = |a: &[u8; 32], b: &[u8; 32]| -> u32 {
+            a.chunks_exact(8)
+                .zip(b.chunks_exact(8))
+                .map(|(x, y)| {
+                    let x = u64::from_le_bytes(x.try_into().unwrap_or([0; 8]));
+                    let y = u64::from_le_bytes(y.try_into().unwrap_or([0; 8]));
+                    (x ^ y).count_ones()
+                })
+                .sum()
+        };
+        let n = descriptors.len();
+        let mut best = (u32::MAX, 0);
+        let mut row = vec![0u32; n];
+        for i in 0..n {
+            for (j, d) in row.iter_mut().enumerate() {
+                *d = distance(&descriptors[i], &descriptors[j]);
+            }
+            row.sort_unstable();
+            let median = row[(n - 1) / 2];
+            if median < best.0 {
+                best = (median, i);
+            }
+        }
+        if let Some(mp) = self.points.get_mut(&point) {
+            mp.descriptor = descriptors[best.1];
+        }
+        Ok(())
+    }
+
     /// ORB-SLAM2's observation count of a point: a stereo observation counts twice.
     pub fn weighted_observations(&self, point: MapPointId) -> usize {
         self.points.get(&point).map_or(0, |mp| {
@@ -741,6 +784,33 @@ mod tests {
 
     fn words(range: std::ops::Range<u32>) -> BowVector {
         BowVector::from_weights(range.map(|w| (w, 1.0)))
+    }
+
+    #[test]
+    fn the_descriptor_is_the_most_central_observation() {
+        let mut map = Map::new();
+        let mut ids = Vec::new();
+        // Three keyframes see the point: descriptors 0…0, one bit set, 40 bits set.
+        let bits = |n: usize| -> [u8; 32] {
+            let mut d = [0u8; 32];
+            for b in 0..n {
+                d[b / 8] |= 1 << (b % 8);
+            }
+            d
+        };
+        for d in [bits(40), bits(1), bits(0)] {
+            let mut kf = keyframe(4);
+            kf.descriptors = vec![d; kf.features.len()];
+            ids.push(map.add_keyframe(kf));
+        }
+        let p = map.add_point(Point3::new(0.0, 0.0, 5.0), bits(40), ids[0]).unwrap();
+        for &k in &ids {
+            map.add_observation(p, k, 0).unwrap();
+        }
+        map.update_descriptor(p).unwrap();
+        // Medians: 40 bits → 39 (to 1 bit) ; 1 bit → 1 ; 0 bits → 1: the first of the two ties.
+        assert_eq!(map.point(p).unwrap().descriptor, bits(1));
+        assert!(map.update_descriptor(999).is_err());
     }
 
     #[test]

@@ -258,6 +258,12 @@ impl LocalMapper {
             self.create_points(map, keyframe, &neighbours, &mut grids)
         };
         report.fused = self.fuse(map, keyframe, &neighbours, &mut grids);
+        // As ORB-SLAM2 after fusing: the keyframe's points take their most central descriptor.
+        let points: Vec<MapPointId> =
+            map.keyframe(keyframe).map(|k| k.points().map(|(_, p)| p).collect()).unwrap_or_default();
+        for p in points {
+            let _ = map.update_descriptor(p);
+        }
     }
 
     /// ORB-SLAM2's `MapPointCulling`: a recent point goes when fewer than a quarter of the frames
