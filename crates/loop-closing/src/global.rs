@@ -18,7 +18,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::thread::JoinHandle;
 use std::time::Instant;
 
-use bundle_adjust::ba::solve_until;
+use bundle_adjust::ba::{BaObservation, Problem, solve_until};
 use geometry::{Pinhole, Se3};
 use map::{KeyFrameId, Map, Window};
 
@@ -72,11 +72,20 @@ impl GlobalBa {
             .name("global-ba".into())
             .spawn(move || {
                 let start = Instant::now();
-                let mut problem = window.problem();
+                let observations = window.observations.iter();
+                let mut problem = Problem::new(
+                    window.poses.clone(),
+                    window.fixed.clone(),
+                    window.positions.clone(),
+                    observations
+                        .map(|o| BaObservation::new(o.pose, o.point, o.uv, o.u_right, o.information))
+                        .collect(),
+                );
                 // Plain least squares, every observation kept (ORB-SLAM2's is not robust either).
                 let stop = || flag.load(Ordering::Relaxed);
                 let summary = solve_until(&mut problem, &camera, bf, GLOBAL_BA_ITERATIONS, false, &stop);
-                window.adopt(problem);
+                window.poses = problem.poses;
+                window.positions = problem.points;
                 (window, (summary.initial_cost, summary.final_cost), start.elapsed().as_secs_f64() * 1e3)
             })
             .ok()?;

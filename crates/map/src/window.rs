@@ -8,7 +8,6 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use bundle_adjust::ba::{BaObservation, Problem};
 use geometry::Se3;
 use geometry::nalgebra::{Point3, Vector2};
 
@@ -124,26 +123,6 @@ impl Window {
         }
         let moving = window.fixed.iter().filter(|f| !**f).count();
         (moving > 0 && !window.observations.is_empty()).then_some(window)
-    }
-
-    /// The window as a bundle-adjustment problem (poses, fixed flags, points and measurements in
-    /// the same order), every observation active.
-    pub fn problem(&self) -> Problem {
-        let observations = self.observations.iter();
-        Problem::new(
-            self.poses.clone(),
-            self.fixed.clone(),
-            self.positions.clone(),
-            observations
-                .map(|o| BaObservation::new(o.pose, o.point, o.uv, o.u_right, o.information))
-                .collect(),
-        )
-    }
-
-    /// Takes the optimized poses and points of a problem made by [`Window::problem`].
-    pub fn adopt(&mut self, problem: Problem) {
-        self.poses = problem.poses;
-        self.positions = problem.points;
     }
 
     /// Writes the window back: the observations whose `inliers` entry is false are erased (pass

@@ -22,7 +22,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use bundle_adjust::ba::solve_rejecting_outliers;
+use bundle_adjust::ba::{BaObservation, Problem, solve_rejecting_outliers};
 use geometry::nalgebra::{Matrix3, Matrix4, Point3, Vector3};
 use geometry::{Pinhole, Se3};
 use map::{Feature, KeyFrame, KeyFrameId, Map, MapPointId, SharedMap, Window};
@@ -572,11 +572,20 @@ impl LocalMapper {
 
     /// Local BA's schedule on a window (needs no map); returns which observations are inliers.
     fn optimize(&self, window: &mut Window) -> Vec<bool> {
-        let mut problem = window.problem();
+        let observations = window.observations.iter();
+        let mut problem = Problem::new(
+            window.poses.clone(),
+            window.fixed.clone(),
+            window.positions.clone(),
+            observations
+                .map(|o| BaObservation::new(o.pose, o.point, o.uv, o.u_right, o.information))
+                .collect(),
+        );
         let abort = || self.abort.as_ref().is_some_and(|f| f.load(Ordering::Relaxed));
         let (camera, bf) = (&self.camera.camera, self.camera.bf);
         let inliers = solve_rejecting_outliers(&mut problem, camera, bf, self.config.ba_iterations, &abort);
-        window.adopt(problem);
+        window.poses = problem.poses;
+        window.positions = problem.points;
         inliers
     }
 

@@ -23,6 +23,7 @@
 use std::collections::BTreeSet;
 use std::sync::Arc;
 
+use bundle_adjust::ba::{BaObservation, Problem};
 use bundle_adjust::pose::{Observation, optimize_pose};
 use geometry::nalgebra::{Point3, Vector2};
 use geometry::pnp::{Correspondence, PnpRansac, RansacParams};
@@ -762,9 +763,17 @@ impl Tracker {
         let _ = self.map.update_connections(first);
         let _ = self.map.update_connections(second);
         if let Some(mut window) = Window::global(&self.map, &frame.scales) {
-            let mut problem = window.problem();
+            let observations = window.observations.iter();
+            let mut problem = Problem::new(
+                window.poses.clone(),
+                window.fixed.clone(),
+                window.positions.clone(),
+                observations
+                    .map(|o| BaObservation::new(o.pose, o.point, o.uv, o.u_right, o.information))
+                    .collect(),
+            );
             bundle_adjust::ba::solve(&mut problem, frame.camera(), frame.setup.rig.bf(), 20, true);
-            window.adopt(problem);
+            (window.poses, window.positions) = (problem.poses, problem.points);
             window.apply(&mut self.map, &[]);
         }
         let Some(kf) = self.map.keyframe(first) else { return waiting };
