@@ -235,7 +235,11 @@ fn masked<const D: usize>(mut e: SVector<f64, D>, active: &[bool; D]) -> SVector
     e
 }
 
-fn total_cost<const D: usize, V: Vertex<D>>(poses: &[V], edges: &[Link<'_, D, V>], active: &[bool; D]) -> f64 {
+fn total_cost<const D: usize, V: Vertex<D>>(
+    poses: &[V],
+    edges: &[Link<'_, D, V>],
+    active: &[bool; D],
+) -> f64 {
     edges
         .iter()
         .map(|e| {

@@ -415,7 +415,7 @@ impl LocalMapper {
     /// ORB-SLAM2's `CreateNewMapPoints` for a monocular keyframe: with each neighbour whose
     /// baseline is at least 1 % of its median scene depth, the keypoints of both without a point
     /// are matched through the direct index ([`epipolar_matches`]) and triangulated where the
-    /// rays differ by more than 0.0115° (cosine < 0.9998); a point must lie in front of both
+    /// rays differ by more than 1.15° (cosine < 0.9998); a point must lie in front of both
     /// cameras, reproject within χ² 5.991 at its level, and be seen at levels that fit the
     /// ratio of its distances (within 1.5 × the scale factor). Returns the new points.
     fn triangulate_points(

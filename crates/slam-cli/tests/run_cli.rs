@@ -115,6 +115,30 @@ fn bench_paper_writes_both_tables() {
     // Bad arguments are errors, not panics.
     let (ok, _, stderr) = slam(&["bench", "paper", "--sequences", seq, "--versions", "fpga"], &[]);
     assert!(!ok && stderr.contains("unknown version fpga"), "{stderr}");
-    let (ok, _, stderr) = slam(&["bench", "paper", "--sequences", seq, "--modes", "mono"], &[]);
-    assert!(!ok && stderr.contains("only stereo"), "{stderr}");
+    let (ok, _, stderr) = slam(&["bench", "paper", "--sequences", seq, "--modes", "lidar"], &[]);
+    assert!(!ok && stderr.contains("the modes are stereo and mono"), "{stderr}");
+}
+
+/// `slam run --mode mono` reads the left images alone, starts from two views and scores the run
+/// after a Sim(3) alignment; without a vocabulary it refuses with the reason.
+#[test]
+fn run_in_monocular_mode() {
+    let (dir, seq) = synthetic(40);
+    let out = dir.path().join("mono");
+    let (ok, stdout, stderr) =
+        slam(&["run", "--dataset", &seq, "--mode", "mono", "--out", out.to_str().unwrap()], &[]);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("Sim(3)-aligned"), "{stdout}");
+    let summary = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    assert!(
+        summary.contains("\"mode\": \"monocular\"") && summary.contains("\"alignment\": \"Sim(3)\""),
+        "{summary}"
+    );
+    let tracked =
+        stdout.split("tracked ").nth(1).and_then(|t| t.split_whitespace().next()?.parse::<usize>().ok());
+    // This 40-frame route starts from frames 0–1, is lost at frame 2 within its first five
+    // keyframes, throws that map away (ORB-SLAM2's reset) and starts again from frames 7–8.
+    assert!(tracked.is_some_and(|n| n >= 30), "{stdout}");
+    let (ok, _, stderr) = slam(&["run", "--dataset", &seq, "--mode", "mono", "--vocabulary", "none"], &[]);
+    assert!(!ok && stderr.contains("monocular mode needs a vocabulary"), "{stderr}");
 }
