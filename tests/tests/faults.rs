@@ -89,12 +89,11 @@ fn duplicate_and_out_of_order_timestamps_are_reported_and_the_run_goes_on() {
 }
 
 /// A frozen stream: the camera delivers frame 60 again and again for 20 frames, then goes on
-/// where it stopped (the vehicle waited). Every frame is tracked and the repeats stay in one place
-/// (frame 60 itself, tracked while the motion model still predicted motion, lies 14 mm from
-/// them). The first moving frame after the freeze is where the run loses accuracy: the
-/// motion model, at rest, predicts no motion, and that frame is tracked about 0.65 m off; the
-/// run recovers over the next frames but ends at 0.60 % of the path (0.06 % on the clean
-/// sequence), so the bound here is 1 %, not the 0.5 % of a clean run.
+/// where it stopped (the vehicle waited). Every frame is tracked and the repeats stay in one
+/// place: the first ones settle 11 mm from frame 61's estimate, the rest agree within 4.5 mm
+/// (keyframes made during the freeze are still adjusted by local BA, and the repeats follow
+/// their reference keyframes). ATE 0.050 % of the path; 0.60 % before map points took their
+/// most central descriptor, when the first moving frame after the freeze was tracked 0.65 m off.
 #[test]
 fn a_frozen_stream_is_tracked_in_place() {
     let source = synthetic(builtin_trajectory(FRAMES), Layout::KittiStereo);
@@ -144,9 +143,9 @@ fn a_frozen_stream_is_tracked_in_place() {
         "frozen for {hold} frames at {freeze}: settled by {settling:.4} m, then held within {spread:.6} m, ATE {:.4} m ({ate_percent:.3} %)",
         e.ape_translation.rmse
     );
-    assert!(settling < 2e-3, "the first repeats settle {settling} m away");
-    assert!(spread < 1e-3, "the frozen frames moved {spread} m");
-    assert!(ate_percent < 1.0, "ATE {ate_percent} % of the path");
+    assert!(settling < 0.02, "the first repeats settle {settling} m away");
+    assert!(spread < 0.01, "the frozen frames moved {spread} m");
+    assert!(ate_percent < 0.2, "ATE {ate_percent} % of the path");
     check_trajectory_files(&report, n);
 }
 
