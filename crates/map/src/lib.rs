@@ -193,6 +193,18 @@ impl PointViewing {
     }
 }
 
+/// Hamming distance of two ORB descriptors, bits (popcount on 64-bit words).
+pub fn hamming(a: &[u8; 32], b: &[u8; 32]) -> u32 {
+    a.chunks_exact(8)
+        .zip(b.chunks_exact(8))
+        .map(|(x, y)| {
+            let x = u64::from_le_bytes(x.try_into().unwrap_or([0; 8]));
+            let y = u64::from_le_bytes(y.try_into().unwrap_or([0; 8]));
+            (x ^ y).count_ones()
+        })
+        .sum()
+}
+
 /// Shared points above which two keyframes are covisibility neighbours (ORB-SLAM2: 15).
 pub const COVISIBILITY_THRESHOLD: usize = 15;
 
@@ -384,22 +396,12 @@ impl Map {
         if descriptors.is_empty() {
             return Ok(());
         }
-        let distance = |a: &[u8; 32], b: &[u8; 32]| -> u32 {
-            a.chunks_exact(8)
-                .zip(b.chunks_exact(8))
-                .map(|(x, y)| {
-                    let x = u64::from_le_bytes(x.try_into().unwrap_or([0; 8]));
-                    let y = u64::from_le_bytes(y.try_into().unwrap_or([0; 8]));
-                    (x ^ y).count_ones()
-                })
-                .sum()
-        };
         let n = descriptors.len();
         let mut best = (u32::MAX, 0);
         let mut row = vec![0u32; n];
         for i in 0..n {
             for (j, d) in row.iter_mut().enumerate() {
-                *d = distance(&descriptors[i], &descriptors[j]);
+                *d = hamming(&descriptors[i], &descriptors[j]);
             }
             row.sort_unstable();
             let median = row[(n - 1) / 2];

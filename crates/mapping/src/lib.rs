@@ -25,7 +25,7 @@ use std::time::Instant;
 use bundle_adjust::ba::{BaObservation, Problem, solve_rejecting_outliers};
 use geometry::nalgebra::{Matrix3, Matrix4, Point3, Vector3};
 use geometry::{Pinhole, Se3};
-use map::{Feature, KeyFrame, KeyFrameId, Map, MapPointId, SharedMap, Window};
+use map::{Feature, KeyFrame, KeyFrameId, Map, MapPointId, SharedMap, Window, hamming};
 
 /// Descriptor distance for accepting a match (ORB-SLAM2's `TH_LOW`).
 pub const TH_LOW: u32 = 50;
@@ -114,17 +114,6 @@ pub struct LocalMapper {
     abort: Option<Arc<AtomicBool>>,
     /// Points created in the last keyframes, still on probation.
     recent: VecDeque<MapPointId>,
-}
-
-fn hamming(a: &[u8; 32], b: &[u8; 32]) -> u32 {
-    a.chunks_exact(8)
-        .zip(b.chunks_exact(8))
-        .map(|(x, y)| {
-            let x = u64::from_le_bytes(x.try_into().unwrap_or([0; 8]));
-            let y = u64::from_le_bytes(y.try_into().unwrap_or([0; 8]));
-            (x ^ y).count_ones()
-        })
-        .sum()
 }
 
 /// Keypoints of a keyframe bucketed in 32-pixel cells for window searches.

@@ -67,7 +67,8 @@ pub struct TrackResult {
 pub struct TrackerConfig {
     /// Stereo points a first frame needs to start the map (ORB-SLAM2: 500).
     pub min_initial_points: usize,
-    /// Matches below which the motion-model search is retried with a window twice as wide (20).
+    /// Matches below which the motion-model search is retried with a window twice as wide, and
+    /// below which it then gives way to the reference keyframe (ORB-SLAM2: 20).
     pub min_motion_matches: usize,
     /// Inliers a tracked frame needs (ORB-SLAM2: 30 after the local map).
     pub min_inliers: usize,
@@ -103,6 +104,10 @@ impl TrackerConfig {
         Self { monocular: true, ..Self::default() }
     }
 }
+
+/// Inliers of the pose a frame needs from the motion model or the reference keyframe, before
+/// the local map (ORB-SLAM2: 10; the local map then needs [`TrackerConfig::min_inliers`]).
+pub const MIN_POSE_INLIERS: usize = 10;
 
 /// Keyframes up to which a lost monocular map is thrown away and started again (ORB-SLAM2: 5).
 pub const RESET_KEYFRAMES: usize = 5;
@@ -324,6 +329,20 @@ impl Tracker {
         params: SearchParams,
         already: &[(usize, MapPointId)],
     ) -> (Se3, Vec<(usize, MapPointId)>) {
+        let pairs = self.search_pairs(frame, pose, points, ids, params, already);
+        self.optimize_matches(frame, pose, pairs)
+    }
+
+    /// The matches of `points` in `frame` seen from `pose` (after `already`), not optimized.
+    fn search_pairs(
+        &self,
+        frame: &Frame,
+        pose: Se3,
+        points: &[ProjectedPoint],
+        ids: &[MapPointId],
+        params: SearchParams,
+        already: &[(usize, MapPointId)],
+    ) -> Vec<(usize, MapPointId)> {
         let mut taken = vec![false; frame.len()];
         let mut pairs: Vec<(usize, MapPointId)> = already.to_vec();
         let known: BTreeSet<MapPointId> = already.iter().map(|&(_, p)| p).collect();
@@ -337,7 +356,7 @@ impl Tracker {
                 pairs.push((i, ids[k]));
             }
         }
-        self.optimize_matches(frame, pose, pairs)
+        pairs
     }
 
     /// Motion-only BA of `frame` from `pose` on `(keypoint, map point)` matches; returns the pose
@@ -533,9 +552,9 @@ impl Tracker {
         last_matches: &[(usize, MapPointId)],
         last_pose: Se3,
     ) -> Option<(Se3, Vec<(usize, MapPointId)>)> {
-        // 1. Motion model: the last frame's tracked points, in a window of 7 (then 14) × scale.
-        let mut inliers = Vec::new();
-        let mut pose = last_pose;
+        // 1. Motion model: the last frame's tracked points, in a window of 7 (then 14) × scale
+        //    (15, then 30, monocular); at least 20 matches. 20 inliers of the pose accept it.
+        let mut weak: Option<(Se3, Vec<(usize, MapPointId)>)> = None;
         if let Some((velocity, dt)) = self.velocity {
             // Constant velocity per camera frame: when frames were dropped in between, the motion
             // is extrapolated over the gap in frame numbers (ORB-SLAM2 assumes one frame). Frame
@@ -554,20 +573,36 @@ impl Tracker {
             let radius_factor = if self.config.monocular { 15.0 } else { 7.0 };
             let mut params =
                 SearchParams { radius_factor, ratio: None, check_rotation: true, max_distance: TH_HIGH };
-            (pose, inliers) = self.search_and_optimize(frame, predicted, &points, &ids, params, &[]);
-            if inliers.len() < self.config.min_motion_matches {
+            let mut pairs = self.search_pairs(frame, predicted, &points, &ids, params, &[]);
+            if pairs.len() < self.config.min_motion_matches {
                 params.radius_factor = 2.0 * radius_factor;
-                (pose, inliers) = self.search_and_optimize(frame, predicted, &points, &ids, params, &[]);
+                pairs = self.search_pairs(frame, predicted, &points, &ids, params, &[]);
+            }
+            if pairs.len() >= self.config.min_motion_matches {
+                let (pose, inliers) = self.optimize_matches(frame, predicted, pairs);
+                if inliers.len() >= self.config.min_motion_matches {
+                    return Some((pose, inliers));
+                }
+                weak = Some((pose, inliers));
             }
         }
-        // 2. Without a velocity, or when it fails: the reference keyframe, by bag-of-words matches
-        //    with a vocabulary, else by exhaustive descriptor matching (ratio 0.7 and rotation
-        //    consistency in both).
-        if inliers.len() < self.config.min_motion_matches {
-            self.compute_bow(frame);
-            (pose, inliers) = self.track_reference_keyframe(frame, last_pose);
+        // 2. Without a velocity, or when it is weak: the reference keyframe, by bag-of-words
+        //    matches with a vocabulary (at least 15), else by exhaustive descriptor matching
+        //    (ratio 0.7 and rotation consistency in both); 20 inliers accept it.
+        self.compute_bow(frame);
+        let (pose, inliers) = self.track_reference_keyframe(frame, last_pose);
+        if inliers.len() >= self.config.min_motion_matches {
+            return Some((pose, inliers));
         }
-        (inliers.len() >= self.config.min_motion_matches).then_some((pose, inliers))
+        // 3. Neither reached 20: the better of the two when it has ORB-SLAM2's 10 inliers
+        //    (ORB-SLAM2 accepts 10 from the motion model at once; asking the reference keyframe
+        //    first keeps a motion model that predicts badly — at rest after a frozen stream —
+        //    from winning with a handful of inliers).
+        let best = match weak {
+            Some(w) if w.1.len() > inliers.len() => w,
+            _ => (pose, inliers),
+        };
+        (best.1.len() >= MIN_POSE_INLIERS).then_some(best)
     }
 
     /// ORB-SLAM2's visible / found counters: every local point in view of the tracked frame was
