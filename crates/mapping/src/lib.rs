@@ -25,7 +25,7 @@ use std::time::Instant;
 use bundle_adjust::ba::{BaObservation, Problem, solve_rejecting_outliers};
 use geometry::nalgebra::{Matrix3, Matrix4, Point3, Vector3};
 use geometry::{Pinhole, Se3};
-use map::{Feature, KeyFrame, KeyFrameId, Map, MapPointId, SharedMap, Window, hamming};
+use map::{Feature, KeyFrame, KeyFrameId, Map, MapPointId, PointViewing, SharedMap, Window, hamming};
 
 /// Descriptor distance for accepting a match (ORB-SLAM2's `TH_LOW`).
 pub const TH_LOW: u32 = 50;
@@ -306,6 +306,7 @@ impl LocalMapper {
         target: KeyFrameId,
         position: &Point3<f64>,
         descriptor: &[u8; 32],
+        view: Option<&PointViewing>,
     ) -> Option<(usize, Option<MapPointId>)> {
         let kf = map.keyframe(target)?;
         let p = kf.camera_from_world * position;
@@ -317,14 +318,32 @@ impl LocalMapper {
         if uv.x < 0.0 || uv.y < 0.0 || uv.x >= w || uv.y >= h {
             return None;
         }
-        // The level the point should appear at, from its distance (ORB-SLAM2's PredictScale
-        // needs the point's distance range; the nearest observation's level stands in for it).
+        // A map point is searched as ORB-SLAM2's `Fuse` does: within its scale-invariance
+        // distances, under 60° from its mean viewing direction, at its predicted level or one
+        // finer, in a window of that level's scale. A point still being made (a stereo keypoint's)
+        // has no such range yet: any level, each candidate's own scale.
+        let mut levels = 0..=self.camera.scales.len();
+        if let Some(view) = view {
+            let ray = position.coords - kf.camera_from_world.inverse().translation.vector;
+            let distance = ray.norm();
+            if distance < 0.8 * view.min_distance_m
+                || distance > 1.2 * view.max_distance_m
+                || ray.dot(&view.normal) < 0.5 * distance
+            {
+                return None;
+            }
+            let level = view.predicted_level(distance, &self.camera.scales);
+            levels = level.saturating_sub(1)..=level;
+        }
         let radius_base = self.config.fuse_radius;
         let ur = uv.x - self.camera.bf / p.z;
         let mut best: Option<(u32, usize)> = None;
         let max_radius = radius_base * self.camera.scales.last().copied().unwrap_or(1.0);
         for i in grid.near(&kf.features, uv.x as f32, uv.y as f32, max_radius) {
             let f = &kf.features[i];
+            if !levels.contains(&(f.octave as usize)) {
+                continue;
+            }
             let scale = self.camera.scales.get(f.octave as usize).copied().unwrap_or(1.0);
             let radius = f64::from(radius_base * scale);
             let (ex, ey) = (uv.x - f64::from(f.x), uv.y - f64::from(f.y));
@@ -384,7 +403,7 @@ impl LocalMapper {
             let matches: Vec<(KeyFrameId, usize)> = grids
                 .iter()
                 .filter_map(|&(k, grid)| {
-                    let (j, existing) = self.find_in(map, grid, k, &position, &descriptor)?;
+                    let (j, existing) = self.find_in(map, grid, k, &position, &descriptor, None)?;
                     existing.is_none().then_some((k, j))
                 })
                 .collect();
@@ -526,7 +545,9 @@ impl LocalMapper {
                 continue;
             }
             let (position, descriptor) = (mp.position, mp.descriptor);
-            let Some((i, existing)) = self.find_in(map, grid, target, &position, &descriptor) else {
+            let view = map.viewing(p, &self.camera.scales);
+            let Some((i, existing)) = self.find_in(map, grid, target, &position, &descriptor, view.as_ref())
+            else {
                 continue;
             };
             match existing {
