@@ -81,7 +81,12 @@ impl GlobalBa {
                         .map(|o| BaObservation::new(o.pose, o.point, o.uv, o.u_right, o.information))
                         .collect(),
                 );
-                // Plain least squares, every observation kept (ORB-SLAM2's is not robust either).
+                // Plain least squares, every observation kept (ORB-SLAM2's is not robust either)
+                // but those of points behind their camera: they have no residual, and one of
+                // them would make the cost infinite, so that no step could lower it.
+                for i in 0..problem.observations.len() {
+                    problem.active[i] = problem.chi2(&camera, bf, i).is_finite();
+                }
                 let stop = || flag.load(Ordering::Relaxed);
                 let summary = solve_until(&mut problem, &camera, bf, GLOBAL_BA_ITERATIONS, false, &stop);
                 window.poses = problem.poses;
