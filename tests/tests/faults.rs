@@ -149,11 +149,161 @@ fn a_frozen_stream_is_tracked_in_place() {
     check_trajectory_files(&report, n);
 }
 
-/// The camera covered for 50 frames while the route comes back into its first street (the car
-/// goes on moving): lost on exactly those frames, and one relocalization against the first
-/// pass's keyframes when the images return; the trajectory after it stays accurate.
+/// 50 frames without a picture while the route comes back into its first street (the car goes
+/// on moving): 20 white (the sun in the lens), 10 of sensor noise (uniform random pixels: many
+/// corners, descriptors that match nothing), 20 black (the camera covered). Lost on exactly
+/// those frames, never placed by the noise, and one relocalization against the first pass's
+/// keyframes when the images return; the trajectory after it stays accurate.
 #[test]
-fn a_camera_covered_for_fifty_frames_relocalizes_when_uncovered() {
-    let report = support::blind_then_relocalized(630..680, 720);
+fn fifty_white_noise_and_black_frames_are_lost_and_relocalized_after() {
+    let (start, end) = (630, 680);
+    let image = |i: usize| {
+        let (w, h) = (1241, 376);
+        match i - start {
+            0..20 => dataset_io::GrayImage::from_pixel(w, h, [255].into()),
+            20..30 => {
+                let mut state = 0x9e37_79b9_7f4a_7c15_u64 ^ i as u64;
+                dataset_io::GrayImage::from_fn(w, h, |_, _| {
+                    state ^= state << 13;
+                    state ^= state >> 7;
+                    state ^= state << 17;
+                    [(state >> 56) as u8].into()
+                })
+            }
+            _ => dataset_io::GrayImage::new(w, h),
+        }
+    };
+    let report = support::blind_then_relocalized(start..end, 720, &image);
     check_trajectory_files(&report, 720);
+}
+
+/// 40 frames down a street at 1 m a frame, a right turn of 90° in `steps` frames (yaw about the
+/// camera's down axis, 0.15 m a frame meanwhile), then 50 frames down the cross street at 1 m a
+/// frame. Returns the run, its sequence and the frame the turn starts at.
+fn quarter_turn(steps: usize) -> (std::sync::Arc<Sequence>, RunReport, usize) {
+    use geometry::Se3;
+    use geometry::nalgebra::{Translation3, UnitQuaternion, Vector3};
+    const TURN: usize = 40;
+    let mut poses = Vec::new();
+    let mut at = Vector3::zeros();
+    let mut yaw: f64 = 0.0;
+    let mut push = |at: Vector3<f64>, yaw: f64| {
+        let rotation = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), yaw);
+        poses.push(Se3::from_parts(Translation3::from(at), rotation));
+    };
+    for _ in 0..TURN {
+        push(at, yaw);
+        at.z += 1.0;
+    }
+    for _ in 0..steps {
+        yaw += std::f64::consts::FRAC_PI_2 / steps as f64;
+        at += 0.15 * Vector3::new(yaw.sin(), 0.0, yaw.cos());
+        push(at, yaw);
+    }
+    for _ in 0..50 {
+        at.x += 1.0;
+        push(at, yaw);
+    }
+    let n = poses.len();
+    let dir = synthetic(poses, Layout::KittiStereo);
+    let (sequence, report) = run(&dir, DatasetFormat::Kitti, Mode::Stereo, true, None);
+    assert_eq!(report.frames.len(), n, "every frame reported");
+    check_trajectory_files(&report, n);
+    (sequence, report, TURN)
+}
+
+/// Distance of each posed frame's camera centre from the truth, metres. Stereo is metric and
+/// the world is the first camera's, so no alignment.
+fn position_errors(sequence: &Sequence, report: &RunReport) -> Vec<(usize, f64)> {
+    let truth = sequence.ground_truth().expect("ground truth").poses();
+    report
+        .frames
+        .iter()
+        .filter_map(|f| {
+            let centre = f.camera_from_world?.inverse().translation.vector;
+            Some((f.index, (centre - truth[f.index].translation.vector).norm()))
+        })
+        .collect()
+}
+
+/// A quarter turn in two frames, 45° each (twelve times the built-in route's sharpest yaw rate,
+/// 3.75° a frame): the motion model predicts straight on, the optimization from the last pose
+/// cannot reach a pose 45° away, and the search on the reference keyframe by RANSAC places
+/// the frame. Every frame is tracked, as accurately as the straight parts.
+#[test]
+fn a_quarter_turn_in_two_frames_is_tracked_through() {
+    use slam::tracking::tracker::TrackingState;
+    let (sequence, report, turn) = quarter_turn(2);
+    let errors = position_errors(&sequence, &report);
+    let worst = errors.iter().map(|e| e.1).fold(0.0, f64::max);
+    eprintln!(
+        "quarter turn in 2 frames at frame {turn}: {} of {} frames tracked, worst position error {worst:.3} m",
+        report.tracked(),
+        report.frames.len()
+    );
+    assert!(report.frames.iter().all(|f| f.state == TrackingState::Ok), "every frame tracked");
+    assert!(worst < 0.15, "a frame placed {worst} m from the truth");
+}
+
+/// A quarter turn between two frames: no overlap is left (KITTI's field of view is 81°), and the
+/// cross street is a scene the map has never seen. Tracking is lost at the turn and, as in
+/// ORB-SLAM2 (stereo keeps its map and waits to relocalize), stays lost; no frame after it gets
+/// a wrong pose, and the report says so.
+#[test]
+fn an_instant_quarter_turn_into_an_unmapped_street_is_lost_never_misplaced() {
+    use slam::tracking::tracker::TrackingState;
+    let (sequence, report, turn) = quarter_turn(1);
+    let errors = position_errors(&sequence, &report);
+    let lost = report.frames.iter().filter(|f| f.state == TrackingState::Lost).count();
+    let worst = errors.iter().map(|e| e.1).fold(0.0, f64::max);
+    eprintln!(
+        "instant quarter turn at frame {turn}: {} of {} frames with a pose, {lost} lost, {} relocalizations, worst position error {worst:.3} m",
+        errors.len(),
+        report.frames.len(),
+        report.relocalizations
+    );
+    assert!(report.frames[..turn].iter().all(|f| f.state == TrackingState::Ok), "tracked before the turn");
+    assert_eq!(report.frames[turn].state, TrackingState::Lost, "the turn is not trackable");
+    assert!(worst < 0.15, "a frame placed {worst} m from the truth");
+    assert_eq!(lost, report.frames.len() - report.tracked(), "lost frames are the frames without a pose");
+}
+
+/// Five bad frames on the first pass of a street (60–62 white, 63–64 noise), so the frames after
+/// them can only be placed against the keyframes just behind: lost on exactly those five, one
+/// relocalization at the first good frame, every later frame tracked.
+#[test]
+fn a_burst_of_bad_frames_on_a_first_pass_is_lost_then_relocalized() {
+    use slam::tracking::tracker::TrackingState;
+    let dir = damaged_copy();
+    let (w, h) = (1241, 376);
+    let white = dataset_io::GrayImage::from_pixel(w, h, [255].into());
+    for i in 60..65 {
+        let image = if i < 63 {
+            white.clone()
+        } else {
+            let mut state = 0x2545_f491_4f6c_dd1d_u64 ^ i as u64;
+            dataset_io::GrayImage::from_fn(w, h, |_, _| {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                [(state >> 56) as u8].into()
+            })
+        };
+        for sub in ["image_0", "image_1"] {
+            replace_image(dir.path(), sub, i, &image);
+        }
+    }
+    let (sequence, report) = run(dir.path(), DatasetFormat::Kitti, Mode::Stereo, true, None);
+    let lost: Vec<usize> =
+        report.frames.iter().filter(|f| f.state == TrackingState::Lost).map(|f| f.index).collect();
+    let e = score(&sequence, &report);
+    let ate_percent = 100.0 * e.ape_translation.rmse / e.path_length_m;
+    eprintln!(
+        "bad frames 60–64 on a first pass: lost on {lost:?}, {} relocalizations, ATE {:.3} m ({ate_percent:.3} %)",
+        report.relocalizations, e.ape_translation.rmse
+    );
+    assert_eq!(lost, (60..65).collect::<Vec<_>>());
+    assert_eq!(report.relocalizations, 1);
+    assert!(ate_percent < 0.5, "ATE {ate_percent} % of the path");
+    check_trajectory_files(&report, FRAMES);
 }

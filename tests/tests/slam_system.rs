@@ -323,7 +323,7 @@ fn broken_and_missing_images_do_not_stop_the_run() {
 /// relocalize against: ORB-SLAM2 stays lost there too.)
 #[test]
 fn relocalizes_after_twenty_blank_frames() {
-    support::blind_then_relocalized(640..660, 700);
+    support::blind_then_relocalized(640..660, 700, &|_| dataset_io::GrayImage::new(1241, 376));
 }
 
 /// Local mapping and loop closing on their own thread (ORB-SLAM2's layout), the global BA on

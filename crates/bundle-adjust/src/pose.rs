@@ -78,6 +78,13 @@ fn levenberg_marquardt(
     active: &[bool],
     robust: bool,
 ) -> Se3 {
+    // An observation of a point behind the camera at the start has no residual (an infinite
+    // cost): it would make every step look no better and freeze the round. It sits the round out,
+    // and its χ² afterwards marks it an outlier (g2o, projecting through z < 0, gives it a huge
+    // error and the same fate).
+    let usable: Vec<bool> =
+        obs.iter().zip(active).map(|(o, &a)| a && chi2(camera, bf, &initial, o).is_finite()).collect();
+    let active = &usable[..];
     let mut pose = initial;
     let mut current = cost(camera, bf, &pose, obs, active, robust);
     let mut lambda: Option<f64> = None;

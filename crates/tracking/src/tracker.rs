@@ -15,6 +15,13 @@
 //! [`TrackerConfig::relocalization_frames`] frames. Without one, the reference keyframe is matched
 //! exhaustively (ratio 0.7, rotation check) and a lost tracker only retries from its last pose.
 //!
+//! Two departures, both where ORB-SLAM2 would lose the frame: when the motion model and the
+//! optimization from the last pose both fail (a turn of tens of degrees between two frames),
+//! relocalization's RANSAC search runs on the reference keyframe alone before the frame is
+//! called lost; and for 10 frames after a loss the same search on the keyframe tracking was lost
+//! from follows a failed relocalization, so that bad images on a first pass through a street
+//! (nothing else maps it) are resumed from, without relocalization's probation on keyframes.
+//!
 //! Known limits of this version (tests pin what works): without local mapping, keyframes are
 //! inserted almost every frame and the points of a keyframe keep the noise of its single stereo
 //! measurement; on the first 150 frames of the built-in route (two turns) the ATE is 0.28 % of
@@ -109,6 +116,17 @@ impl TrackerConfig {
 /// the local map (ORB-SLAM2: 10; the local map then needs [`TrackerConfig::min_inliers`]).
 pub const MIN_POSE_INLIERS: usize = 10;
 
+/// Frames after the last tracked one within which [`Tracker::resume`] still searches the
+/// reference keyframe (1 s at KITTI's 10 Hz).
+const RESUME_FRAMES: usize = 10;
+
+/// RANSAC of the search on the reference keyframe when the motion model and the optimization
+/// from the last pose both fail: relocalization's, expecting 30 % inliers rather than 50 % (the
+/// frame is known to be near the keyframe, and the 50 inliers the search then needs, and the
+/// local map after it, still stand between a wrong pose and the trajectory).
+const REFERENCE_RANSAC: RansacParams =
+    RansacParams { probability: 0.99, min_inliers: 10, max_iterations: 300, epsilon: 0.3 };
+
 /// Keyframes up to which a lost monocular map is thrown away and started again (ORB-SLAM2: 5).
 pub const RESET_KEYFRAMES: usize = 5;
 
@@ -187,7 +205,8 @@ impl Tracker {
         self.last_relative
     }
 
-    /// How many times the tracker relocalized after being lost.
+    /// How many times the tracker found its place again after being lost (relocalized, or resumed
+    /// from the keyframe it was lost from).
     pub fn relocalizations(&self) -> usize {
         self.relocalizations
     }
@@ -434,8 +453,13 @@ impl Tracker {
         let last_pose = last.as_ref().and_then(|(f, _)| f.camera_from_world).unwrap_or_else(Se3::identity);
 
         let relocalizing = self.state == TrackingState::Lost && self.vocabulary.is_some();
+        let mut resumed = false;
         let found = match &last {
-            _ if relocalizing => self.relocalize(&mut frame),
+            _ if relocalizing => self.relocalize(&mut frame).or_else(|| {
+                let found = self.resume(&frame, last.as_ref());
+                resumed = found.is_some();
+                found
+            }),
             Some((last_frame, last_matches)) => {
                 self.track_from_last(&mut frame, last_frame, last_matches, last_pose)
             }
@@ -443,7 +467,10 @@ impl Tracker {
         };
         let Some((mut pose, mut inliers)) = found else { return self.lost(last) };
         if relocalizing {
-            self.last_relocalization = Some(frame.index);
+            // A resumption is not held to relocalization's probation (50 inliers, no keyframe for
+            // a while): it is placed where tracking was lost, and on a first pass the car must
+            // make keyframes to stay tracked.
+            self.last_relocalization = Some(frame.index).filter(|_| !resumed);
             self.relocalizations += 1;
         }
         let recently_relocalized =
@@ -493,10 +520,11 @@ impl Tracker {
         // norm would otherwise grow geometrically from frame to frame (≈ 2.4× per frame).
         let mut velocity = pose * last_pose.inverse();
         velocity.rotation.renormalize();
-        // After a relocalization the last frame is the one before the loss: no velocity.
+        // After a relocalization the last frame is the one before the loss: no velocity (a
+        // resumption spans the loss with the velocity it came back with).
         self.velocity = last
             .as_ref()
-            .filter(|_| !relocalizing)
+            .filter(|_| !relocalizing || resumed)
             .map(|(last_frame, _)| (velocity, frame.index as f64 - last_frame.index as f64));
 
         // 4. Keyframe decision (ORB-SLAM2's stereo criteria; local mapping is always idle here).
@@ -543,6 +571,60 @@ impl Tracker {
         TrackResult { state: self.state, camera_from_world: Some(pose), tracked_points, new_keyframe }
     }
 
+    /// The constant-velocity prediction from the last tracked frame: its tracked points searched
+    /// in a window of 7 (then 14) × scale (15, then 30, monocular) around where `velocity`
+    /// (`current_from_previous` over `dt` camera frames) puts them; with at least 20 matches,
+    /// the optimized pose and its inliers.
+    fn motion_model(
+        &self,
+        frame: &Frame,
+        last_frame: &Frame,
+        last_matches: &[(usize, MapPointId)],
+        last_pose: Se3,
+        (velocity, dt): (Se3, f64),
+    ) -> Option<(Se3, Vec<(usize, MapPointId)>)> {
+        // Constant velocity per camera frame: when frames were dropped in between, the motion is
+        // extrapolated over the gap in frame numbers (ORB-SLAM2 assumes one frame). Frame
+        // numbers, not timestamps: a duplicated or out-of-order timestamp must not throw the
+        // prediction off.
+        let gap = frame.index as f64 - last_frame.index as f64;
+        let factor = if dt > 0.0 && gap > 0.0 { gap / dt } else { 1.0 };
+        let mut motion =
+            if (factor - 1.0).abs() < 1e-6 { velocity } else { se3_exp(&(se3_log(&velocity) * factor)) };
+        motion.rotation.renormalize();
+        let predicted = motion * last_pose;
+        let (points, ids) = self.projected(last_matches.iter().map(|&(i, p)| {
+            let kp = &last_frame.features.keypoints[i];
+            (p, kp.octave, kp.angle_deg)
+        }));
+        let radius_factor = if self.config.monocular { 15.0 } else { 7.0 };
+        let mut params =
+            SearchParams { radius_factor, ratio: None, check_rotation: true, max_distance: TH_HIGH };
+        let mut pairs = self.search_pairs(frame, predicted, &points, &ids, params, &[]);
+        if pairs.len() < self.config.min_motion_matches {
+            params.radius_factor = 2.0 * radius_factor;
+            pairs = self.search_pairs(frame, predicted, &points, &ids, params, &[]);
+        }
+        (pairs.len() >= self.config.min_motion_matches)
+            .then(|| self.optimize_matches(frame, predicted, pairs))
+    }
+
+    /// Lost for at most [`RESUME_FRAMES`] frames and not relocalized (the frames since are new
+    /// ground, which no other keyframe knows yet: bad images on a first pass): relocalization's
+    /// search on the reference keyframe tracking was lost from, with [`REFERENCE_RANSAC`]. Not
+    /// in ORB-SLAM2, which waits for a relocalization and, on a first pass, stays lost.
+    fn resume(
+        &self,
+        frame: &Frame,
+        last: Option<&(Frame, Vec<(usize, MapPointId)>)>,
+    ) -> Option<(Se3, Vec<(usize, MapPointId)>)> {
+        let (last_frame, _) = last?;
+        if frame.index > last_frame.index + RESUME_FRAMES {
+            return None;
+        }
+        self.place_among(frame, &[self.reference?], REFERENCE_RANSAC)
+    }
+
     /// Steps 1 and 2 of tracking: the motion model from the last frame, else the reference
     /// keyframe; `None` when neither gives enough matches.
     fn track_from_last(
@@ -552,39 +634,16 @@ impl Tracker {
         last_matches: &[(usize, MapPointId)],
         last_pose: Se3,
     ) -> Option<(Se3, Vec<(usize, MapPointId)>)> {
-        // 1. Motion model: the last frame's tracked points, in a window of 7 (then 14) × scale
-        //    (15, then 30, monocular); at least 20 matches. 20 inliers of the pose accept it.
+        // 1. Motion model: 20 inliers of the pose accept it.
         let mut weak: Option<(Se3, Vec<(usize, MapPointId)>)> = None;
-        if let Some((velocity, dt)) = self.velocity {
-            // Constant velocity per camera frame: when frames were dropped in between, the motion
-            // is extrapolated over the gap in frame numbers (ORB-SLAM2 assumes one frame). Frame
-            // numbers, not timestamps: a duplicated or out-of-order timestamp must not throw the
-            // prediction off.
-            let gap = frame.index as f64 - last_frame.index as f64;
-            let factor = if dt > 0.0 && gap > 0.0 { gap / dt } else { 1.0 };
-            let mut motion =
-                if (factor - 1.0).abs() < 1e-6 { velocity } else { se3_exp(&(se3_log(&velocity) * factor)) };
-            motion.rotation.renormalize();
-            let predicted = motion * last_pose;
-            let (points, ids) = self.projected(last_matches.iter().map(|&(i, p)| {
-                let kp = &last_frame.features.keypoints[i];
-                (p, kp.octave, kp.angle_deg)
-            }));
-            let radius_factor = if self.config.monocular { 15.0 } else { 7.0 };
-            let mut params =
-                SearchParams { radius_factor, ratio: None, check_rotation: true, max_distance: TH_HIGH };
-            let mut pairs = self.search_pairs(frame, predicted, &points, &ids, params, &[]);
-            if pairs.len() < self.config.min_motion_matches {
-                params.radius_factor = 2.0 * radius_factor;
-                pairs = self.search_pairs(frame, predicted, &points, &ids, params, &[]);
+        if let Some(velocity) = self.velocity
+            && let Some((pose, inliers)) =
+                self.motion_model(frame, last_frame, last_matches, last_pose, velocity)
+        {
+            if inliers.len() >= self.config.min_motion_matches {
+                return Some((pose, inliers));
             }
-            if pairs.len() >= self.config.min_motion_matches {
-                let (pose, inliers) = self.optimize_matches(frame, predicted, pairs);
-                if inliers.len() >= self.config.min_motion_matches {
-                    return Some((pose, inliers));
-                }
-                weak = Some((pose, inliers));
-            }
+            weak = Some((pose, inliers));
         }
         // 2. Without a velocity, or when it is weak: the reference keyframe, by bag-of-words
         //    matches with a vocabulary (at least 15), else by exhaustive descriptor matching
@@ -594,7 +653,17 @@ impl Tracker {
         if inliers.len() >= self.config.min_motion_matches {
             return Some((pose, inliers));
         }
-        // 3. Neither reached 20: the better of the two when it has ORB-SLAM2's 10 inliers
+        // 3. Neither holds (a turn or a jolt far from the prediction, where the optimization
+        //    from the last pose cannot reach the right one): relocalization's RANSAC search, on
+        //    the reference keyframe alone. Not in ORB-SLAM2, which would call the frame lost
+        //    and relocalize from the next one, by then further from the keyframes it knows.
+        if frame.bow.is_some()
+            && let Some(reference) = self.reference
+            && let Some(found) = self.place_among(frame, &[reference], REFERENCE_RANSAC)
+        {
+            return Some(found);
+        }
+        // 4. Neither reached 20: the better of the two when it has ORB-SLAM2's 10 inliers
         //    (ORB-SLAM2 accepts 10 from the motion model at once; asking the reference keyframe
         //    first keeps a motion model that predicts badly — at rest after a frozen stream —
         //    from winning with a handful of inliers).
@@ -695,11 +764,23 @@ impl Tracker {
     /// candidate's points until 50 inliers.
     fn relocalize(&self, frame: &mut Frame) -> Option<(Se3, Vec<(usize, MapPointId)>)> {
         self.compute_bow(frame);
-        let frame: &Frame = frame;
-        let (bow, index) = frame.bow.as_ref()?;
+        let candidates = self.map.relocalization_candidates(&frame.bow.as_ref()?.0);
+        self.place_among(frame, &candidates, RansacParams::default())
+    }
+
+    /// Relocalization's search on the given keyframes: bag-of-words matches with each (at least
+    /// 15), EPnP RANSAC on each in turn, pose optimization and guided searches in the keyframe's
+    /// points; the first pose with 50 inliers. Needs the frame's bag of words.
+    fn place_among(
+        &self,
+        frame: &Frame,
+        candidates: &[KeyFrameId],
+        ransac: RansacParams,
+    ) -> Option<(Se3, Vec<(usize, MapPointId)>)> {
+        let (_, index) = frame.bow.as_ref()?;
         let camera = *frame.camera();
         let mut solvers = Vec::new();
-        for k in self.map.relocalization_candidates(bow) {
+        for &k in candidates {
             let Some(kf) = self.map.keyframe(k) else { continue };
             let matches = search_by_bow(&self.map, kf, frame, index, 0.75, true);
             if matches.len() < 15 {
@@ -719,7 +800,7 @@ impl Tracker {
                 .collect();
             // Seeded by frame and keyframe: the same run relocalizes the same way every time.
             let seed = (frame.index as u64) << 32 ^ k;
-            solvers.push((k, matches, PnpRansac::new(camera, data, RansacParams::default(), seed)));
+            solvers.push((k, matches, PnpRansac::new(camera, data, ransac, seed)));
         }
         while solvers.iter().any(|(_, _, s)| !s.exhausted()) {
             for (k, matches, solver) in &mut solvers {

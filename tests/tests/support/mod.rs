@@ -139,13 +139,17 @@ pub(crate) fn replace_image(dir: &Path, sub: &str, index: usize, image: &dataset
 /// tracking must be lost from the first black frame on every one of them, come back within five
 /// frames of the images by one relocalization against the first pass's keyframes, stay tracked,
 /// and keep the ATE within 0.1 % of the path. Returns the run for further checks.
-pub(crate) fn blind_then_relocalized(blind: std::ops::Range<usize>, frames: usize) -> RunReport {
+pub(crate) fn blind_then_relocalized(
+    blind: std::ops::Range<usize>,
+    frames: usize,
+    image: &dyn Fn(usize) -> dataset_io::GrayImage,
+) -> RunReport {
     let source = synthetic(builtin_trajectory(800), Layout::KittiStereo);
     let dir = copy_sequence(&source);
-    let black = dataset_io::GrayImage::new(1241, 376);
     for i in blind.clone() {
+        let blank = image(i);
         for sub in ["image_0", "image_1"] {
-            replace_image(dir.path(), sub, i, &black);
+            replace_image(dir.path(), sub, i, &blank);
         }
     }
     let (sequence, report) = run(dir.path(), DatasetFormat::Kitti, Mode::Stereo, true, Some(frames));
@@ -156,7 +160,7 @@ pub(crate) fn blind_then_relocalized(blind: std::ops::Range<usize>, frames: usiz
     let e = score(&sequence, &report);
     let ate_percent = 100.0 * e.ape_translation.rmse / e.path_length_m;
     eprintln!(
-        "black {blind:?}: lost on {} frames ({:?} to {:?}), tracked again from {back:?} ({} relocalizations), ATE {:.3} m ({ate_percent:.3} % of {:.0} m) over {} tracked frames",
+        "blind {blind:?}: lost on {} frames ({:?} to {:?}), tracked again from {back:?} ({} relocalizations), ATE {:.3} m ({ate_percent:.3} % of {:.0} m) over {} tracked frames",
         lost.len(),
         lost.first(),
         lost.last(),
