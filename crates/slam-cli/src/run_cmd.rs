@@ -284,8 +284,11 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let progress = Progress::new("tracking", total);
     let mut done = 0;
+    // Resident memory after each frame, for frames.csv (where /proc/self/status exists).
+    let mut resident_kib = Vec::with_capacity(total);
     let mut on_frame = |report: &FrameReport| {
         done += 1;
+        resident_kib.push(process_memory_kib("VmRSS"));
         for warning in &report.warnings {
             // A closed stderr must not stop the run.
             let _ = writeln!(std::io::stderr(), "warning: {warning}");
@@ -307,9 +310,13 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
     let evaluation = sequence.ground_truth().and_then(|gt| evaluate(gt, &estimate, &sequence, mode));
     let mut summary = summary_json(args, &sequence, &config, &report, evaluation.as_ref());
     summary["vocabulary"] = json!(vocabulary_name);
+    summary["peak_resident_mib"] = json!(process_memory_kib("VmHWM").map(|k| k as f64 / 1024.0));
     let text = serde_json::to_string_pretty(&summary)?;
     dataset_io::write_atomically(&args.out.join("summary.json"), format!("{text}\n").as_bytes())?;
-    dataset_io::write_atomically(&args.out.join("frames.csv"), frames_csv(&report).as_bytes())?;
+    dataset_io::write_atomically(
+        &args.out.join("frames.csv"),
+        frames_csv(&report, &resident_kib).as_bytes(),
+    )?;
     let plot_path = args.out.join("trajectory.svg");
     write_plot(&plot_path, &report, sequence.ground_truth(), &estimate, evaluation.as_ref(), mode)?;
     let mut written =
@@ -381,12 +388,26 @@ pub(crate) fn evaluate(
     metrics::evaluate(&reference, estimate, &options).ok()
 }
 
-/// One line per input frame: what happened to it and how long it took.
-fn frames_csv(report: &RunReport) -> String {
+/// A figure of this process's memory from `/proc/self/status` (`VmRSS`: resident now, `VmHWM`:
+/// peak resident), KiB; `None` where the file does not exist (not Linux).
+fn process_memory_kib(field: &str) -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find_map(|l| l.strip_prefix(field)?.strip_prefix(':'))?;
+    line.trim().trim_end_matches("kB").trim().parse().ok()
+}
+
+/// One line per input frame: what happened to it, how long it took, the map's size after it and
+/// the process's resident memory (MiB, empty where unknown).
+fn frames_csv(report: &RunReport, resident_kib: &[Option<u64>]) -> String {
     let mut out = String::from(
-        "index,timestamp_s,state,tracked_points,keyframe,extract_ms,track_ms,mapping_ms,local_ba_ms,ba_keyframes,ba_points,culled_keyframes\n",
+        "index,timestamp_s,state,tracked_points,keyframe,extract_ms,track_ms,mapping_ms,local_ba_ms,ba_keyframes,ba_points,culled_keyframes,map_keyframes,map_points,resident_mib\n",
     );
-    for f in &report.frames {
+    for (i, f) in report.frames.iter().enumerate() {
+        let resident = resident_kib
+            .get(i)
+            .copied()
+            .flatten()
+            .map_or(String::new(), |k| format!("{:.1}", k as f64 / 1024.0));
         let mapping = f.keyframe.as_ref().and_then(|k| k.mapping);
         let state = match (f.dropped, f.state) {
             (true, _) => "dropped",
@@ -395,7 +416,7 @@ fn frames_csv(report: &RunReport) -> String {
             (false, TrackingState::NotInitialized) => "not_initialized",
         };
         out += &format!(
-            "{},{:.6},{state},{},{},{:.3},{:.3},{:.3},{:.3},{},{},{}\n",
+            "{},{:.6},{state},{},{},{:.3},{:.3},{:.3},{:.3},{},{},{},{},{},{resident}\n",
             f.index,
             f.timestamp_s,
             f.tracked_points,
@@ -406,7 +427,9 @@ fn frames_csv(report: &RunReport) -> String {
             mapping.map_or(0.0, |m| m.ba_ms),
             mapping.map_or(0, |m| m.ba_keyframes),
             mapping.map_or(0, |m| m.ba_points),
-            mapping.map_or(0, |m| m.culled_keyframes)
+            mapping.map_or(0, |m| m.culled_keyframes),
+            f.map_keyframes,
+            f.map_points
         );
     }
     out

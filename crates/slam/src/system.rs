@@ -265,6 +265,11 @@ pub struct FrameReport {
     /// Its reference keyframe and `frame_from_reference` when tracked: at the end of the run
     /// `camera_from_world` is recomposed from them and the keyframe's final pose.
     pub reference: Option<(KeyFrameId, Se3)>,
+    /// Keyframes in the map once the frame (and, in lock-step mode, its keyframe's local mapping
+    /// and loop closing) is done.
+    pub map_keyframes: usize,
+    /// Map points in the map at the same moment.
+    pub map_points: usize,
 }
 
 /// The result of a whole run.
@@ -286,7 +291,8 @@ pub struct RunReport {
     /// Where extraction started: `cpu`, or `gpu (<adapter>)`; a fallback to the CPU mid-run is
     /// in the warnings of the frame where it happened.
     pub backend: String,
-    /// Times tracking was lost and found its place again by relocalization.
+    /// Times tracking was lost and found its place again: by relocalization, or resumed against
+    /// the keyframe it was lost from (see `tracking::tracker`).
     pub relocalizations: usize,
     /// The map at the end (for [`crate::map_file::save_map`]).
     pub map: SharedMap,
@@ -521,7 +527,8 @@ pub fn run_sequence(
         let keyframes = mapping_thread.as_ref().map(|(sender, _)| sender.clone());
         let mut finish = |tracker: &mut Tracker, outcome: Outcome, dropped: Vec<usize>| {
             for index in dropped {
-                let report = dropped_report(index, timestamps[index], tracker.state());
+                let mut report = dropped_report(index, timestamps[index], tracker.state());
+                report.set_map_size(&shared.read());
                 on_frame(&report);
                 reports.push(report);
             }
@@ -530,6 +537,7 @@ pub fn run_sequence(
                 Outcome::Unusable(index, warning) => {
                     let mut report = dropped_report(index, timestamps[index], tracker.state());
                     report.warnings.push(format!("{warning}; frame {index} skipped"));
+                    report.set_map_size(&shared.read());
                     on_frame(&report);
                     reports.push(report);
                     return;
@@ -575,6 +583,7 @@ pub fn run_sequence(
                     );
                 }
             }
+            report.set_map_size(&shared.read());
             on_frame(&report);
             reports.push(report);
         };
@@ -675,6 +684,12 @@ impl InitialFrames {
     }
 }
 
+impl FrameReport {
+    fn set_map_size(&mut self, map: &Map) {
+        (self.map_keyframes, self.map_points) = (map.keyframe_count(), map.point_count());
+    }
+}
+
 fn dropped_report(index: usize, timestamp_s: f64, state: TrackingState) -> FrameReport {
     FrameReport {
         index,
@@ -689,6 +704,8 @@ fn dropped_report(index: usize, timestamp_s: f64, state: TrackingState) -> Frame
         keyframe: None,
         warnings: Vec::new(),
         reference: None,
+        map_keyframes: 0,
+        map_points: 0,
     }
 }
 
@@ -711,5 +728,7 @@ fn track(tracker: &mut Tracker, extracted: Extracted) -> FrameReport {
         keyframe: None,
         warnings,
         reference,
+        map_keyframes: 0,
+        map_points: 0,
     }
 }
