@@ -54,6 +54,19 @@ fn stereo_on_the_builtin_sequence() {
     check_loops("built-in stereo", &sequence, &report, 1);
     assert_eq!(report.loop_corrections().count(), 1);
     check_global_ba("built-in stereo", &report, 1..=1);
+    // The revisit is tracked in the first lap's map, so it makes far fewer keyframes than the
+    // first lap (ORB-SLAM2's local map: every keyframe that sees a tracked point; when only
+    // the 80 newest of them were searched, the second lap made half as many as the first).
+    let keyframes =
+        |frames: std::ops::Range<usize>| report.frames[frames].iter().filter(|f| f.new_keyframe).count();
+    let (first_lap, second_lap) = (keyframes(0..315), keyframes(315..630));
+    eprintln!(
+        "built-in stereo: {first_lap} keyframes on the first lap of the block, {second_lap} on the second"
+    );
+    assert!(
+        second_lap * 10 <= first_lap * 4,
+        "the revisit made {second_lap} keyframes, the first lap {first_lap}"
+    );
     // Without correction every revisited stretch is detected again, and the ATE is higher.
     let (_, detect_only) = run_with(
         &dir,

@@ -476,20 +476,13 @@ impl Tracker {
         let recently_relocalized =
             self.last_relocalization.is_some_and(|r| frame.index < r + self.config.relocalization_frames);
 
-        // 3. Local map: the points of the keyframes that see the tracked points, and their neighbours.
-        let mut local: BTreeSet<KeyFrameId> = BTreeSet::new();
-        for &(_, p) in &inliers {
-            if let Some(mp) = self.map.point(p) {
-                local.extend(mp.observations().keys().copied());
-            }
-        }
-        let direct: Vec<KeyFrameId> = local.iter().copied().collect();
-        for k in direct {
-            local.extend(self.map.covisible(k, 10));
-        }
+        // 3. Local map (ORB-SLAM2's `UpdateLocalKeyFrames`): every keyframe that sees a tracked
+        //    point, most shared points first; then, while there are at most 80, for each of them
+        //    its best covisible keyframe not in yet, one child and its parent in the spanning tree.
+        let local = self.local_keyframes(&inliers);
         let mut sources = Vec::new();
         let mut seen: BTreeSet<MapPointId> = inliers.iter().map(|&(_, p)| p).collect();
-        for &k in local.iter().rev().take(80) {
+        for &k in &local {
             if let Some(kf) = self.map.keyframe(k) {
                 for (i, p) in kf.points() {
                     if seen.insert(p) {
@@ -698,6 +691,40 @@ impl Tracker {
         for p in found {
             self.map.count_sighting(p, true);
         }
+    }
+
+    /// The local keyframes of a frame with these matches, as ORB-SLAM2's
+    /// `UpdateLocalKeyFrames`: all that observe a matched point (most shared first), then, until
+    /// there are more than 80, one new neighbour of each — its best covisible keyframe not in
+    /// yet, one child, its parent.
+    fn local_keyframes(&self, inliers: &[(usize, MapPointId)]) -> Vec<KeyFrameId> {
+        let mut counts: std::collections::BTreeMap<KeyFrameId, usize> = std::collections::BTreeMap::new();
+        for &(_, p) in inliers {
+            if let Some(mp) = self.map.point(p) {
+                for &k in mp.observations().keys() {
+                    *counts.entry(k).or_default() += 1;
+                }
+            }
+        }
+        let mut direct: Vec<(KeyFrameId, usize)> = counts.into_iter().collect();
+        direct.sort_by_key(|&(k, c)| (std::cmp::Reverse(c), k));
+        let mut local: Vec<KeyFrameId> = direct.iter().map(|&(k, _)| k).collect();
+        let mut included: BTreeSet<KeyFrameId> = local.iter().copied().collect();
+        for &(k, _) in &direct {
+            if local.len() > 80 {
+                break;
+            }
+            let Some(kf) = self.map.keyframe(k) else { continue };
+            let neighbour = self.map.covisible(k, 10).into_iter().find(|n| !included.contains(n));
+            let child = kf.children().iter().copied().find(|c| !included.contains(c));
+            let parent = kf.parent().filter(|p| !included.contains(p));
+            for n in [neighbour, child, parent].into_iter().flatten() {
+                if included.insert(n) {
+                    local.push(n);
+                }
+            }
+        }
+        local
     }
 
     /// The keyframe that observes most of the matched points.
