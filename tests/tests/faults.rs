@@ -307,3 +307,33 @@ fn a_burst_of_bad_frames_on_a_first_pass_is_lost_then_relocalized() {
     assert!(ate_percent < 0.5, "ATE {ate_percent} % of the path");
     check_trajectory_files(&report, FRAMES);
 }
+
+/// Dropped frames: the camera delivered nothing for frames 50–55 (both images missing, their
+/// timestamps still in `times.txt`, the car 6–7 m further on when images return). Each missing
+/// frame is reported dropped with a warning naming its file, never lost; the motion model
+/// bridges the gap by the frame count, and every delivered frame is tracked.
+#[test]
+fn dropped_frames_are_reported_and_bridged() {
+    use slam::tracking::tracker::TrackingState;
+    let dir = damaged_copy();
+    let gap = 50..56;
+    for i in gap.clone() {
+        for sub in ["image_0", "image_1"] {
+            std::fs::remove_file(dir.path().join(format!("{sub}/{i:06}.png"))).expect("remove");
+        }
+    }
+    let (sequence, report) = run(dir.path(), DatasetFormat::Kitti, Mode::Stereo, true, None);
+    let dropped: Vec<usize> = report.frames.iter().filter(|f| f.dropped).map(|f| f.index).collect();
+    assert_eq!(dropped, gap.clone().collect::<Vec<_>>());
+    for i in gap.clone() {
+        let w = &report.frames[i].warnings;
+        assert!(w.len() == 1 && w[0].contains(&format!("{i:06}.png")), "frame {i}: {w:?}");
+    }
+    assert!(report.frames.iter().all(|f| f.state != TrackingState::Lost), "no frame lost");
+    assert_eq!(report.tracked(), FRAMES - gap.len(), "every delivered frame tracked");
+    let e = score(&sequence, &report);
+    let ate_percent = 100.0 * e.ape_translation.rmse / e.path_length_m;
+    eprintln!("frames 50–55 dropped: ATE {:.3} m ({ate_percent:.3} %)", e.ape_translation.rmse);
+    assert!(ate_percent < 0.5, "ATE {ate_percent} % of the path");
+    check_trajectory_files(&report, FRAMES);
+}
