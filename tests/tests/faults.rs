@@ -34,6 +34,16 @@ fn check_trajectory_files(report: &RunReport, n: usize) {
     assert_eq!(read.len(), report.tracked(), "one TUM line per tracked frame");
 }
 
+/// A 1241×376 frame of sensor noise: uniform random pixels (xorshift from `seed`).
+fn noise(mut state: u64) -> dataset_io::GrayImage {
+    dataset_io::GrayImage::from_fn(1241, 376, |_, _| {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        [(state >> 56) as u8].into()
+    })
+}
+
 /// Right images of another size (a camera that switched mode) for six frames: each of those
 /// frames says so and is tracked from its left image alone; nothing else changes.
 #[test]
@@ -161,15 +171,7 @@ fn fifty_white_noise_and_black_frames_are_lost_and_relocalized_after() {
         let (w, h) = (1241, 376);
         match i - start {
             0..20 => dataset_io::GrayImage::from_pixel(w, h, [255].into()),
-            20..30 => {
-                let mut state = 0x9e37_79b9_7f4a_7c15_u64 ^ i as u64;
-                dataset_io::GrayImage::from_fn(w, h, |_, _| {
-                    state ^= state << 13;
-                    state ^= state >> 7;
-                    state ^= state << 17;
-                    [(state >> 56) as u8].into()
-                })
-            }
+            20..30 => noise(0x9e37_79b9_7f4a_7c15 ^ i as u64),
             _ => dataset_io::GrayImage::new(w, h),
         }
     };
@@ -278,17 +280,7 @@ fn a_burst_of_bad_frames_on_a_first_pass_is_lost_then_relocalized() {
     let (w, h) = (1241, 376);
     let white = dataset_io::GrayImage::from_pixel(w, h, [255].into());
     for i in 60..65 {
-        let image = if i < 63 {
-            white.clone()
-        } else {
-            let mut state = 0x2545_f491_4f6c_dd1d_u64 ^ i as u64;
-            dataset_io::GrayImage::from_fn(w, h, |_, _| {
-                state ^= state << 13;
-                state ^= state >> 7;
-                state ^= state << 17;
-                [(state >> 56) as u8].into()
-            })
-        };
+        let image = if i < 63 { white.clone() } else { noise(0x2545_f491_4f6c_dd1d ^ i as u64) };
         for sub in ["image_0", "image_1"] {
             replace_image(dir.path(), sub, i, &image);
         }
