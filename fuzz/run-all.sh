@@ -7,11 +7,13 @@ cd "$(dirname "$0")"
 seconds=$1; shift
 targets=("$@")
 [ ${#targets[@]} -eq 0 ] && targets=(kitti tum euroc settings g2o vocabulary map_file png)
+# The binary seeds (PNG images, map files) are generated, not committed.
+cargo +nightly run -q --example make_seeds || exit 1
 for t in "${targets[@]}"; do
   mkdir -p "corpus/$t" "artifacts/$t"
   log="artifacts/$t/fuzz.log"
   max_len=4096
-  [ "$t" = map_file ] && max_len=200000
+  [ "$t" = map_file ] && max_len=16384
   cargo +nightly fuzz run -O "$t" "corpus/$t" "seeds/$t" -- \
     -max_total_time="$seconds" -max_len="$max_len" -rss_limit_mb=2048 \
     -artifact_prefix="artifacts/$t/" -print_final_stats=1 >"$log" 2>&1
