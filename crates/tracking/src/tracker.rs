@@ -120,10 +120,11 @@ pub const MIN_POSE_INLIERS: usize = 10;
 /// reference keyframe (1 s at KITTI's 10 Hz).
 const RESUME_FRAMES: usize = 10;
 
-/// RANSAC of the search on the reference keyframe when the motion model and the optimization
-/// from the last pose both fail: relocalization's, expecting 30 % inliers rather than 50 % (the
-/// frame is known to be near the keyframe, and the 50 inliers the search then needs, and the
-/// local map after it, still stand between a wrong pose and the trajectory).
+/// RANSAC of the search on the reference keyframe (when the motion model and the optimization
+/// from the last pose both fail, and in [`Tracker::resume`]): relocalization's, expecting 30 %
+/// inliers rather than 50 % (the frame is known to be near the keyframe, and the 50 inliers the
+/// search then needs, and the local map after it, still stand between a wrong pose and the
+/// trajectory).
 const REFERENCE_RANSAC: RansacParams =
     RansacParams { probability: 0.99, min_inliers: 10, max_iterations: 300, epsilon: 0.3 };
 
