@@ -699,15 +699,7 @@ impl Tracker {
     /// there are more than 80, one new neighbour of each — its best covisible keyframe not in
     /// yet, one child, its parent.
     fn local_keyframes(&self, inliers: &[(usize, MapPointId)]) -> Vec<KeyFrameId> {
-        let mut counts: std::collections::BTreeMap<KeyFrameId, usize> = std::collections::BTreeMap::new();
-        for &(_, p) in inliers {
-            if let Some(mp) = self.map.point(p) {
-                for &k in mp.observations().keys() {
-                    *counts.entry(k).or_default() += 1;
-                }
-            }
-        }
-        let mut direct: Vec<(KeyFrameId, usize)> = counts.into_iter().collect();
+        let mut direct: Vec<(KeyFrameId, usize)> = self.shared_points(inliers).into_iter().collect();
         direct.sort_by_key(|&(k, c)| (std::cmp::Reverse(c), k));
         let mut local: Vec<KeyFrameId> = direct.iter().map(|&(k, _)| k).collect();
         let mut included: BTreeSet<KeyFrameId> = local.iter().copied().collect();
@@ -728,8 +720,11 @@ impl Tracker {
         local
     }
 
-    /// The keyframe that observes most of the matched points.
-    fn best_keyframe(&self, inliers: &[(usize, MapPointId)]) -> Option<KeyFrameId> {
+    /// For each keyframe that observes a matched point, how many of the matched points it observes.
+    fn shared_points(
+        &self,
+        inliers: &[(usize, MapPointId)],
+    ) -> std::collections::BTreeMap<KeyFrameId, usize> {
         let mut counts: std::collections::BTreeMap<KeyFrameId, usize> = std::collections::BTreeMap::new();
         for &(_, p) in inliers {
             if let Some(mp) = self.map.point(p) {
@@ -738,7 +733,15 @@ impl Tracker {
                 }
             }
         }
-        counts.into_iter().max_by_key(|&(k, c)| (c, std::cmp::Reverse(k))).map(|(k, _)| k)
+        counts
+    }
+
+    /// The keyframe that observes most of the matched points.
+    fn best_keyframe(&self, inliers: &[(usize, MapPointId)]) -> Option<KeyFrameId> {
+        self.shared_points(inliers)
+            .into_iter()
+            .max_by_key(|&(k, c)| (c, std::cmp::Reverse(k)))
+            .map(|(k, _)| k)
     }
 
     fn track_reference_keyframe(&self, frame: &Frame, last_pose: Se3) -> (Se3, Vec<(usize, MapPointId)>) {
