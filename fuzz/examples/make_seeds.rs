@@ -1,4 +1,5 @@
-//! Writes the fuzz seeds that are binary files — small PNG images and map files — into
+//! Writes the fuzz seeds that are binary files — small PNG images, map files and binary
+//! vocabularies — into
 //! `fuzz/seeds/` (the text seeds are committed; these are generated, as the project's other
 //! synthetic data is). `run-all.sh` runs it first; by hand:
 //! `cargo +nightly run --manifest-path fuzz/Cargo.toml --example make_seeds`.
@@ -37,7 +38,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     std::fs::write(maps.join("three-keyframes"), [&[0u8][..], &bytes].concat())?;
     std::fs::write(maps.join("three-keyframes-payload"), [&[1u8][..], &bytes[32..]].concat())?;
     std::fs::write(maps.join("empty"), [&[0u8][..], &Map::new().to_file_bytes(&info)].concat())?;
-    println!("wrote the PNG and map seeds under {}", seeds.display());
+    // The binary form of the committed text seed's vocabulary, as read (form byte 1) and with its
+    // checksum re-stamped by the target (2).
+    let vocabularies = seeds.join("vocabulary");
+    let text = std::fs::read(vocabularies.join("text"))?;
+    let binary = loop_closing::Vocabulary::from_text(std::str::from_utf8(&text[1..])?)?.to_binary();
+    std::fs::write(vocabularies.join("binary"), [&[1u8][..], &binary].concat())?;
+    std::fs::write(vocabularies.join("binary-restamped"), [&[2u8][..], &binary].concat())?;
+    println!("wrote the PNG, map and binary vocabulary seeds under {}", seeds.display());
     Ok(())
 }
 

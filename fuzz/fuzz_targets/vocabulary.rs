@@ -5,7 +5,7 @@
 
 use libfuzzer_sys::fuzz_target;
 use loop_closing::Vocabulary;
-use map::checksum::Checksum;
+use loop_closing::vocabulary::binary_checksum;
 
 fuzz_target!(|data: &[u8]| {
     let Some((&form, rest)) = data.split_first() else { return };
@@ -16,9 +16,8 @@ fuzz_target!(|data: &[u8]| {
             let mut bytes = rest.to_vec();
             if bytes.len() >= 8 {
                 let body = bytes.len() - 8;
-                let mut hash = Checksum::default();
-                hash.add(&bytes[..body]);
-                bytes[body..].copy_from_slice(&hash.finish().to_le_bytes());
+                let checksum = binary_checksum(&bytes[..body]);
+                bytes[body..].copy_from_slice(&checksum.to_le_bytes());
             }
             Some(Vocabulary::from_binary(&bytes))
         }

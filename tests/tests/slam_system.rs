@@ -99,8 +99,8 @@ fn check_loops(name: &str, sequence: &Sequence, report: &RunReport, min_loops: u
         let error = relative.inverse() * l.current_from_matched.to_se3();
         let (error_m, error_deg) = (error.translation.vector.norm(), error.rotation.angle().to_degrees());
         eprintln!(
-            "{name}: loop {} → {} ({} inliers, {} matches): {metres:.2} m, {degrees:.1}° apart; estimated to {error_m:.3} m, {error_deg:.2}°",
-            l.frames.0, l.frames.1, l.inliers, l.matches
+            "{name}: loop {} → {} ({} inliers, {} matches): {metres:.2} m, {degrees:.1}° apart; estimated to {error_m:.3} m, {error_deg:.2}°; moves the keyframe {:.3} over a path of {:.1}",
+            l.frames.0, l.frames.1, l.inliers, l.matches, l.correction, l.path_length
         );
         assert!(
             metres < 10.0 && error_m < 0.5 && error_deg < 2.0,
@@ -161,6 +161,36 @@ fn stereo_on_a_replay_of_kitti_06() {
     // KITTI 06 drives its loop twice over: the revisit closes it once.
     check_loops("KITTI 06 replay", &sequence, &report, 1);
     check_global_ba("KITTI 06 replay", &report, 1..=1);
+}
+
+/// The KITTI 04 path replayed (271 frames down one street) without frames 112, 236 and 237, as a
+/// paced run once dropped them: with those gone, keyframe 235's bag-of-words match with frame 3
+/// (the same parked van 340 m back, over the same road markings) passed every check of ORB-SLAM2's
+/// detection, and its correction wrecked the map (ATE 104 m). That loop would move the keyframe by
+/// the whole path its map travelled since frame 3; `LoopConfig::max_correction_fraction` refuses it.
+#[test]
+fn no_false_loop_on_the_kitti_04_replay_with_dropped_frames() {
+    let Some(poses) = test_data::shared_data("kitti/poses/04.txt") else { return };
+    let poses = dataset_io::read_trajectory(&poses, TrajectoryFormat::Kitti).expect("KITTI 04 poses");
+    let copy = copy_sequence(&synthetic(poses.poses().to_vec(), Layout::KittiStereo));
+    for index in [112, 236, 237] {
+        for sub in ["image_0", "image_1"] {
+            std::fs::remove_file(copy.path().join(format!("{sub}/{index:06}.png"))).expect("unlink");
+        }
+    }
+    let (sequence, report) = run(copy.path(), DatasetFormat::Kitti, Mode::Stereo, true, None);
+    let e = score(&sequence, &report);
+    let ate_percent = 100.0 * e.ape_translation.rmse / e.path_length_m;
+    eprintln!(
+        "KITTI 04 replay, 3 frames missing: {} tracked of {}, {} loops, ATE {:.3} m ({ate_percent:.3} %)",
+        report.tracked(),
+        report.frames.len(),
+        report.loops().count(),
+        e.ape_translation.rmse
+    );
+    assert_eq!(report.tracked(), report.frames.len() - 3, "every frame with images tracked");
+    check_loops("KITTI 04 replay, 3 frames missing", &sequence, &report, 0);
+    assert!(ate_percent <= 0.1, "ATE {ate_percent} % of the path");
 }
 
 /// The KITTI 05 path replayed (2761 frames, 2.2 km, three revisits), with and without loop

@@ -34,6 +34,12 @@ pub struct LoopConfig {
     /// on periodic façades: on the KITTI 06 replay a false loop matched 57 of 3 744 points in
     /// view (1.5 %), every true loop at least 7 %.
     pub min_match_fraction: f64,
+    /// How far the loop may move the current keyframe, as a fraction of the path its map
+    /// travelled since the matched keyframe (keyframe to keyframe). Not in ORB-SLAM2: a loop is
+    /// a correction of drift, and drift is a few percent of the path, while a false loop between
+    /// two look-alike places of one street moves the keyframe by about the whole path (the
+    /// paced KITTI 04 replay: 340 m over 340 m). Scale-free, so it holds for monocular maps too.
+    pub max_correction_fraction: f64,
     /// Hold the loop's scale at 1 (ORB-SLAM2's `bFixScale`: stereo and RGB-D maps are metric);
     /// `false` for a monocular map, whose loops also correct its scale drift.
     pub fix_scale: bool,
@@ -48,6 +54,7 @@ impl Default for LoopConfig {
             min_matches: 40,
             keyframes_after_loop: 10,
             min_match_fraction: 0.04,
+            max_correction_fraction: 0.25,
             fix_scale: true,
         }
     }
@@ -69,6 +76,12 @@ pub struct DetectedLoop {
     /// keyframe's world (what loop correction moves it to; a similarity whose scale tells how
     /// much a monocular map's scale drifted since the matched keyframe).
     pub corrected_camera_from_world: Sim3,
+    /// How far the loop moves the current keyframe's camera centre, in the map's units (metres
+    /// for a metric map): the drift it corrects.
+    pub correction: f64,
+    /// The path from the matched keyframe to the current one, keyframe to keyframe, in the map's
+    /// units ([`LoopConfig::max_correction_fraction`] bounds `correction` by it).
+    pub path_length: f64,
     /// RANSAC inliers among the bag-of-words matches.
     pub inliers: usize,
     /// Matches after projecting the matched keyframe's neighbourhood.
@@ -174,6 +187,12 @@ impl LoopDetector {
         let (current_from_matched, inliers) =
             self.ransac(kc, km, &matches, &in_current, &in_matched, current ^ candidate)?;
         let corrected = current_from_matched.compose(&Sim3::from_se3(&km.camera_from_world));
+        let correction =
+            (centre(&kc.camera_from_world) - corrected.inverse().transform_point(&Point3::origin())).norm();
+        let path_length = path_length(map, candidate, current);
+        if correction > self.config.max_correction_fraction * path_length {
+            return None;
+        }
         // The matched keyframe's neighbourhood, projected into the current keyframe.
         let mut region: Vec<KeyFrameId> = map.covisible(candidate, usize::MAX);
         region.push(candidate);
@@ -211,6 +230,8 @@ impl LoopDetector {
                 frames: (kc.frame_index, km.frame_index),
                 current_from_matched,
                 corrected_camera_from_world: corrected,
+                correction,
+                path_length,
                 inliers: inliers.len(),
                 matches: found,
                 matched_points,
@@ -280,6 +301,23 @@ impl LoopDetector {
             Some((t, inliers))
         }
     }
+}
+
+/// Camera centre of a `camera_from_world` pose, in the world.
+fn centre(camera_from_world: &Se3) -> Point3<f64> {
+    Point3::from(camera_from_world.inverse().translation.vector)
+}
+
+/// Length of the path from keyframe `from` to keyframe `to` through the map's keyframes made
+/// between them (in the map's units).
+fn path_length(map: &Map, from: KeyFrameId, to: KeyFrameId) -> f64 {
+    let centres: Vec<Point3<f64>> = map
+        .keyframe_ids()
+        .filter(|k| (from..=to).contains(k))
+        .filter_map(|k| map.keyframe(k))
+        .map(|kf| centre(&kf.camera_from_world))
+        .collect();
+    centres.windows(2).map(|w| (w[1] - w[0]).norm()).sum()
 }
 
 /// ORB-SLAM2's `SearchByProjection(KeyFrame, Scw, …)` and `Fuse(KeyFrame, Scw, …)`: each of

@@ -28,10 +28,90 @@ pub type Descriptor = [u8; 32];
 
 const NO_WORD: u32 = u32::MAX;
 const MAGIC: &[u8; 8] = b"DFORBVOC";
-/// Version 2: sections padded to 8 bytes, four-lane checksum (version 1 was read byte by byte).
-const BINARY_VERSION: u32 = 2;
-/// Magic, then version, k, L, weighting, node count (u32 each), padded to 8 bytes.
+/// Version 3: sections padded to 32 bytes, a checksum of the checksums of each section's 1 MiB
+/// pieces, so that pieces load on several threads (version 2 had one checksum over 8-byte sections, version 1 was
+/// read byte by byte).
+const BINARY_VERSION: u32 = 3;
+/// Magic, then version, k, L, weighting, node count (u32 each), padded to 32 bytes.
 const HEADER_BYTES: usize = 32;
+/// Every section of the binary form starts and ends at a multiple of this.
+const SECTION_ALIGN: usize = 32;
+/// The binary form's payload is checksummed in pieces of this size.
+const PIECE_BYTES: usize = 1 << 20;
+/// At most this many threads read a binary vocabulary.
+pub const READ_THREADS: usize = 4;
+
+/// The checksum a binary vocabulary ends with, of the `bytes` before it: the header's words, then
+/// the checksum of each 1 MiB piece of each section, in order.
+pub fn binary_checksum(bytes: &[u8]) -> u64 {
+    let (header, payload) = bytes.split_at(HEADER_BYTES.min(bytes.len()));
+    let n = header.get(24..28).map_or(0, |w| u32::from_le_bytes([w[0], w[1], w[2], w[3]]) as usize);
+    let mut hash = Checksum::default();
+    hash.add(header);
+    let mut rest = payload;
+    for size in section_bytes(n) {
+        let (section, after) = rest.split_at(size.min(rest.len()));
+        for piece in section.chunks(PIECE_BYTES) {
+            let mut inner = Checksum::default();
+            inner.add(piece);
+            hash.add(&inner.finish().to_le_bytes());
+        }
+        rest = after;
+    }
+    hash.finish()
+}
+
+/// Bytes of the binary form's sections for `n` nodes: parents, leaf flags, descriptors,
+/// weights, each padded to [`SECTION_ALIGN`].
+fn section_bytes(n: usize) -> [usize; 4] {
+    let align = |bytes: usize| bytes.saturating_add(SECTION_ALIGN - 1) / SECTION_ALIGN * SECTION_ALIGN;
+    [align(n.saturating_mul(4)), align(n), n.saturating_mul(32), align(n.saturating_mul(8))]
+}
+
+/// One piece of a section to read: its index in the checksum, its offset in the file, and where
+/// it goes.
+type Piece<'a> = (usize, u64, &'a mut [u8]);
+
+/// `sections` (laid out one after the other from `offset`) cut into checksum pieces, numbered
+/// from `index`; both are advanced past them.
+fn pieces<'a, const N: usize>(
+    offset: &mut u64,
+    index: &mut usize,
+    sections: [&'a mut [u8]; N],
+) -> Vec<Piece<'a>> {
+    let mut out = Vec::new();
+    for section in sections {
+        for piece in section.chunks_mut(PIECE_BYTES) {
+            let len = piece.len() as u64;
+            out.push((*index, *offset, piece));
+            *index += 1;
+            *offset += len;
+        }
+    }
+    out
+}
+
+/// Where a binary vocabulary is read from: exact reads at an offset, from any thread.
+trait Source: Sync {
+    fn read_at(&self, offset: u64, buf: &mut [u8]) -> std::io::Result<()>;
+}
+
+impl Source for [u8] {
+    fn read_at(&self, offset: u64, buf: &mut [u8]) -> std::io::Result<()> {
+        let start = usize::try_from(offset).unwrap_or(usize::MAX);
+        let bytes = start.checked_add(buf.len()).and_then(|end| self.get(start..end));
+        let bytes = bytes.ok_or(std::io::ErrorKind::UnexpectedEof)?;
+        buf.copy_from_slice(bytes);
+        Ok(())
+    }
+}
+
+#[cfg(unix)]
+impl Source for std::fs::File {
+    fn read_at(&self, offset: u64, buf: &mut [u8]) -> std::io::Result<()> {
+        std::os::unix::fs::FileExt::read_exact_at(self, buf, offset)
+    }
+}
 
 /// Why a vocabulary could not be read or built.
 #[derive(Debug, thiserror::Error)]
@@ -174,6 +254,61 @@ fn distance64(a: &[u64; 4], b: &[u64; 4]) -> u32 {
         + (a[3] ^ b[3]).count_ones()
 }
 
+/// What a vocabulary derives from its parents and leaf flags: each node's word and children.
+struct TreeTables {
+    word_of: Vec<u32>,
+    child_start: Vec<u32>,
+    children: Vec<u32>,
+}
+
+impl TreeTables {
+    /// The tables of the tree whose node `id` has parent `parents[id]` (node 0 the root, every
+    /// parent before its children) and is a leaf when `is_leaf(id)`; an error if it is not a
+    /// well-formed tree.
+    fn new(parents: &[u32], is_leaf: impl Fn(usize) -> bool) -> Result<Self, String> {
+        let n = parents.len();
+        if n == 0 || parents[0] != u32::MAX {
+            return Err("the tree has no root".into());
+        }
+        // Children counts, then (prefix sums) each node's first child slot: `child_start[p + 1]`
+        // is first used as the cursor filling node p's slots, which leaves it at node p + 1's
+        // first slot, so no second array is needed.
+        let mut child_start = vec![0u32; n + 1];
+        for (id, &p) in parents.iter().enumerate().skip(1) {
+            if p as usize >= id {
+                return Err(format!("node {id} has parent {p}, which does not come before it"));
+            }
+            if is_leaf(p as usize) {
+                return Err(format!("node {id} has parent {p}, which is a leaf"));
+            }
+            child_start[p as usize + 2] += 1;
+        }
+        for i in 2..=n {
+            child_start[i] += child_start[i - 1];
+        }
+        let mut children = vec![0u32; n - 1];
+        for (id, &p) in parents.iter().enumerate().skip(1) {
+            let slot = &mut child_start[p as usize + 1];
+            children[*slot as usize] = id as u32;
+            *slot += 1;
+        }
+        let mut word_of = vec![NO_WORD; n];
+        let mut words = 0u32;
+        for (id, word) in word_of.iter_mut().enumerate() {
+            if is_leaf(id) {
+                *word = words;
+                words += 1;
+            } else if child_start[id + 1] == child_start[id] {
+                return Err(format!("node {id} is not a leaf but has no children"));
+            }
+        }
+        if words == 0 {
+            return Err("the tree has no words".into());
+        }
+        Ok(Self { word_of, child_start, children })
+    }
+}
+
 impl Vocabulary {
     /// Builds a vocabulary from `parents` (node 0 the root, each parent before its children),
     /// `descriptors`, `weights` and the leaf flags, checking that the tree is well formed.
@@ -186,56 +321,21 @@ impl Vocabulary {
         weights: Vec<f64>,
         leaf: &[bool],
     ) -> Result<Self, String> {
-        let n = parents.len();
-        if n == 0 || parents[0] != u32::MAX {
-            return Err("the tree has no root".into());
-        }
-        let mut counts = vec![0u32; n + 1];
-        for (id, &p) in parents.iter().enumerate().skip(1) {
-            if p as usize >= id {
-                return Err(format!("node {id} has parent {p}, which does not come before it"));
-            }
-            if leaf[p as usize] {
-                return Err(format!("node {id} has parent {p}, which is a leaf"));
-            }
-            counts[p as usize + 1] += 1;
-        }
-        let mut child_start = counts;
-        for i in 1..=n {
-            child_start[i] += child_start[i - 1];
-        }
-        let mut fill = child_start.clone();
-        let mut children = vec![0u32; n.saturating_sub(1)];
-        for (id, &p) in parents.iter().enumerate().skip(1) {
-            children[fill[p as usize] as usize] = id as u32;
-            fill[p as usize] += 1;
-        }
-        let mut word_of = vec![NO_WORD; n];
-        let mut words = 0u32;
-        for id in 0..n {
-            let has_children = child_start[id + 1] > child_start[id];
-            if leaf[id] {
-                word_of[id] = words;
-                words += 1;
-            } else if !has_children {
-                return Err(format!("node {id} is not a leaf but has no children"));
-            }
-        }
-        if words == 0 {
-            return Err("the tree has no words".into());
-        }
-        Ok(Self {
-            k,
-            levels,
-            weighting,
-            parents,
-            packed,
-            weights,
-            word_of,
-            child_start,
-            children,
-            levels_up: 4,
-        })
+        let tables = TreeTables::new(&parents, |id| leaf[id])?;
+        Ok(Self::assemble(k, levels, weighting, parents, packed, weights, tables))
+    }
+
+    fn assemble(
+        k: u32,
+        levels: u32,
+        weighting: Weighting,
+        parents: Vec<u32>,
+        packed: Vec<[u64; 4]>,
+        weights: Vec<f64>,
+        tables: TreeTables,
+    ) -> Self {
+        let TreeTables { word_of, child_start, children } = tables;
+        Self { k, levels, weighting, parents, packed, weights, word_of, child_start, children, levels_up: 4 }
     }
 
     /// The same vocabulary with the direct index `levels_up` levels above the leaves (ORB-SLAM2
@@ -337,7 +437,10 @@ impl Vocabulary {
         let head = file.read(&mut magic).map_err(io)?;
         if head == 8 && &magic == MAGIC {
             // Straight from the file into the vocabulary's arrays.
-            Self::read_binary(magic.as_slice().chain(file), len, &name)
+            #[cfg(unix)]
+            return Self::read_binary(&file, len, &name);
+            #[cfg(not(unix))]
+            return Self::read_binary(std::fs::read(path).map_err(io)?.as_slice(), len, &name);
         } else {
             let mut bytes = magic[..head].to_vec();
             file.read_to_end(&mut bytes).map_err(io)?;
@@ -432,51 +535,67 @@ impl Vocabulary {
         s
     }
 
-    /// The compact binary form, little-endian, every section padded to a multiple of 8 bytes:
+    /// The compact binary form, little-endian, every section padded to a multiple of 32 bytes:
     /// magic `DFORBVOC`, version, k, L, weighting and node count (u32), then the parents (u32),
-    /// leaf flags (u8), descriptors (32 B) and weights (f64) of every node, and a 64-bit checksum
-    /// of the sections before it.
+    /// leaf flags (u8), descriptors (32 B) and weights (f64) of every node, and the 64-bit
+    /// [`binary_checksum`] of everything before it.
     pub fn to_binary(&self) -> Vec<u8> {
         let n = self.node_count();
-        let mut out = Vec::with_capacity(HEADER_BYTES + n * 45 + 32);
+        let mut out = Vec::with_capacity(HEADER_BYTES + n * 45 + 4 * SECTION_ALIGN + 8);
         out.extend_from_slice(MAGIC);
         for v in [BINARY_VERSION, self.k, self.levels, self.weighting.code(), n as u32] {
             out.extend_from_slice(&v.to_le_bytes());
         }
-        // Each section ends padded to 8 bytes, and is hashed on its own (as `read_binary` does).
-        let mut hash = Checksum::default();
-        let mut end_section = |out: &mut Vec<u8>, start: usize| {
-            out.resize(out.len().next_multiple_of(8), 0);
-            hash.add(&out[start..]);
-            out.len()
-        };
-        let mut start = end_section(&mut out, 0);
+        out.resize(HEADER_BYTES, 0);
+        let end_section = |out: &mut Vec<u8>| out.resize(out.len().next_multiple_of(SECTION_ALIGN), 0);
         for &p in &self.parents {
             out.extend_from_slice(&p.to_le_bytes());
         }
-        start = end_section(&mut out, start);
+        end_section(&mut out);
         out.extend(self.word_of.iter().map(|&w| u8::from(w != NO_WORD)));
-        start = end_section(&mut out, start);
+        end_section(&mut out);
         for d in &self.packed {
             for w in d {
                 out.extend_from_slice(&w.to_le_bytes());
             }
         }
-        start = end_section(&mut out, start);
+        end_section(&mut out);
         for w in &self.weights {
             out.extend_from_slice(&w.to_le_bytes());
         }
-        end_section(&mut out, start);
-        out.extend_from_slice(&hash.finish().to_le_bytes());
+        end_section(&mut out);
+        let checksum = binary_checksum(&out);
+        out.extend_from_slice(&checksum.to_le_bytes());
         out
     }
 
-    /// A 64-bit fingerprint of the whole tree (the checksum of its binary form): a map file
-    /// names its vocabulary by it.
+    /// A 64-bit fingerprint of the whole tree, which map files name their vocabulary by: the
+    /// checksum its binary form had in format version 2 (header, then parents, leaf flags,
+    /// descriptors and weights, each padded to 8 bytes, one [`Checksum`] over all), kept as the
+    /// definition when the format moved on so that maps saved before still load.
     pub fn fingerprint(&self) -> u64 {
-        let binary = self.to_binary();
-        let tail = &binary[binary.len() - 8..];
-        u64::from_le_bytes(std::array::from_fn(|i| tail[i]))
+        let n = self.node_count();
+        let mut hash = Checksum::default();
+        let mut section = Vec::with_capacity(32 * n + 8);
+        let mut add = |section: &mut Vec<u8>| {
+            section.resize(section.len().next_multiple_of(8), 0);
+            hash.add(section);
+            section.clear();
+        };
+        section.extend_from_slice(MAGIC);
+        for v in [2, self.k, self.levels, self.weighting.code(), n as u32] {
+            section.extend_from_slice(&v.to_le_bytes());
+        }
+        add(&mut section);
+        section.extend(self.parents.iter().flat_map(|p| p.to_le_bytes()));
+        add(&mut section);
+        section.extend(self.word_of.iter().map(|&w| u8::from(w != NO_WORD)));
+        add(&mut section);
+        section.extend(self.packed.iter().flatten().flat_map(|w| w.to_le_bytes()));
+        add(&mut section);
+        section.extend(self.weights.iter().flat_map(|w| w.to_le_bytes()));
+        add(&mut section);
+        hash.finish()
     }
 
     /// Reads the binary form of [`Vocabulary::to_binary`].
@@ -489,11 +608,14 @@ impl Vocabulary {
     }
 
     /// Reads a binary vocabulary of `len` bytes (magic included) from `source`, each section
-    /// straight into its array.
-    fn read_binary(mut source: impl Read, len: u64, path: &str) -> Result<Self, VocabularyError> {
+    /// straight into its array, on up to [`READ_THREADS`] threads: while the others read the
+    /// descriptors and weights piece by piece, the calling thread reads the parents and leaf
+    /// flags, builds the tree's tables, then joins them. Most of a load is the kernel faulting in
+    /// the fresh arrays, which threads do side by side.
+    fn read_binary<S: Source + ?Sized>(source: &S, len: u64, path: &str) -> Result<Self, VocabularyError> {
         let err = |problem: String| VocabularyError::Binary { path: path.into(), problem };
         let mut header = [0u8; HEADER_BYTES];
-        source.read_exact(&mut header).map_err(|_| err("truncated header".into()))?;
+        source.read_at(0, &mut header).map_err(|_| err("truncated header".into()))?;
         if &header[..8] != MAGIC {
             return Err(err("not a binary vocabulary (bad magic bytes)".into()));
         }
@@ -504,42 +626,79 @@ impl Vocabulary {
             return Err(err(format!("version {version}, this build reads version {BINARY_VERSION}")));
         }
         let weighting = Weighting::from_code(weighting).map_err(err)?;
-        let sections = [(4 * n).next_multiple_of(8), n.next_multiple_of(8), 32 * n, 8 * n];
+        let sections = section_bytes(n);
         let expected = (HEADER_BYTES + sections.iter().sum::<usize>() + 8) as u64;
         if len != expected {
             return Err(err(format!("{len} bytes, {n} nodes need {expected} (truncated or corrupt)")));
         }
-        let truncated = |_| err("truncated (the file ended early)".into());
         let mut parents = vec![0u32; sections[0] / 4];
         let mut leaf = vec![0u8; sections[1]];
         let mut packed = vec![[0u64; 4]; n];
-        let mut weights = vec![0f64; n];
+        let mut weights = vec![0f64; sections[3] / 8];
+        // The parents and leaf flags come first in the file, then the descriptors and weights.
+        let structure_pieces = sections[0].div_ceil(PIECE_BYTES) + sections[1].div_ceil(PIECE_BYTES);
+        let (mut offset, mut index) = ((HEADER_BYTES + sections[0] + sections[1]) as u64, structure_pieces);
+        let data = pieces(
+            &mut offset,
+            &mut index,
+            [bytemuck::cast_slice_mut(&mut packed), bytemuck::cast_slice_mut(&mut weights)],
+        );
+        let read = |(i, at, buf): Piece<'_>| -> std::io::Result<(usize, u64)> {
+            source.read_at(at, buf)?;
+            let mut hash = Checksum::default();
+            hash.add(buf);
+            Ok((i, hash.finish()))
+        };
+        let queue = std::sync::Mutex::new(data.into_iter());
+        let drain = || -> std::io::Result<Vec<(usize, u64)>> {
+            let mut sums = Vec::new();
+            loop {
+                let next = queue.lock().unwrap_or_else(std::sync::PoisonError::into_inner).next();
+                let Some(piece) = next else { return Ok(sums) };
+                sums.push(read(piece)?);
+            }
+        };
+        let threads = std::thread::available_parallelism().map_or(1, |t| t.get()).min(READ_THREADS);
+        let (sums, tables) = std::thread::scope(|scope| -> std::io::Result<_> {
+            let workers: Vec<_> = (1..threads).map(|_| scope.spawn(drain)).collect();
+            let structure = pieces(
+                &mut (HEADER_BYTES as u64),
+                &mut 0,
+                [bytemuck::cast_slice_mut(&mut parents), &mut leaf],
+            );
+            let mut sums = structure.into_iter().map(read).collect::<std::io::Result<Vec<_>>>()?;
+            // The file is little-endian; on a little-endian machine these are no-ops.
+            parents.iter_mut().for_each(|p| *p = u32::from_le(*p));
+            let tables = TreeTables::new(&parents[..n], |id| leaf[id] != 0);
+            sums.extend(drain()?);
+            for worker in workers {
+                sums.extend(worker.join().unwrap_or_else(|e| std::panic::resume_unwind(e))?);
+            }
+            Ok((sums, tables))
+        })
+        .map_err(|e| err(format!("read failed: {e}")))?;
+        let mut by_piece = vec![0u64; index];
+        for (i, sum) in sums {
+            by_piece[i] = sum;
+        }
         let mut hash = Checksum::default();
         hash.add(&header);
-        for section in [
-            bytemuck::cast_slice_mut(&mut parents),
-            &mut leaf,
-            bytemuck::cast_slice_mut(&mut packed),
-            bytemuck::cast_slice_mut(&mut weights),
-        ] {
-            // Hashed a piece at a time right after it is read, while it is in cache.
-            for piece in section.chunks_mut(1 << 16) {
-                source.read_exact(piece).map_err(truncated)?;
-                hash.add(piece);
-            }
+        for sum in by_piece {
+            hash.add(&sum.to_le_bytes());
         }
         let mut stored = [0u8; 8];
-        source.read_exact(&mut stored).map_err(truncated)?;
+        source.read_at(len - 8, &mut stored).map_err(|e| err(format!("read failed: {e}")))?;
         if hash.finish() != u64::from_le_bytes(stored) {
             return Err(err("checksum mismatch (corrupt file)".into()));
         }
-        // The file is little-endian; on a little-endian machine these are no-ops.
+        let tables = tables.map_err(err)?;
         parents.truncate(n);
-        parents.iter_mut().for_each(|p| *p = u32::from_le(*p));
-        packed.iter_mut().flatten().for_each(|w| *w = u64::from_le(*w));
-        weights.iter_mut().for_each(|w| *w = f64::from_bits(u64::from_le(w.to_bits())));
-        let leaf: Vec<bool> = leaf[..n].iter().map(|&b| b != 0).collect();
-        Self::from_nodes(k, levels, weighting, parents, packed, weights, &leaf).map_err(err)
+        weights.truncate(n);
+        if cfg!(target_endian = "big") {
+            packed.iter_mut().flatten().for_each(|w| *w = u64::from_le(*w));
+            weights.iter_mut().for_each(|w| *w = f64::from_bits(u64::from_le(w.to_bits())));
+        }
+        Ok(Self::assemble(k, levels, weighting, parents, packed, weights, tables))
     }
 
     /// Trains a vocabulary on the descriptors of `images` as DBoW2's `create` does:
@@ -881,6 +1040,54 @@ mod tests {
         assert!(e.contains("checksum"), "{e}");
         let e = Vocabulary::from_binary(&bin[..bin.len() - 3]).unwrap_err().to_string();
         assert!(e.contains("truncated"), "{e}");
+    }
+
+    /// A vocabulary of several checksum pieces (a full k = 10, L = 5 tree: 111 111 nodes, 5 MB),
+    /// read on several threads from memory and from a file: the same tree, and a flipped bit in
+    /// any piece is caught.
+    #[test]
+    fn binary_of_many_pieces_reads_on_threads() {
+        let mut rng = SplitMix64::new(5);
+        let mut text = String::from("10 5 0 0\n");
+        let (mut first, mut count) = (0usize, 1usize);
+        for level in 1..=5 {
+            for parent in first..first + count {
+                for _ in 0..10 {
+                    let leaf = u8::from(level == 5);
+                    let d: Vec<String> = (0..32).map(|_| (rng.next_u64() as u8).to_string()).collect();
+                    let weight = if leaf == 1 { 0.5 + (rng.next_u64() % 100) as f64 / 64.0 } else { 0.0 };
+                    let _ = writeln!(text, "{parent} {leaf} {} {weight}", d.join(" "));
+                }
+            }
+            first += count;
+            count *= 10;
+        }
+        let voc = Vocabulary::from_text(&text).unwrap();
+        assert_eq!((voc.node_count(), voc.word_count()), (111_111, 100_000));
+        let bin = voc.to_binary();
+        assert!(bin.len() > 4 * PIECE_BYTES, "{} bytes", bin.len());
+        assert_eq!(Vocabulary::from_binary(&bin).unwrap(), voc);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("voc.dfvoc");
+        std::fs::write(&path, &bin).unwrap();
+        assert_eq!(Vocabulary::load(&path).unwrap(), voc);
+        for at in [HEADER_BYTES + 3, HEADER_BYTES + 2 * PIECE_BYTES + 17, bin.len() - 9] {
+            let mut corrupt = bin.clone();
+            corrupt[at] ^= 0x10;
+            let e = Vocabulary::from_binary(&corrupt).unwrap_err().to_string();
+            assert!(e.contains("checksum"), "byte {at}: {e}");
+        }
+    }
+
+    /// The fingerprint is the checksum of the format-2 binary form: that of the fuzz seed's
+    /// vocabulary (k = 4, L = 2) as the format-2 writer stamped it.
+    #[test]
+    fn fingerprint_outlives_the_binary_format() {
+        let text = include_bytes!("../../../fuzz/seeds/vocabulary/text");
+        let voc = Vocabulary::from_text(std::str::from_utf8(&text[1..]).unwrap()).unwrap();
+        assert_eq!(voc.node_count(), 21);
+        assert_eq!(voc.fingerprint(), 0xd70d_b3d5_989f_6c47);
+        assert_eq!(Vocabulary::from_binary(&voc.to_binary()).unwrap().fingerprint(), voc.fingerprint());
     }
 
     #[test]

@@ -1,4 +1,5 @@
-//! SVG top views of trajectories, optionally over a SLAM map's points and loop edges.
+//! SVG top views of trajectories, optionally over a SLAM map's points and loop edges, and
+//! grouped bar charts (a benchmark's frames per second per version and sequence).
 //!
 //! The view plane is the one the ground truth spans: the axis along which it moves least is dropped
 //! (the camera's `y` for KITTI, `z` for TUM/EuRoC worlds), and both axes keep the same scale.
@@ -198,6 +199,105 @@ pub fn top_view_svg_over(title: &str, series: &[Series<'_>], overlay: &Overlay<'
     svg
 }
 
+/// Colours of [`bar_chart_svg`]'s series, in order (repeated past the fourth).
+pub const BAR_COLOURS: [&str; 4] = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728"];
+
+/// One group of bars of [`bar_chart_svg`]: a label under it and one value per series (`NaN`
+/// leaves that bar out).
+#[derive(Clone, Copy, Debug)]
+pub struct BarGroup<'a> {
+    /// Text under the group.
+    pub label: &'a str,
+    /// One value per series, in the series' order, in the chart's unit.
+    pub values: &'a [f64],
+}
+
+/// A grouped bar chart as an SVG document: one group per [`BarGroup`], one bar per series in
+/// [`BAR_COLOURS`], each bar labelled with its value (one decimal). `unit` labels the value axis,
+/// which starts at zero.
+pub fn bar_chart_svg(title: &str, unit: &str, series: &[&str], groups: &[BarGroup<'_>]) -> String {
+    let top = groups
+        .iter()
+        .flat_map(|g| g.values.iter().copied())
+        .filter(|v| v.is_finite() && *v > 0.0)
+        .fold(0.0_f64, f64::max);
+    let tick = nice_length(top.max(1e-9) / 4.0);
+    let axis_top = if top > 0.0 { (top / tick).ceil() * tick } else { 1.0 };
+    let (left, right, upper, lower) = (70.0, WIDTH - 20.0, 80.0, HEIGHT - 70.0);
+    let y_of = |v: f64| lower - (v / axis_top) * (lower - upper);
+    let group_w = (right - left) / groups.len().max(1) as f64;
+    let bar_w = 0.8 * group_w / series.len().max(1) as f64;
+    let mut svg = String::new();
+    let _ = writeln!(
+        svg,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{WIDTH}" height="{HEIGHT}" viewBox="0 0 {WIDTH} {HEIGHT}" font-family="sans-serif" font-size="13">"#
+    );
+    let _ = writeln!(svg, r#"<rect width="100%" height="100%" fill="white"/>"#);
+    let _ = writeln!(svg, r#"<text x="{left}" y="28" font-size="16">{}</text>"#, escape(title));
+    let ticks = (axis_top / tick).round() as usize;
+    for k in 0..=ticks {
+        // Rounded so that 3 × 0.1 prints as 0.3.
+        let v = (k as f64 * tick * 1e6).round() / 1e6;
+        let y = y_of(v);
+        let _ = writeln!(
+            svg,
+            r##"<line x1="{left}" y1="{y:.1}" x2="{right}" y2="{y:.1}" stroke="#e0e0e0"/><text x="{}" y="{:.1}" text-anchor="end">{}</text>"##,
+            left - 6.0,
+            y + 4.0,
+            v
+        );
+    }
+    let _ = writeln!(
+        svg,
+        r#"<text x="18" y="{:.1}" transform="rotate(-90 18 {:.1})" text-anchor="middle">{}</text>"#,
+        (upper + lower) / 2.0,
+        (upper + lower) / 2.0,
+        escape(unit)
+    );
+    for (g, group) in groups.iter().enumerate() {
+        let x0 = left + g as f64 * group_w + 0.1 * group_w;
+        for (i, value) in group.values.iter().enumerate().take(series.len()) {
+            if !value.is_finite() {
+                continue;
+            }
+            let x = x0 + i as f64 * bar_w;
+            let y = y_of(value.max(0.0));
+            let _ = writeln!(
+                svg,
+                r#"<rect x="{x:.1}" y="{y:.1}" width="{:.1}" height="{:.1}" fill="{}"/><text x="{:.1}" y="{:.1}" text-anchor="middle" font-size="11">{value:.1}</text>"#,
+                bar_w * 0.92,
+                lower - y,
+                BAR_COLOURS[i % BAR_COLOURS.len()],
+                x + bar_w * 0.46,
+                y - 4.0
+            );
+        }
+        let _ = writeln!(
+            svg,
+            r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#,
+            left + (g as f64 + 0.5) * group_w,
+            lower + 20.0,
+            escape(group.label)
+        );
+    }
+    let _ = writeln!(svg, r#"<line x1="{left}" y1="{lower}" x2="{right}" y2="{lower}" stroke="black"/>"#);
+    for (i, label) in series.iter().enumerate() {
+        let x = left + 130.0 * i as f64;
+        let y = 52.0;
+        let _ = writeln!(
+            svg,
+            r#"<rect x="{x}" y="{}" width="14" height="14" fill="{}"/><text x="{}" y="{}">{}</text>"#,
+            y - 11.0,
+            BAR_COLOURS[i % BAR_COLOURS.len()],
+            x + 20.0,
+            y,
+            escape(label)
+        );
+    }
+    svg.push_str("</svg>\n");
+    svg
+}
+
 fn nice_length(target: f64) -> f64 {
     let magnitude = 10f64.powf(target.max(1e-9).log10().floor());
     [1.0, 2.0, 5.0, 10.0].iter().map(|m| m * magnitude).rfind(|&l| l <= target).unwrap_or(magnitude)
@@ -236,6 +336,17 @@ mod tests {
         let outside = top_view_svg_over("map", &series, &Overlay { points: &far, segments: &[] });
         assert_eq!(outside.matches("h0").count(), 0, "points outside the view are left out");
         assert_eq!(nice_length(7.3), 5.0);
+        let bars = bar_chart_svg(
+            "fps",
+            "frames/s",
+            &["cpu", "gpu"],
+            &[
+                BarGroup { label: "K03", values: &[10.0, 42.5] },
+                BarGroup { label: "K04", values: &[f64::NAN, 40.0] },
+            ],
+        );
+        assert_eq!(bars.matches("<rect x=").count(), 3 + 2, "three bars (NaN left out), two legend keys");
+        assert!(bars.contains(">42.5<") && bars.contains(">K04<") && bars.contains(">50<"), "{bars}");
         assert_eq!(nice_length(23.0), 20.0);
     }
 }

@@ -11,8 +11,10 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, Subcommand};
 use serde_json::{Value, json};
 use slam::dataset_io::{self, DatasetFormat, Sequence, Settings, TrajectoryFormat};
+use slam::geometry::Trajectory;
 use slam::loop_closing::Vocabulary;
 use slam::mapping::MappingConfig;
+use slam::metrics::plot;
 use slam::synth::{Layout, SynthConfig, builtin_trajectory, cached_sequence};
 use slam::system::{Backend, Mode, RunReport, SequenceSetup, SystemConfig, run_sequence};
 use slam::tracking::tracker::TrackerConfig;
@@ -52,9 +54,19 @@ struct PaperArgs {
     /// Runs of each version on each sequence, for each table (the paper: 5).
     #[arg(long, default_value_t = 5)]
     runs: usize,
+    /// Tables to make, comma-separated: `1` (every frame, speed; also checks that every version
+    /// gives the same trajectory), `2` (frames at the camera rate, accuracy). Table II's runs
+    /// take the sequence's length in real time.
+    #[arg(long, default_value = "1,2")]
+    tables: String,
     /// Camera rate of Table II, Hz (KITTI: 10).
     #[arg(long, default_value_t = 10.0)]
     realtime_rate: f64,
+    /// Local mapping on its own thread beside tracking (ORB-SLAM2's layout, the paper's) instead
+    /// of in lock-step after each keyframe: faster, but the trajectory then depends on thread
+    /// timing, so the check that every version gives the same one is not made.
+    #[arg(long)]
+    mapping_thread: bool,
     /// Only the first N frames of each sequence.
     #[arg(long)]
     frames: Option<usize>,
@@ -145,6 +157,13 @@ struct Measured {
     dropped: usize,
     backend: String,
     trajectory: Vec<[f64; 7]>,
+    /// Medians over the processed frames: extraction and tracking per frame, local mapping per
+    /// keyframe (ms).
+    stage_ms: [f64; 3],
+    /// Keyframes made.
+    keyframes: usize,
+    /// Ground truth and the estimate aligned to it, for the trajectory plot.
+    aligned: Option<(Trajectory, Trajectory)>,
 }
 
 fn measure(sequence: &Arc<Sequence>, setup: &SequenceSetup, config: &SystemConfig) -> Result<Measured> {
@@ -164,6 +183,16 @@ fn measure(sequence: &Arc<Sequence>, setup: &SequenceSetup, config: &SystemConfi
             .iter()
             .filter_map(|f| f.camera_from_world.as_ref().map(pose_array))
             .collect(),
+        stage_ms: {
+            let processed = || report.frames.iter().filter(|f| !f.dropped);
+            [
+                median(&processed().map(|f| f.extract_ms).collect::<Vec<_>>()),
+                median(&processed().map(|f| f.track_ms).collect::<Vec<_>>()),
+                median(&report.mapping_reports().map(|m| m.total_ms).collect::<Vec<_>>()),
+            ]
+        },
+        keyframes: report.keyframes,
+        aligned: evaluation.map(|e| (e.reference, e.aligned_estimate)),
     })
 }
 
@@ -193,6 +222,14 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
     if args.runs == 0 || args.realtime_rate.is_nan() || args.realtime_rate <= 0.0 {
         bail!("--runs must be at least 1 and --realtime-rate positive");
     }
+    let (mut make1, mut make2) = (false, false);
+    for t in args.tables.split(',') {
+        match t.trim() {
+            "1" => make1 = true,
+            "2" => make2 = true,
+            other => bail!("--tables {other}: the tables are 1 and 2"),
+        }
+    }
     let cache = default_cache(args.cache.as_deref());
     let (vocabulary, vocabulary_name): (Option<Arc<Vocabulary>>, String) =
         vocabulary_from(&args.vocabulary, &cache)?;
@@ -216,6 +253,9 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
     }
     let mut rows1 = vec![String::new(); versions.len()];
     let mut rows2 = vec![String::new(); versions.len()];
+    // Table I's medians, one group per column, for the bar chart.
+    let mut fps_groups: Vec<(String, Vec<f64>)> = Vec::new();
+    let mut plots = Vec::new();
     for &((mode, mode_name), b) in &columns {
         let sequence = Arc::new(
             Sequence::open(&b.dir, DatasetFormat::Kitti)
@@ -225,6 +265,9 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
         let setup = SequenceSetup::new(&sequence, settings.as_ref(), mode)?;
         let mut identical: Option<Vec<[f64; 7]>> = None;
         let mut cpu_gpu_identical = true;
+        let mut fps_medians = Vec::new();
+        // Ground truth, then each version's first run (paced when Table II is made).
+        let mut drawn: Vec<(String, Trajectory)> = Vec::new();
         for (row, v) in versions.iter().enumerate() {
             let base = SystemConfig {
                 mode,
@@ -234,7 +277,7 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
                 pipeline: v.pipeline,
                 realtime_rate_hz: None,
                 max_frames: args.frames,
-                mapping_thread: false,
+                mapping_thread: args.mapping_thread,
                 vocabulary: vocabulary.clone(),
                 loop_correction: true,
                 global_ba: true,
@@ -246,17 +289,31 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
             let mut paced = Vec::new();
             for run in 0..args.runs {
                 eprintln!("{} {mode_name}: {} run {}/{}", b.name, v.name, run + 1, args.runs);
-                let m = measure(&sequence, &setup, &base)?;
-                // Every lock-step run of every version gives the same trajectory.
-                match &identical {
-                    None => identical = Some(m.trajectory.clone()),
-                    Some(t) => cpu_gpu_identical &= *t == m.trajectory,
+                if make1 {
+                    let m = measure(&sequence, &setup, &base)?;
+                    // Every lock-step run of every version gives the same trajectory.
+                    match &identical {
+                        None => identical = Some(m.trajectory.clone()),
+                        Some(t) => cpu_gpu_identical &= *t == m.trajectory,
+                    }
+                    speed.push(m);
                 }
-                speed.push(m);
-                let realtime = SystemConfig { realtime_rate_hz: Some(args.realtime_rate), ..base.clone() };
-                paced.push(measure(&sequence, &setup, &realtime)?);
+                if make2 {
+                    let realtime =
+                        SystemConfig { realtime_rate_hz: Some(args.realtime_rate), ..base.clone() };
+                    paced.push(measure(&sequence, &setup, &realtime)?);
+                }
             }
             let fps: Vec<f64> = speed.iter().map(|m| m.fps).collect();
+            fps_medians.push(median(&fps));
+            if let Some((reference, estimate)) =
+                paced.first().or(speed.first()).and_then(|m| m.aligned.clone())
+            {
+                if drawn.is_empty() {
+                    drawn.push(("ground truth".into(), reference));
+                }
+                drawn.push((v.name.to_string(), estimate));
+            }
             let ate: Vec<f64> = paced.iter().filter_map(|m| m.ate_m).collect();
             let rpe: Vec<f64> = paced.iter().filter_map(|m| m.rpe_100m).collect();
             let coverage: Vec<f64> = paced.iter().map(|m| 100.0 * m.coverage).collect();
@@ -267,39 +324,89 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
             let _ = write!(rows2[row], " {} | {} | {:.2} % |", cell(&ate), cell(&rpe), median(&coverage));
             results.push(json!({
                 "sequence": b.name, "mode": mode_name, "dir": b.dir.display().to_string(), "version": v.name,
-                "backend": speed.first().map(|m| m.backend.clone()),
+                "backend": speed.first().or(paced.first()).map(|m| m.backend.clone()),
                 "fps": fps, "fps_median": median(&fps),
+                // Every-frame runs: median extraction and tracking ms a frame, mapping ms a
+                // keyframe, keyframes made.
+                "stage_ms": speed.iter().map(|m| m.stage_ms).collect::<Vec<_>>(),
+                "keyframes": speed.iter().map(|m| m.keyframes).collect::<Vec<_>>(),
                 "realtime_rate_hz": args.realtime_rate,
                 "ate_m": ate, "rpe_100m_m": rpe, "coverage_percent": coverage,
                 "dropped": paced.iter().map(|m| m.dropped).collect::<Vec<_>>(),
             }));
         }
         results.push(json!({
-            "sequence": b.name, "mode": mode_name, "every_version_same_trajectory": cpu_gpu_identical,
+            "sequence": b.name, "mode": mode_name, "every_version_same_trajectory": (make1 && !args.mapping_thread).then_some(cpu_gpu_identical),
         }));
+        fps_groups.push((format!("{} {mode_name}", b.name), fps_medians));
+        if !drawn.is_empty() {
+            let paced_note =
+                if make2 { format!(", frames at {} Hz", args.realtime_rate) } else { String::new() };
+            let series: Vec<plot::Series<'_>> = drawn
+                .iter()
+                .enumerate()
+                .map(|(i, (label, trajectory))| plot::Series {
+                    label,
+                    trajectory,
+                    colour: if i == 0 {
+                        "#666666"
+                    } else {
+                        plot::BAR_COLOURS[(i - 1) % plot::BAR_COLOURS.len()]
+                    },
+                    dashed: i == 0,
+                })
+                .collect();
+            let svg = plot::top_view_svg(&format!("{} {mode_name}{paced_note}", b.name), &series);
+            let slug: String = format!("{} {mode_name}", b.name)
+                .chars()
+                .map(|c| if c.is_ascii_alphanumeric() { c.to_ascii_lowercase() } else { '-' })
+                .collect();
+            let name = format!("trajectories-{slug}.svg");
+            dataset_io::write_atomically(&args.out.join(&name), svg.as_bytes())?;
+            plots.push(name);
+        }
     }
     for (row, v) in versions.iter().enumerate() {
         let _ = write!(table1, "\n| {} |{}", v.name, rows1[row]);
         let _ = write!(table2, "\n| {} |{}", v.name, rows2[row]);
     }
-    let machine = format!(
-        "{} cores; median of {} runs; vocabulary {vocabulary_name}",
-        std::thread::available_parallelism().map_or(1, |n| n.get()),
-        args.runs
-    );
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let layout = if args.mapping_thread { "mapping thread" } else { "lock-step mapping" };
+    let machine =
+        format!("{cores} cores; {layout}; median of {} runs; vocabulary {vocabulary_name}", args.runs);
     let table1 = format!("# Table I: frames per second, every frame processed ({machine})\n\n{table1}\n");
     let table2 = format!(
         "# Table II: accuracy with frames at {} Hz, late frames dropped ({machine})\n\n{table2}\n",
         args.realtime_rate
     );
-    dataset_io::write_atomically(&args.out.join("table1.md"), table1.as_bytes())?;
-    dataset_io::write_atomically(&args.out.join("table2.md"), table2.as_bytes())?;
+    let mut written = Vec::new();
+    for (make, name, text) in [(make1, "table1.md", &table1), (make2, "table2.md", &table2)] {
+        if make {
+            dataset_io::write_atomically(&args.out.join(name), text.as_bytes())?;
+            println!("{text}");
+            written.push(name);
+        }
+    }
+    if make1 {
+        let groups: Vec<plot::BarGroup<'_>> =
+            fps_groups.iter().map(|(label, values)| plot::BarGroup { label, values }).collect();
+        let names: Vec<&str> = versions.iter().map(|v| v.name).collect();
+        let svg = plot::bar_chart_svg(
+            &format!("Table I: frames/s, every frame ({cores} cores, {layout}, median of {})", args.runs),
+            "frames per second",
+            &names,
+            &groups,
+        );
+        dataset_io::write_atomically(&args.out.join("fps.svg"), svg.as_bytes())?;
+        written.push("fps.svg");
+    }
+    written.extend(plots.iter().map(String::as_str));
     let json: Value = json!({ "machine": machine, "runs": results });
     dataset_io::write_atomically(
         &args.out.join("results.json"),
         format!("{}\n", serde_json::to_string_pretty(&json)?).as_bytes(),
     )?;
-    print!("{table1}\n{table2}");
-    println!("wrote {}/{{table1.md, table2.md, results.json}}", args.out.display());
+    written.push("results.json");
+    println!("wrote {}/{{{}}}", args.out.display(), written.join(", "));
     Ok(())
 }

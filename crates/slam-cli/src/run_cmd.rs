@@ -502,9 +502,11 @@ fn summary_json(
         "lost": lost,
         "relocalizations": report.relocalizations,
         // Loops detected: frame of the new keyframe, frame of the keyframe it matched, RANSAC
-        // inliers, matches after projection; then what each correction did.
+        // inliers, matches after projection, how far the loop moves the new keyframe and the
+        // path between the two (map units); then what each correction did.
         "loops": report.loops().map(|l| json!({
             "frame": l.frames.0, "matched_frame": l.frames.1, "inliers": l.inliers, "matches": l.matches,
+            "correction": l.correction, "path_length": l.path_length,
             // The loop's estimated similarity `current_from_matched`: tx ty tz (m), qx qy qz qw,
             // and its scale (1 unless monocular).
             "current_from_matched": pose_array(&slam::geometry::Se3::from_parts(
