@@ -230,6 +230,39 @@ fn rgbd_on_the_builtin_sequence() {
     check_accuracy("built-in RGB-D", &sequence, &report, 0.1, 0.3);
 }
 
+/// What a viewer sees of a run (`run_sequence_observed`, behind `slam run --rerun`): each
+/// tracked frame's matched keypoints are its tracked points, inside the image, and the map it is
+/// shown is the one the report counts; the run itself is the unobserved one.
+#[test]
+fn an_observed_run_shows_each_frame_its_matches_and_the_map() {
+    let dir = synthetic(builtin_trajectory(800), Layout::KittiStereo);
+    let sequence = Arc::new(Sequence::open(&dir, DatasetFormat::Kitti).expect("open"));
+    let setup = SequenceSetup::new(&sequence, None, Mode::Stereo).expect("setup");
+    let config = config(Mode::Stereo, true, Some(30));
+    let (width, height) = setup.camera.size;
+    let mut seen = 0;
+    let observed = slam::system::run_sequence_observed(
+        Arc::clone(&sequence),
+        setup.clone(),
+        &config,
+        &mut |report, view| {
+            let map = view.map.read();
+            assert_eq!((map.keyframe_count(), map.point_count()), (report.map_keyframes, report.map_points));
+            if report.camera_from_world.is_some() && report.index > 0 {
+                assert_eq!(view.matches.len(), report.tracked_points, "frame {}", report.index);
+                assert!(view.matches.iter().all(|(xy, _)| {
+                    (0.0..width as f32).contains(&xy[0]) && (0.0..height as f32).contains(&xy[1])
+                }));
+                seen += 1;
+            }
+        },
+    )
+    .expect("observed run");
+    assert_eq!(seen, 29, "every frame after the first tracked");
+    let (_, plain) = run_with(&dir, DatasetFormat::Kitti, &config);
+    assert_eq!(poses(&observed), poses(&plain));
+}
+
 /// Lock-step mapping and a deterministic extractor: pipelined or not, the trajectory is the same
 /// to the last bit.
 #[test]

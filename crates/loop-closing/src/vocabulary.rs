@@ -310,21 +310,8 @@ impl TreeTables {
 }
 
 impl Vocabulary {
-    /// Builds a vocabulary from `parents` (node 0 the root, each parent before its children),
-    /// `descriptors`, `weights` and the leaf flags, checking that the tree is well formed.
-    fn from_nodes(
-        k: u32,
-        levels: u32,
-        weighting: Weighting,
-        parents: Vec<u32>,
-        packed: Vec<[u64; 4]>,
-        weights: Vec<f64>,
-        leaf: &[bool],
-    ) -> Result<Self, String> {
-        let tables = TreeTables::new(&parents, |id| leaf[id])?;
-        Ok(Self::assemble(k, levels, weighting, parents, packed, weights, tables))
-    }
-
+    /// A vocabulary of the given nodes (`parents`, `packed` descriptors, `weights`) and the
+    /// tables derived from them.
     fn assemble(
         k: u32,
         levels: u32,
@@ -516,8 +503,8 @@ impl Vocabulary {
             weights.push(weight);
             leaf.push(is_leaf);
         }
-        Self::from_nodes(k, levels, weighting, parents, descriptors, weights, &leaf)
-            .map_err(|p| err(text.lines().count(), p))
+        let tables = TreeTables::new(&parents, |id| leaf[id]).map_err(|p| err(text.lines().count(), p))?;
+        Ok(Self::assemble(k, levels, weighting, parents, descriptors, weights, tables))
     }
 
     /// ORB-SLAM2's text format (readable by ORB-SLAM2's `loadFromTextFile`).
@@ -730,16 +717,17 @@ impl Vocabulary {
         tree.split(0, &all, indices, 1);
         let leaf: Vec<bool> = tree.has_children.iter().map(|&c| !c).collect();
         let n = tree.parents.len();
-        let mut vocabulary = Self::from_nodes(
+        let tables = TreeTables::new(&tree.parents, |id| leaf[id]).map_err(VocabularyError::Training)?;
+        let packed = tree.descriptors.iter().map(pack).collect();
+        let mut vocabulary = Self::assemble(
             k as u32,
             levels as u32,
             Weighting::TfIdf,
             tree.parents,
-            tree.descriptors.iter().map(pack).collect(),
+            packed,
             vec![1.0; n],
-            &leaf,
-        )
-        .map_err(VocabularyError::Training)?;
+            tables,
+        );
         // Inverse document frequency of every word over the training images.
         let mut images_with = vec![0u32; n];
         let mut last_image = vec![usize::MAX; n];

@@ -85,14 +85,8 @@ pub fn top_view_svg_over(title: &str, series: &[Series<'_>], overlay: &Overlay<'
         (x, y)
     };
 
-    let mut svg = String::new();
     // `write!` into a String cannot fail.
-    let _ = writeln!(
-        svg,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{WIDTH}" height="{HEIGHT}" viewBox="0 0 {WIDTH} {HEIGHT}" font-family="sans-serif" font-size="13">"#
-    );
-    let _ = writeln!(svg, r#"<rect width="100%" height="100%" fill="white"/>"#);
-    let _ = writeln!(svg, r#"<text x="{MARGIN}" y="28" font-size="16">{}</text>"#, escape(title));
+    let mut svg = document(MARGIN, title);
     let inside = |(x, y): (f64, f64)| (0.0..=WIDTH).contains(&x) && (0.0..=HEIGHT).contains(&y);
     if !overlay.points.is_empty() {
         // One path of zero-length round-capped strokes: a dot per point in few bytes.
@@ -227,13 +221,7 @@ pub fn bar_chart_svg(title: &str, unit: &str, series: &[&str], groups: &[BarGrou
     let y_of = |v: f64| lower - (v / axis_top) * (lower - upper);
     let group_w = (right - left) / groups.len().max(1) as f64;
     let bar_w = 0.8 * group_w / series.len().max(1) as f64;
-    let mut svg = String::new();
-    let _ = writeln!(
-        svg,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{WIDTH}" height="{HEIGHT}" viewBox="0 0 {WIDTH} {HEIGHT}" font-family="sans-serif" font-size="13">"#
-    );
-    let _ = writeln!(svg, r#"<rect width="100%" height="100%" fill="white"/>"#);
-    let _ = writeln!(svg, r#"<text x="{left}" y="28" font-size="16">{}</text>"#, escape(title));
+    let mut svg = document(left, title);
     let ticks = (axis_top / tick).round() as usize;
     for k in 0..=ticks {
         // Rounded so that 3 × 0.1 prints as 0.3.
@@ -295,6 +283,18 @@ pub fn bar_chart_svg(title: &str, unit: &str, series: &[&str], groups: &[BarGrou
         );
     }
     svg.push_str("</svg>\n");
+    svg
+}
+
+/// The opening of a plot: the SVG element, a white background and the title at `title_x`.
+fn document(title_x: f64, title: &str) -> String {
+    let mut svg = String::new();
+    let _ = writeln!(
+        svg,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{WIDTH}" height="{HEIGHT}" viewBox="0 0 {WIDTH} {HEIGHT}" font-family="sans-serif" font-size="13">"#
+    );
+    let _ = writeln!(svg, r#"<rect width="100%" height="100%" fill="white"/>"#);
+    let _ = writeln!(svg, r#"<text x="{title_x}" y="28" font-size="16">{}</text>"#, escape(title));
     svg
 }
 

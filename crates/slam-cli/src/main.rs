@@ -8,6 +8,8 @@ mod posegraph_cmd;
 mod progress;
 mod run_cmd;
 mod synth_cmd;
+#[cfg(feature = "rerun")]
+mod viewer;
 mod vocab_cmd;
 
 use clap::{Parser, Subcommand};

@@ -117,9 +117,71 @@ pub(crate) struct RunArgs {
     /// `timeline.svg` draws the last three of them.
     #[arg(long, default_value_t = 300)]
     trace_frames: u64,
+    /// Also write the run as a recording for the Rerun viewer (`rerun FILE.rrd`): camera,
+    /// image with tracked keypoints, trajectory, map points, keyframes, loops, ground truth.
+    /// Needs a build with the `rerun` feature (`cargo build --release -p slam-cli -F rerun`).
+    #[arg(long, value_name = "FILE.rrd")]
+    rerun: Option<PathBuf>,
     /// Output folder.
     #[arg(long, default_value = "out/run")]
     out: PathBuf,
+}
+
+/// The recording a run is written into with `--rerun`.
+#[cfg(feature = "rerun")]
+type Recording = crate::viewer::Recording;
+#[cfg(not(feature = "rerun"))]
+type Recording = ();
+
+/// The run, with every frame also logged into a Rerun recording at `path`.
+#[cfg(feature = "rerun")]
+fn observed_run(
+    path: &Path,
+    sequence: &Arc<Sequence>,
+    setup: &SequenceSetup,
+    config: &SystemConfig,
+    on_frame: &mut dyn FnMut(&FrameReport),
+) -> Result<(RunReport, Option<Recording>)> {
+    let mut recording = Recording::create(path, setup)?;
+    let mut failed = None;
+    let report = slam::system::run_sequence_observed(
+        Arc::clone(sequence),
+        setup.clone(),
+        config,
+        &mut |report, view| {
+            on_frame(report);
+            if failed.is_none()
+                && let Err(e) = recording.frame(sequence, report, view)
+            {
+                failed = Some(e);
+            }
+        },
+    )?;
+    if let Some(e) = failed {
+        return Err(e.context(format!("logging into {}", path.display())));
+    }
+    Ok((report, Some(recording)))
+}
+
+/// Without the `rerun` feature, `--rerun` is an error that says how to get it.
+#[cfg(not(feature = "rerun"))]
+fn observed_run(
+    path: &Path,
+    _: &Arc<Sequence>,
+    _: &SequenceSetup,
+    _: &SystemConfig,
+    _: &mut dyn FnMut(&FrameReport),
+) -> Result<(RunReport, Option<Recording>)> {
+    Err(without_rerun(path))
+}
+
+/// The error of `--rerun` in a build without the `rerun` feature.
+#[cfg(not(feature = "rerun"))]
+fn without_rerun(path: &Path) -> anyhow::Error {
+    anyhow::anyhow!(
+        "--rerun {}: this slam was built without the Rerun viewer; build it with `cargo build --release -p slam-cli -F rerun`",
+        path.display()
+    )
 }
 
 /// The built-in sequence: the synthetic route of `slam synth`, seed 1.
@@ -229,6 +291,10 @@ pub(crate) fn rate_of(sequence: &Sequence) -> f64 {
 }
 
 pub(crate) fn run(args: &RunArgs) -> Result<()> {
+    #[cfg(not(feature = "rerun"))]
+    if let Some(path) = &args.rerun {
+        return Err(without_rerun(path));
+    }
     let (sequence, settings_path) = open_dataset(args)?;
     for warning in sequence.warnings() {
         eprintln!("warning: {warning}");
@@ -295,7 +361,10 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
         }
         progress.update(done);
     };
-    let report = run_sequence(Arc::clone(&sequence), setup.clone(), &config, &mut on_frame)?;
+    let (report, recording) = match &args.rerun {
+        None => (run_sequence(Arc::clone(&sequence), setup.clone(), &config, &mut on_frame)?, None),
+        Some(path) => observed_run(path, &sequence, &setup, &config, &mut on_frame)?,
+    };
     if let Some(path) = &args.save_map {
         slam::map_file::save_map(path, &report.map.read(), &setup, config.vocabulary.as_deref())?;
     }
@@ -317,6 +386,14 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
         &args.out.join("frames.csv"),
         frames_csv(&report, &resident_kib).as_bytes(),
     )?;
+    #[cfg(feature = "rerun")]
+    if let (Some(recording), Some(path)) = (recording, &args.rerun) {
+        let truth = sequence.ground_truth().zip(evaluation.as_ref()).map(|(t, e)| (t, &e.alignment));
+        recording.finish(&estimate, truth)?;
+        eprintln!("wrote the Rerun recording {}", path.display());
+    }
+    #[cfg(not(feature = "rerun"))]
+    debug_assert!(recording.is_none(), "no recording without the rerun feature");
     let plot_path = args.out.join("trajectory.svg");
     write_plot(&plot_path, &report, sequence.ground_truth(), &estimate, evaluation.as_ref(), mode)?;
     let mut written =

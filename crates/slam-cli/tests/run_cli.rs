@@ -112,7 +112,23 @@ fn bench_paper_writes_both_tables() {
     let results = std::fs::read_to_string(out.join("results.json")).unwrap();
     assert!(results.contains("\"every_version_same_trajectory\": true"), "{results}");
     assert!(stdout.contains("Table I") && stdout.contains("Table II"), "{stdout}");
+    // The plots: Table I's bars, one per version, and the trajectories over the ground truth.
+    let bars = std::fs::read_to_string(out.join("fps.svg")).unwrap();
+    assert!(bars.contains(">cpu-pipe<") && bars.matches("<rect x=").count() == 2 + 2, "{bars}");
+    let drawn = std::fs::read_to_string(out.join("trajectories-seq-stereo.svg")).unwrap();
+    assert_eq!(drawn.matches("<polyline").count(), 3, "ground truth and two versions");
+    // Table I alone, local mapping on its own thread: no paced runs, no identity check.
+    let alone = dir.path().join("alone");
+    let thread = ["--tables", "1", "--mapping-thread", "--out", alone.to_str().unwrap()];
+    let (ok, stdout, stderr) = slam(&[&args[..], &thread[..]].concat(), &[]);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("mapping thread") && !stdout.contains("Table II"), "{stdout}");
+    assert!(!alone.join("table2.md").exists());
+    let results = std::fs::read_to_string(alone.join("results.json")).unwrap();
+    assert!(results.contains("\"every_version_same_trajectory\": null"), "{results}");
     // Bad arguments are errors, not panics.
+    let (ok, _, stderr) = slam(&[&args[..], &["--tables", "3"]].concat(), &[]);
+    assert!(!ok && stderr.contains("the tables are 1 and 2"), "{stderr}");
     let (ok, _, stderr) = slam(&["bench", "paper", "--sequences", seq, "--versions", "fpga"], &[]);
     assert!(!ok && stderr.contains("unknown version fpga"), "{stderr}");
     let (ok, _, stderr) = slam(&["bench", "paper", "--sequences", seq, "--modes", "lidar"], &[]);
@@ -141,4 +157,27 @@ fn run_in_monocular_mode() {
     assert!(tracked.is_some_and(|n| n >= 30), "{stdout}");
     let (ok, _, stderr) = slam(&["run", "--dataset", &seq, "--mode", "mono", "--vocabulary", "none"], &[]);
     assert!(!ok && stderr.contains("monocular mode needs a vocabulary"), "{stderr}");
+}
+
+/// `--rerun FILE.rrd`: with the `rerun` feature, a Rerun recording of the run (its magic bytes,
+/// the entities it logs); without it, an error that says how to build it, before any work.
+#[test]
+fn rerun_recording_or_the_reason_there_is_none() {
+    let (dir, seq) = synthetic(20);
+    let rrd = dir.path().join("run.rrd");
+    let out = dir.path().join("out");
+    let args = ["run", "--dataset", &seq, "--rerun", rrd.to_str().unwrap(), "--out", out.to_str().unwrap()];
+    let (ok, _, stderr) = slam(&args, &[]);
+    if cfg!(feature = "rerun") {
+        assert!(ok, "{stderr}");
+        let bytes = std::fs::read(&rrd).unwrap();
+        assert!(bytes.starts_with(b"RRF2"), "not a Rerun file");
+        let text = String::from_utf8_lossy(&bytes);
+        for entity in ["world/camera", "world/map/points", "world/ground_truth", "world/final_trajectory"] {
+            assert!(text.contains(entity), "{entity} not logged");
+        }
+    } else {
+        assert!(!ok && stderr.contains("-F rerun"), "{stderr}");
+        assert!(!rrd.exists() && !out.exists(), "nothing done");
+    }
 }

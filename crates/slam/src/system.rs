@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 use dataset_io::{Calibration, DatasetFormat, Sequence, Settings};
 use geometry::{CalibratedCamera, Pinhole, RadTan, Se3, StereoRectification, StereoRig, Trajectory};
 use loop_closing::{DetectedLoop, GlobalBaReport, LoopCorrection, Vocabulary};
-use map::{KeyFrameId, Map, SharedMap};
+use map::{KeyFrameId, Map, MapPointId, SharedMap};
 use mapping::{LocalMapper, MapperCamera, MappingConfig, MappingReport};
 
 pub use crate::keyframes::{GLOBAL_BA_JOIN_KEYFRAMES, KeyframeReport};
@@ -413,12 +413,44 @@ impl Camera {
     }
 }
 
+/// What an observer of a run sees beside each frame's report ([`run_sequence_observed`]).
+#[derive(Clone, Copy, Debug)]
+pub struct FrameView<'a> {
+    /// The map as it is once the frame is done (read-lock it briefly: tracking waits).
+    pub map: &'a SharedMap,
+    /// The frame's keypoints that tracking matched to map points, `(x, y)` in level-0 pixels of
+    /// the rectified left (or only) image ([`Tracker::last_matches`]); empty for frames dropped
+    /// or lost.
+    pub matches: &'a [([f32; 2], MapPointId)],
+}
+
 /// Runs the whole sequence and reports every frame to `on_frame` as it is done.
 pub fn run_sequence(
     sequence: Arc<Sequence>,
     setup: SequenceSetup,
     config: &SystemConfig,
     on_frame: &mut dyn FnMut(&FrameReport),
+) -> Result<RunReport, SystemError> {
+    run(sequence, setup, config, &mut |report, _| on_frame(report), false)
+}
+
+/// [`run_sequence`] for a viewer: each frame's report comes with a [`FrameView`] of the map and
+/// of the keypoints the frame tracked.
+pub fn run_sequence_observed(
+    sequence: Arc<Sequence>,
+    setup: SequenceSetup,
+    config: &SystemConfig,
+    on_frame: &mut dyn FnMut(&FrameReport, &FrameView<'_>),
+) -> Result<RunReport, SystemError> {
+    run(sequence, setup, config, on_frame, true)
+}
+
+fn run(
+    sequence: Arc<Sequence>,
+    setup: SequenceSetup,
+    config: &SystemConfig,
+    on_frame: &mut dyn FnMut(&FrameReport, &FrameView<'_>),
+    with_matches: bool,
 ) -> Result<RunReport, SystemError> {
     let start = Instant::now();
     let count = config.max_frames.map_or(sequence.len(), |n| n.min(sequence.len()));
@@ -529,7 +561,7 @@ pub fn run_sequence(
             for index in dropped {
                 let mut report = dropped_report(index, timestamps[index], tracker.state());
                 report.set_map_size(&shared.read());
-                on_frame(&report);
+                on_frame(&report, &FrameView { map: &shared, matches: &[] });
                 reports.push(report);
             }
             let extracted = match outcome {
@@ -538,7 +570,7 @@ pub fn run_sequence(
                     let mut report = dropped_report(index, timestamps[index], tracker.state());
                     report.warnings.push(format!("{warning}; frame {index} skipped"));
                     report.set_map_size(&shared.read());
-                    on_frame(&report);
+                    on_frame(&report, &FrameView { map: &shared, matches: &[] });
                     reports.push(report);
                     return;
                 }
@@ -584,7 +616,8 @@ pub fn run_sequence(
                 }
             }
             report.set_map_size(&shared.read());
-            on_frame(&report);
+            let matches = if with_matches { tracker.last_matches() } else { Vec::new() };
+            on_frame(&report, &FrameView { map: &shared, matches: &matches });
             reports.push(report);
         };
         // Monocular: the frames offered to the initializer get twice the features. Whether frame

@@ -206,6 +206,20 @@ impl Tracker {
         self.last_relative
     }
 
+    /// The last tracked frame's keypoints that tracking matched to map points: `(x, y)` in
+    /// level-0 pixels of the left (or only) image, and the point (empty when the last frame was
+    /// lost). For viewers: what a frame tracked, drawn over its image.
+    pub fn last_matches(&self) -> Vec<([f32; 2], MapPointId)> {
+        let Some((frame, matches)) = &self.last else { return Vec::new() };
+        if frame.camera_from_world.is_none() {
+            return Vec::new();
+        }
+        matches
+            .iter()
+            .filter_map(|&(f, p)| frame.features.keypoints.get(f).map(|k| ([k.x, k.y], p)))
+            .collect()
+    }
+
     /// How many times the tracker found its place again after being lost (relocalized, or resumed
     /// from the keyframe it was lost from).
     pub fn relocalizations(&self) -> usize {
