@@ -20,7 +20,7 @@ use slam::system::{Backend, Mode, RunReport, SequenceSetup, SystemConfig, run_se
 use slam::tracking::tracker::TrackerConfig;
 
 use crate::progress::Progress;
-use crate::run_cmd::{default_cache, evaluate, pose_array, vocabulary_from};
+use crate::run_cmd::{default_cache, evaluate, pose_array, timings, vocabulary_from};
 
 /// `slam bench …`.
 #[derive(Debug, Args)]
@@ -184,12 +184,8 @@ fn measure(sequence: &Arc<Sequence>, setup: &SequenceSetup, config: &SystemConfi
             .filter_map(|f| f.camera_from_world.as_ref().map(pose_array))
             .collect(),
         stage_ms: {
-            let processed = || report.frames.iter().filter(|f| !f.dropped);
-            [
-                median(&processed().map(|f| f.extract_ms).collect::<Vec<_>>()),
-                median(&processed().map(|f| f.track_ms).collect::<Vec<_>>()),
-                median(&report.mapping_reports().map(|m| m.total_ms).collect::<Vec<_>>()),
-            ]
+            let t = timings(&report);
+            [median(&t.extract_ms), median(&t.track_ms), median(&t.mapping_ms)]
         },
         keyframes: report.keyframes,
         aligned: evaluation.map(|e| (e.reference, e.aligned_estimate)),

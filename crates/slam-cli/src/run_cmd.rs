@@ -522,15 +522,15 @@ fn mean(values: &[f64]) -> f64 {
 }
 
 /// Per-frame figures of the processed frames.
-struct Timings {
-    extract_ms: Vec<f64>,
-    track_ms: Vec<f64>,
+pub(crate) struct Timings {
+    pub(crate) extract_ms: Vec<f64>,
+    pub(crate) track_ms: Vec<f64>,
     /// Local mapping of the frames that made a keyframe.
-    mapping_ms: Vec<f64>,
+    pub(crate) mapping_ms: Vec<f64>,
     fps: Vec<f64>,
 }
 
-fn timings(report: &RunReport) -> Timings {
+pub(crate) fn timings(report: &RunReport) -> Timings {
     let processed: Vec<&FrameReport> = report.frames.iter().filter(|f| !f.dropped).collect();
     Timings {
         extract_ms: processed.iter().map(|f| f.extract_ms).collect(),
