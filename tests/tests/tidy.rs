@@ -114,9 +114,9 @@ fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
     }
 }
 
-/// `unsafe_code` is denied workspace-wide; the one audited exception is the SSE2 call of the
-/// FAST segment test (`orb_features::fast::simd`), whose only requirement is a CPU feature
-/// every x86-64 processor has. A new `unsafe` anywhere else fails here and needs a reason.
+/// `unsafe_code` is denied workspace-wide; the one audited exception is the call of a kernel's
+/// AVX2 copy in `orb_features::simd::multiversion!`, made only after the processor was seen to
+/// have AVX2. A new `unsafe` anywhere else fails here and needs a reason.
 #[test]
 fn unsafe_code_stays_in_its_one_audited_place() {
     let mut files = Vec::new();
@@ -133,5 +133,5 @@ fn unsafe_code_stays_in_its_one_audited_place() {
         }
     }
     assert_eq!(found.len(), 1, "unsafe code outside its audited place: {found:?}");
-    assert!(found[0].starts_with("crates/orb-features/src/fast.rs:"), "{found:?}");
+    assert!(found[0].starts_with("crates/orb-features/src/simd.rs:"), "{found:?}");
 }

@@ -35,6 +35,12 @@ fn benches(c: &mut Criterion) {
     let mut features = Features::default();
     let mut group = c.benchmark_group("orb_1241x376_2000");
     group.bench_function("extract_single_thread", |b| b.iter(|| extractor.extract(image, &mut features)));
+    // The same with the AVX2 kernels switched off (identical output; `orb_features::simd`).
+    orb_features::simd::force_portable(true);
+    group.bench_function("extract_single_thread_baseline_simd", |b| {
+        b.iter(|| extractor.extract(image, &mut features))
+    });
+    orb_features::simd::force_portable(false);
 
     let scales = params.scales();
     let per_level = params.features_per_level();
@@ -51,12 +57,12 @@ fn benches(c: &mut Criterion) {
             }
         })
     });
-    // The first part of the one above: the FAST score maps of every level at iniThFAST.
+    // The first part of the one above: the FAST score maps of every level (at minThFAST).
     let (mut map, mut fast) = (Vec::new(), FastScratch::default());
     group.bench_function("stage_fast_score_maps", |b| {
         b.iter(|| {
             for level in pyramid.levels() {
-                fast_scores(level, 20, &mut map, &mut fast);
+                fast_scores(level, 7, &mut map, &mut fast);
             }
         })
     });

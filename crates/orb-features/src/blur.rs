@@ -41,6 +41,7 @@ pub struct BlurScratch {
     padded_row: Vec<u16>,
 }
 
+crate::simd::multiversion! {
 /// Blurs a tightly packed `width × height` image into `dst` (same size).
 pub fn gaussian_blur(src: &[u8], width: usize, height: usize, dst: &mut [u8], scratch: &mut BlurScratch) {
     let taps = TAPS;
@@ -87,6 +88,7 @@ pub fn gaussian_blur(src: &[u8], width: usize, height: usize, dst: &mut [u8], sc
             out[x] = ((sum + (1 << 15)) >> 16).min(255) as u8;
         }
     }
+}
 }
 
 #[cfg(test)]

@@ -2,7 +2,7 @@
 
 use crate::blur::{BlurScratch, gaussian_blur};
 use crate::descriptor::{Descriptor, compute};
-use crate::fast::{Corner, FastScratch, detect, score_map, window_corners};
+use crate::fast::{Corner, FastScratch, local_maxima, score_map_in, window_corners, window_maxima};
 use crate::image::{ImageError, ImageView, PaddedImage};
 use crate::orientation::{HALF_PATCH_SIZE, circle_half_widths, ic_angle_deg};
 use crate::params::{OrbParams, ParamsError};
@@ -82,6 +82,7 @@ pub const MIN_IMAGE_SIDE: usize = 2 * (EDGE_THRESHOLD - 3) + CELL_SIZE as usize;
 pub struct DetectScratch {
     fast: FastScratch,
     map: Vec<u8>,
+    maxima: Vec<u8>,
     cell: Vec<Corner>,
     candidates: Vec<Candidate>,
     kept: Vec<LevelKeypoint>,
@@ -191,14 +192,23 @@ impl CellGrid {
     }
 }
 
-/// FAST scores of a whole level at the first threshold (stage 1 of detection).
-pub fn fast_scores(level: &PaddedImage, ini_th: u8, map: &mut Vec<u8>, scratch: &mut FastScratch) {
-    score_map(level.interior(), ini_th, map, scratch);
+/// FAST scores of a level's cells (stage 1 of detection), made at the lower threshold `min_th`:
+/// a pixel's score does not depend on the threshold (a corner at `t` is a pixel whose score is
+/// at least `t`), so this one map serves both of ORB-SLAM2's thresholds.
+pub fn fast_scores(level: &PaddedImage, min_th: u8, map: &mut Vec<u8>, scratch: &mut FastScratch) {
+    // Only the centres some cell looks at: inside the grid, 3 pixels from its edges.
+    let area = CellGrid::new(level.width(), level.height()).map_or((0, 0, 0, 0), |g| {
+        let inset = |v: i32| (v.max(0) as usize).saturating_sub(3);
+        ((g.min_border + 3) as usize, (g.min_border + 3) as usize, inset(g.max_x), inset(g.max_y))
+    });
+    score_map_in(level.interior(), min_th, area, map, scratch);
 }
 
 /// The corners of every 30-pixel cell (6 pixels of overlap) read from the level's score `map`
-/// (made by [`fast_scores`] at `ini_th`), FAST again at `min_th` in cells where there are none
-/// (stage 2). Positions are relative to the cell grid's corner, as ORB-SLAM2 keeps them.
+/// (made by [`fast_scores`] at `min_th` or lower): those at `ini_th`, or in cells where there are
+/// none, those at `min_th` (stage 2) — what ORB-SLAM2 gets by running FAST on each cell, again at
+/// `min_th` where the first run found nothing. Positions are relative to the cell grid's corner,
+/// as ORB-SLAM2 keeps them.
 pub fn cell_candidates(
     level: &PaddedImage,
     map: &[u8],
@@ -209,16 +219,13 @@ pub fn cell_candidates(
 ) {
     out.clear();
     let Some(grid) = CellGrid::new(level.width(), level.height()) else { return };
-    let image = level.interior();
+    let width = level.width();
+    local_maxima(map, width, level.height(), ini_th, &mut scratch.maxima);
     for CellWindow { x0, y0, x1, y1 } in grid.windows() {
         scratch.cell.clear();
-        window_corners(map, image.width(), (x0, y0, x1, y1), ini_th, &mut scratch.cell);
+        window_maxima(map, &scratch.maxima, width, (x0, y0, x1, y1), ini_th, &mut scratch.cell);
         if scratch.cell.is_empty() {
-            let offset = y0 * image.stride() + x0;
-            let Ok(cell) = ImageView::new(&image.data()[offset..], x1 - x0, y1 - y0, image.stride()) else {
-                continue;
-            };
-            detect(cell, min_th, &mut scratch.cell, &mut scratch.fast);
+            window_corners(map, width, (x0, y0, x1, y1), min_th, &mut scratch.cell);
         }
         for c in &scratch.cell {
             out.push(grid.candidate(x0 + usize::from(c.x), y0 + usize::from(c.y), c.score));
@@ -254,7 +261,7 @@ pub fn detect_level(
     let mut map = std::mem::take(&mut scratch.map);
     let mut candidates = std::mem::take(&mut scratch.candidates);
     let mut kept = std::mem::take(&mut scratch.kept);
-    fast_scores(level, ini_th, &mut map, &mut scratch.fast);
+    fast_scores(level, min_th, &mut map, &mut scratch.fast);
     cell_candidates(level, &map, ini_th, min_th, scratch, &mut candidates);
     distribute_candidates(level, &candidates, wanted, &mut kept);
     out.extend_from_slice(&kept);

@@ -40,44 +40,6 @@ const CIRCLE: [(isize, isize); 16] = [
 pub struct FastScratch {
     scores: [Vec<u8>; 3],
     positions: [Vec<u16>; 3],
-    /// Per pixel of a row: OpenCV's quick-test bits (1 darker, 2 brighter; 0 rejects).
-    quick: Vec<u8>,
-    /// Per pixel of a row: `v − t` and `v + t`, saturated.
-    lo: Vec<u8>,
-    hi: Vec<u8>,
-}
-
-/// OpenCV's quick test for a whole row at once: for each centre, the AND over the four opposite
-/// pairs `(k, k+8)` of "either is darker / brighter", in bits 1 and 2. Written as plain loops over
-/// byte slices so that the compiler vectorizes it. Saturating `v ∓ t` is exact: a pixel can never
-/// be below 0 or above 255.
-fn quick_test(
-    data: &[u8],
-    start: usize,
-    n: usize,
-    offsets: &[isize; 16],
-    threshold: u8,
-    scratch: &mut FastScratch,
-) {
-    let centre = &data[start..start + n];
-    let ring = |k: usize| {
-        let s = (start as isize + offsets[k]) as usize;
-        &data[s..s + n]
-    };
-    scratch.lo.clear();
-    scratch.lo.extend(centre.iter().map(|&v| v.saturating_sub(threshold)));
-    scratch.hi.clear();
-    scratch.hi.extend(centre.iter().map(|&v| v.saturating_add(threshold)));
-    let (lo, hi, out) = (&scratch.lo[..n], &scratch.hi[..n], &mut scratch.quick[..n]);
-    out.fill(3);
-    for pair in [[0, 8], [2, 10], [4, 12], [6, 14], [1, 9], [3, 11], [5, 13], [7, 15]] {
-        let (a, b) = (ring(pair[0]), ring(pair[1]));
-        for j in 0..n {
-            let darker = u8::from(a[j] < lo[j]) | u8::from(b[j] < lo[j]);
-            let brighter = u8::from(a[j] > hi[j]) | u8::from(b[j] > hi[j]);
-            out[j] &= darker | (brighter << 1);
-        }
-    }
 }
 
 /// The strongest arc of one polarity: the largest, over the 16 arcs of 9 contiguous circle
@@ -108,188 +70,162 @@ fn corner_score(ring_d: &[i16; 16], threshold: i32) -> u8 {
     (best.max(threshold) - 1) as u8
 }
 
-/// Whether the 16-bit circular mask has 9 consecutive set bits (OpenCV's run count over the
-/// 25-long unrolled circle).
-fn has_arc_of_nine(mask: u32) -> bool {
-    let m = mask | (mask << 16);
-    let mut run = m;
-    for k in 1..9 {
-        run &= m >> k;
+/// Centres per chunk of the segment test: the byte lanes of one AVX2 vector (two SSE2 ones).
+const LANES: usize = 32;
+
+/// One byte per centre of a chunk.
+type Lanes = [u8; LANES];
+
+/// The strength of the strongest arc of 9, per lane, from the 16 circle contrasts of one
+/// polarity saturated at 0 (`c[k][j]` for circle position `k` of centre `j`): the largest over
+/// the 16 arcs of the smallest contrast on the arc, by minima over runs of 2, 4, 8, then 9.
+#[inline(always)]
+fn strongest_arcs(c: &[Lanes; 16]) -> Lanes {
+    #[inline(always)]
+    fn min(a: &Lanes, b: &Lanes) -> Lanes {
+        let mut out = [0u8; LANES];
+        for j in 0..LANES {
+            out[j] = a[j].min(b[j]);
+        }
+        out
     }
-    run != 0
-}
-
-/// Pixels per chunk of the segment test: one 128-bit vector of bytes.
-const CHUNK: usize = 16;
-
-/// Per lane of a 16-bit mask over the 16 circle positions, whether 9 circularly contiguous
-/// positions are all set: runs of 2, 4, 8, then 9 by doubling. `m[k]` holds bit `j` for centre
-/// `j` of a chunk; the result has bit `j` set where centre `j` passes.
-fn arc_of_nine_lanes(m: &[u32; 16]) -> u32 {
-    let mut runs2 = [0u32; 16];
+    let mut runs2 = [[0u8; LANES]; 16];
     for k in 0..16 {
-        runs2[k] = m[k] & m[(k + 1) & 15];
+        runs2[k] = min(&c[k], &c[(k + 1) & 15]);
     }
-    let mut runs4 = [0u32; 16];
+    let mut runs4 = [[0u8; LANES]; 16];
     for k in 0..16 {
-        runs4[k] = runs2[k] & runs2[(k + 2) & 15];
+        runs4[k] = min(&runs2[k], &runs2[(k + 2) & 15]);
     }
-    let mut any = 0u32;
+    let mut best = [0u8; LANES];
     for k in 0..16 {
-        any |= runs4[k] & runs4[(k + 4) & 15] & m[(k + 8) & 15];
-    }
-    any
-}
-
-/// FAST's segment test for the 16 centres starting at `data[centre]`: bit `j` of the first mask
-/// is set where 9 contiguous circle pixels of centre `j` are all darker than `v − t`, of the
-/// second where they are all brighter than `v + t`. `None` if the circle leaves `data`.
-fn segment_masks(data: &[u8], centre: usize, offsets: &[isize; 16], threshold: u8) -> Option<(u32, u32)> {
-    let (mut darker, mut brighter) = ([0u32; 16], [0u32; 16]);
-    let c = data.get(centre..)?.first_chunk::<CHUNK>()?;
-    let compare = |k: usize| -> Option<(u32, u32)> {
-        let ring = data.get(centre.checked_add_signed(offsets[k])?..)?.first_chunk::<CHUNK>()?;
-        Some(simd::compare(ring, c, threshold))
-    };
-    // OpenCV's quick rejection: a run of 9 holds one of positions k and k + 8, for every k; test
-    // k = 0 and 4 first and skip the chunk when no centre can pass.
-    for k in [0, 8, 4, 12] {
-        (darker[k], brighter[k]) = compare(k)?;
-    }
-    let maybe = |m: &[u32; 16]| (m[0] | m[8]) & (m[4] | m[12]);
-    if maybe(&darker) | maybe(&brighter) == 0 {
-        return Some((0, 0));
-    }
-    for k in [1, 2, 3, 5, 6, 7, 9, 10, 11, 13, 14, 15] {
-        (darker[k], brighter[k]) = compare(k)?;
-    }
-    Some((arc_of_nine_lanes(&darker), arc_of_nine_lanes(&brighter)))
-}
-
-/// The per-lane comparisons of the segment test: bit `j` of the first mask where
-/// `ring[j] < centre[j] − t`, of the second where `ring[j] > centre[j] + t` (saturating, which is
-/// exact: no pixel is below 0 or above 255).
-#[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
-mod simd {
-    use std::arch::x86_64::{
-        __m128i, _mm_adds_epu8, _mm_cmpeq_epi8, _mm_max_epu8, _mm_min_epu8, _mm_movemask_epi8,
-        _mm_set_epi64x, _mm_set1_epi8, _mm_subs_epu8,
-    };
-
-    #[target_feature(enable = "sse2")]
-    fn load(bytes: &[u8; 16]) -> __m128i {
-        let (lo, hi) = bytes.split_at(8);
-        let word = |half: &[u8]| i64::from_le_bytes(half.try_into().unwrap_or([0; 8]));
-        _mm_set_epi64x(word(hi), word(lo))
-    }
-
-    #[target_feature(enable = "sse2")]
-    fn compare_sse2(ring: &[u8; 16], centre: &[u8; 16], threshold: u8) -> (u32, u32) {
-        let (r, c, t) = (load(ring), load(centre), _mm_set1_epi8(threshold as i8));
-        let (lo, hi) = (_mm_subs_epu8(c, t), _mm_adds_epu8(c, t));
-        // r ≥ lo ⇔ max(r, lo) = r; r ≤ hi ⇔ min(r, hi) = r.
-        let not_darker = _mm_movemask_epi8(_mm_cmpeq_epi8(_mm_max_epu8(r, lo), r)) as u32;
-        let not_brighter = _mm_movemask_epi8(_mm_cmpeq_epi8(_mm_min_epu8(r, hi), r)) as u32;
-        (!not_darker & 0xFFFF, !not_brighter & 0xFFFF)
-    }
-
-    pub(super) fn compare(ring: &[u8; 16], centre: &[u8; 16], threshold: u8) -> (u32, u32) {
-        // SAFETY: `compare_sse2` only needs SSE2, which this build enables for the whole target
-        // (the `cfg` on the module), so every CPU that runs the binary has it. It touches memory
-        // only through the two array references.
-        #[allow(unsafe_code)]
-        unsafe {
-            compare_sse2(ring, centre, threshold)
+        let arc = min(&min(&runs4[k], &runs4[(k + 4) & 15]), &c[(k + 8) & 15]);
+        for j in 0..LANES {
+            best[j] = best[j].max(arc[j]);
         }
     }
+    best
 }
 
-/// The portable comparisons (targets without SSE2): the same masks, lane by lane.
-#[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
-mod simd {
-    pub(super) fn compare(ring: &[u8; 16], centre: &[u8; 16], threshold: u8) -> (u32, u32) {
-        let (mut darker, mut brighter) = (0u32, 0u32);
-        for j in 0..16 {
-            darker |= u32::from(ring[j] < centre[j].saturating_sub(threshold)) << j;
-            brighter |= u32::from(ring[j] > centre[j].saturating_add(threshold)) << j;
+crate::simd::multiversion! {
+/// FAST for the [`LANES`] centres starting at `data[centre]`, all lanes at once: per lane the
+/// strength of the strongest arc of 9 (darker or brighter), which exceeds `threshold` exactly
+/// where the centre is a corner, its OpenCV score then being the strength minus one. Contrasts
+/// are saturated bytes (`v ⊖ p`, `p ⊖ v`): a pixel on the wrong side counts 0, which changes no
+/// arc above the threshold — and two arcs of 9 on 16 pixels share one, so at most one polarity
+/// has an arc above 0. `None` when the circles leave `data`; all zeros when OpenCV's quick test
+/// (one of positions 0 and 8 and one of 4 and 12 past the threshold) rejects every lane.
+#[allow(clippy::needless_range_loop)] // lane loops read several arrays at the same index
+fn chunk_strengths(
+    data: &[u8],
+    centre: usize,
+    offsets: &[isize; 16],
+    threshold: u8,
+) -> Option<(Lanes, u32)> {
+    // The part of `data` the 16 circles of the chunk reach (±3 rows, ±3 columns).
+    let (lowest, highest) = (offsets.iter().min().copied()?, offsets.iter().max().copied()?);
+    let first = centre.checked_add_signed(lowest)?;
+    let window = data.get(first..centre.checked_add_signed(highest)? + LANES)?;
+    let lanes = |offset: isize| -> &Lanes {
+        let start = (offset - lowest) as usize;
+        window[start..].first_chunk::<LANES>().unwrap_or(&[0; LANES])
+    };
+    let v = lanes(0);
+    #[inline(always)]
+    fn contrast(a: &Lanes, b: &Lanes) -> Lanes {
+        let mut out = [0u8; LANES];
+        for j in 0..LANES {
+            out[j] = a[j].saturating_sub(b[j]);
         }
-        (darker, brighter)
+        out
     }
+    let darker = |k: usize| contrast(v, lanes(offsets[k]));
+    let brighter = |k: usize| contrast(lanes(offsets[k]), v);
+    let quick = |c: [Lanes; 4]| -> u8 {
+        let mut most = 0u8;
+        for j in 0..LANES {
+            most = most.max(c[0][j].max(c[2][j]).min(c[1][j].max(c[3][j])));
+        }
+        most
+    };
+    if quick([darker(0), darker(4), darker(8), darker(12)]).max(quick([
+        brighter(0),
+        brighter(4),
+        brighter(8),
+        brighter(12),
+    ])) <= threshold
+    {
+        return Some(([0; LANES], 0));
+    }
+    let d = [
+        darker(0), darker(1), darker(2), darker(3), darker(4), darker(5), darker(6), darker(7),
+        darker(8), darker(9), darker(10), darker(11), darker(12), darker(13), darker(14), darker(15),
+    ];
+    let dark = strongest_arcs(&d);
+    let b = [
+        brighter(0), brighter(1), brighter(2), brighter(3), brighter(4), brighter(5), brighter(6),
+        brighter(7), brighter(8), brighter(9), brighter(10), brighter(11), brighter(12), brighter(13),
+        brighter(14), brighter(15),
+    ];
+    let bright = strongest_arcs(&b);
+    let mut out = [0u8; LANES];
+    let mut corners = 0u32;
+    for j in 0..LANES {
+        out[j] = dark[j].max(bright[j]);
+        corners |= u32::from(out[j] > threshold) << j;
+    }
+    Some((out, corners))
+}
 }
 
-/// The score of the corner at `data[centre]` whose arc of 9 is `darker` (else brighter) than the
-/// centre: OpenCV's `cornerScore<16>`, which is that arc polarity's strength minus one — the other
-/// polarity has no arc above 0 (two arcs of 9 on 16 pixels share a pixel), and the strength is
-/// above the threshold.
-fn score_at(data: &[u8], centre: usize, offsets: &[isize; 16], darker: bool) -> u8 {
+/// The same strength for one centre, when a whole chunk would leave `data`.
+fn strength_at(data: &[u8], centre: usize, offsets: &[isize; 16]) -> u8 {
     let v = i32::from(data[centre]);
     let diffs: [i16; 16] =
         std::array::from_fn(|k| (v - i32::from(data[(centre as isize + offsets[k]) as usize])) as i16);
-    (strongest_arc(&diffs, darker) - 1) as u8
+    strongest_arc(&diffs, true).max(strongest_arc(&diffs, false)).max(0) as u8
 }
 
-/// Scores pixels `[3, 3 + n)` of the row starting at `row_start` (an index into `data`): writes
+/// Scores pixels `[first, first + n)` of the row starting at `row_start` (an index into `data`): writes
 /// each corner's score to `scores[j]` and pushes `j` (in increasing order); leaves the other
-/// entries alone. Whole 16-pixel chunks that the quick test rejects are skipped; the others get
-/// the full segment test of [`segment_masks`]; the last, partial chunk goes pixel by pixel.
+/// entries alone. [`LANES`] centres at a time; lanes past the row's end are computed and dropped
+/// (they read pixels that exist: the next ones in `data`), except at the very end of `data`,
+/// where the last centres go one by one.
 #[allow(clippy::too_many_arguments)]
 fn score_row(
     data: &[u8],
     row_start: usize,
+    first: usize,
     n: usize,
     offsets: &[isize; 16],
     threshold: u8,
-    scratch: &mut FastScratch,
     scores: &mut [u8],
     positions: &mut Vec<u16>,
 ) {
-    let t = i32::from(threshold);
-    if n < CHUNK {
-        scratch.quick.resize(n, 0);
-        quick_test(data, row_start + 3, n, offsets, threshold, scratch);
-        // Too narrow for one chunk: pixel by pixel.
-        for jj in 0..n {
-            let d = scratch.quick[jj];
-            if d == 0 {
-                continue;
-            }
-            let j = jj + 3;
-            let centre = row_start + j;
-            let v = i32::from(data[centre]);
-            // Bit k set where circle pixel k is darker (brighter) than the centre by more than t.
-            let (mut darker, mut brighter) = (0u32, 0u32);
-            for (k, &offset) in offsets.iter().enumerate() {
-                let p = i32::from(data[(centre as isize + offset) as usize]);
-                darker |= u32::from(p < v - t) << k;
-                brighter |= u32::from(p > v + t) << k;
-            }
-            let dark = d & 1 != 0 && has_arc_of_nine(darker);
-            if dark || (d & 2 != 0 && has_arc_of_nine(brighter)) {
-                scores[j] = score_at(data, centre, offsets, dark);
-                positions.push(j as u16);
-            }
+    let mut push = |j: usize, strength: u8| {
+        if strength > threshold {
+            scores[j] = strength - 1;
+            positions.push(j as u16);
         }
-        return;
-    }
-    // Chunks of 16 from the left; the last one ends at the row's end and overlaps the one before,
-    // its lanes already done masked off.
-    let mut chunk = 0;
-    loop {
-        let start = chunk.min(n - CHUNK);
-        let fresh = u32::MAX << (chunk - start);
-        if let Some((darker, brighter)) = segment_masks(data, row_start + 3 + start, offsets, threshold) {
-            let mut corners = (darker | brighter) & fresh;
-            while corners != 0 {
-                let lane = corners.trailing_zeros();
-                corners &= corners - 1;
-                let j = start + lane as usize + 3;
-                scores[j] = score_at(data, row_start + j, offsets, (darker >> lane) & 1 != 0);
-                positions.push(j as u16);
+    };
+    for start in (0..n).step_by(LANES) {
+        let lanes = (n - start).min(LANES);
+        match chunk_strengths(data, row_start + first + start, offsets, threshold) {
+            Some((strengths, mut corners)) => {
+                if lanes < LANES {
+                    corners &= (1u32 << lanes) - 1;
+                }
+                while corners != 0 {
+                    let lane = corners.trailing_zeros() as usize;
+                    corners &= corners - 1;
+                    push(first + start + lane, strengths[lane]);
+                }
             }
-        }
-        chunk += CHUNK;
-        if chunk >= n {
-            break;
+            None => {
+                for j in first + start..first + start + lanes {
+                    push(j, strength_at(data, row_start + j, offsets));
+                }
+            }
         }
     }
 }
@@ -320,10 +256,10 @@ pub fn detect(image: ImageView<'_>, threshold: u8, out: &mut Vec<Corner>, scratc
             score_row(
                 data,
                 i * image.stride(),
+                3,
                 w - 6,
                 &offsets,
                 threshold,
-                scratch,
                 &mut scores[slot],
                 &mut positions[slot],
             );
@@ -359,17 +295,31 @@ pub fn detect(image: ImageView<'_>, threshold: u8, out: &mut Vec<Corner>, scratc
 /// scoring the cells' overlaps twice.
 pub fn score_map(image: ImageView<'_>, threshold: u8, map: &mut Vec<u8>, scratch: &mut FastScratch) {
     let (w, h) = (image.width(), image.height());
+    score_map_in(image, threshold, (3, 3, w.saturating_sub(3), h.saturating_sub(3)), map, scratch);
+}
+
+/// [`score_map`] for the centres in `x0..x1 × y0..y1` only (clipped to `[3, w−3) × [3, h−3)`);
+/// the rest of the map is 0.
+pub fn score_map_in(
+    image: ImageView<'_>,
+    threshold: u8,
+    (x0, y0, x1, y1): (usize, usize, usize, usize),
+    map: &mut Vec<u8>,
+    scratch: &mut FastScratch,
+) {
+    let (w, h) = (image.width(), image.height());
     map.clear();
     map.resize(w * h, 0);
-    if w < 7 || h < 7 {
+    let (x0, y0, x1, y1) = (x0.max(3), y0.max(3), x1.min(w.saturating_sub(3)), y1.min(h.saturating_sub(3)));
+    if x1 <= x0 || y1 <= y0 {
         return;
     }
     let offsets: [isize; 16] = CIRCLE.map(|(dx, dy)| dx + dy * image.stride() as isize);
     let mut positions = std::mem::take(&mut scratch.positions[0]);
-    for i in 3..h - 3 {
+    for i in y0..y1 {
         positions.clear();
         let row = &mut map[i * w..(i + 1) * w];
-        score_row(image.data(), i * image.stride(), w - 6, &offsets, threshold, scratch, row, &mut positions);
+        score_row(image.data(), i * image.stride(), x0, x1 - x0, &offsets, threshold, row, &mut positions);
     }
     scratch.positions[0] = positions;
 }
@@ -432,6 +382,107 @@ pub fn window_corners(
                 consider(x, y, s);
             }
         }
+    }
+}
+
+crate::simd::multiversion! {
+/// The strict 3×3 maxima at `threshold` of a `width × height` score map (made at a threshold ≤
+/// `threshold`; scores below it count as 0): `out[i] = map[i]` where it is at least `threshold`
+/// and exceeds all 8 neighbours, 0 elsewhere and on the map's outer ring. Made once per level, it
+/// lets [`window_maxima`] skip the non-max suppression inside each cell.
+pub fn local_maxima(map: &[u8], width: usize, height: usize, threshold: u8, out: &mut Vec<u8>) {
+    out.clear();
+    out.resize(width * height, 0);
+    if width < 3 || height < 3 || map.len() < width * height {
+        return;
+    }
+    let n = width - 2;
+    for y in 1..height - 1 {
+        let row = |r: usize, dx: usize| &map[r * width + dx..r * width + dx + n];
+        let (a0, a1, a2) = (row(y - 1, 0), row(y - 1, 1), row(y - 1, 2));
+        let (b0, b1, b2) = (row(y, 0), row(y, 1), row(y, 2));
+        let (c0, c1, c2) = (row(y + 1, 0), row(y + 1, 1), row(y + 1, 2));
+        let dst = &mut out[y * width + 1..y * width + 1 + n];
+        let at = |s: u8| if s >= threshold { s } else { 0 };
+        for j in 0..n {
+            let around = at(a0[j]).max(at(a1[j])).max(at(a2[j])).max(at(b0[j]));
+            let around = around.max(at(b2[j])).max(at(c0[j])).max(at(c1[j])).max(at(c2[j]));
+            let s = at(b1[j]);
+            dst[j] = if s > around { s } else { 0 };
+        }
+    }
+}
+}
+
+/// [`window_corners`], reading the interior of the window's detection area from the level's
+/// [`local_maxima`] at the same `threshold` (where every neighbour is inside the area, the
+/// window's suppression is the level's) and suppressing only on the area's outer ring, where
+/// neighbours outside the window count as 0. Same corners, same order.
+pub fn window_maxima(
+    map: &[u8],
+    maxima: &[u8],
+    width: usize,
+    (x0, y0, x1, y1): (usize, usize, usize, usize),
+    threshold: u8,
+    out: &mut Vec<Corner>,
+) {
+    if x1 < x0 + 9 || y1 < y0 + 9 {
+        window_corners(map, width, (x0, y0, x1, y1), threshold, out);
+        return;
+    }
+    let (left, right, top, bottom) = (x0 + 3, x1 - 3, y0 + 3, y1 - 3);
+    let score = |x: usize, y: usize| -> u8 {
+        if x < left || x >= right || y < top || y >= bottom {
+            return 0;
+        }
+        let s = map[y * width + x];
+        if s >= threshold { s } else { 0 }
+    };
+    let ring = |x: usize, y: usize| -> Option<Corner> {
+        let s = score(x, y);
+        if s == 0 {
+            return None;
+        }
+        let neighbours = [
+            score(x - 1, y - 1),
+            score(x, y - 1),
+            score(x + 1, y - 1),
+            score(x - 1, y),
+            score(x + 1, y),
+            score(x - 1, y + 1),
+            score(x, y + 1),
+            score(x + 1, y + 1),
+        ];
+        neighbours.iter().all(|&n| s > n).then_some(Corner {
+            x: (x - x0) as u16,
+            y: (y - y0) as u16,
+            score: s,
+        })
+    };
+    for y in top..bottom {
+        if y == top || y + 1 == bottom {
+            out.extend((left..right).filter_map(|x| ring(x, y)));
+            continue;
+        }
+        out.extend(ring(left, y));
+        let row = &maxima[y * width..(y + 1) * width];
+        let mut x = left + 1;
+        // Maxima are sparse: read eight bytes at a time and visit the nonzero ones.
+        while x + 8 < right {
+            let mut word = u64::from_le_bytes(row[x..x + 8].try_into().unwrap_or([0; 8]));
+            while word != 0 {
+                let byte = word.trailing_zeros() as usize / 8;
+                word &= !(0xFF << (byte * 8));
+                out.push(Corner { x: (x + byte - x0) as u16, y: (y - y0) as u16, score: row[x + byte] });
+            }
+            x += 8;
+        }
+        for (x, &s) in row.iter().enumerate().take(right - 1).skip(x) {
+            if s != 0 {
+                out.push(Corner { x: (x - x0) as u16, y: (y - y0) as u16, score: s });
+            }
+        }
+        out.extend(ring(right - 1, y));
     }
 }
 
@@ -542,6 +593,14 @@ mod tests {
                 let mut got = Vec::new();
                 window_corners(&map, w, (x0, y0, x1, y1), t, &mut got);
                 assert_eq!(got, want, "window {:?} threshold {t}", (x0, y0, x1, y1));
+                {
+                    // Through the level's maxima.
+                    let mut maxima = Vec::new();
+                    local_maxima(&map, w, h, t, &mut maxima);
+                    got.clear();
+                    window_maxima(&map, &maxima, w, (x0, y0, x1, y1), t, &mut got);
+                    assert_eq!(got, want, "maxima, window {:?}", (x0, y0, x1, y1));
+                }
             }
         }
     }

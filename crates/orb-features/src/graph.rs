@@ -191,7 +191,7 @@ impl OrbGraph {
                     let level = ctx.read(level)?;
                     let mut out = ctx.write(scores)?;
                     let ScoreMap { scores, scratch } = &mut *out;
-                    fast_scores(&level.image, ini, scores, scratch);
+                    fast_scores(&level.image, min, scores, scratch);
                     Ok(())
                 })
                 .add();

@@ -29,6 +29,7 @@ mod params;
 mod pattern;
 pub mod pyramid;
 pub mod quadtree;
+pub mod simd;
 
 pub use descriptor::{Descriptor, distance};
 pub use extractor::{

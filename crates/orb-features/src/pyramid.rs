@@ -61,7 +61,7 @@ pub fn taps(src: usize, dst: usize, clamp_fraction: bool, out: &mut Vec<Tap>) {
 pub struct ResizeScratch {
     x_taps: Vec<Tap>,
     y_taps: Vec<Tap>,
-    rows: [Vec<i32>; 2],
+    rows: [Vec<i16>; 2],
     row_index: [usize; 2],
 }
 
@@ -77,16 +77,6 @@ pub fn resize_linear(src: ImageView<'_>, dst: &mut PaddedImage, scratch: &mut Re
         r.resize(dw, 0);
     }
     scratch.row_index = [usize::MAX, usize::MAX];
-    let horizontal = |row: &[u8], out: &mut [i32], x_taps: &[Tap]| {
-        // Past the right end the second weight is 0 (`clamp_fraction`), so the clipped neighbour
-        // adds nothing: one branch-free form for every tap.
-        let last = row.len() - 1;
-        for (o, t) in out.iter_mut().zip(x_taps) {
-            let a = i32::from(row[t.index]);
-            let b = i32::from(row[(t.index + 1).min(last)]);
-            *o = a * t.w0 + b * t.w1;
-        }
-    };
     for y in 0..dh {
         let t = scratch.y_taps[y];
         let sy = [t.index, (t.index + 1).min(sh - 1)];
@@ -97,18 +87,40 @@ pub fn resize_linear(src: ImageView<'_>, dst: &mut PaddedImage, scratch: &mut Re
         }
         for (k, &row) in sy.iter().enumerate() {
             if scratch.row_index[k] != row {
-                horizontal(src.row(row), &mut scratch.rows[k], &scratch.x_taps);
+                resize_row(src.row(row), &mut scratch.rows[k], &scratch.x_taps);
                 scratch.row_index[k] = row;
             }
         }
-        let (b0, b1) = (t.w0, t.w1);
-        let (r0, r1) = (&scratch.rows[0], &scratch.rows[1]);
-        let out = dst.interior_row_mut(y);
-        for x in 0..dw {
-            let v = ((b0 * (r0[x] >> 4)) >> 16) + ((b1 * (r1[x] >> 4)) >> 16) + 2;
-            out[x] = (v >> 2).clamp(0, 255) as u8;
-        }
+        let [r0, r1] = &scratch.rows;
+        blend_rows(r0, r1, t.w0 as i16, t.w1 as i16, dst.interior_row_mut(y));
     }
+}
+
+/// The horizontal pass of one row: `out[x] = (row[i]·w0 + row[i+1]·w1) >> 4` for each tap (the
+/// `>> 4` of OpenCV's vertical pass, done here so that the row fits `i16`: at most 255·2048 >> 4
+/// = 32640). Past the right end the second weight is 0 (`clamp_fraction`), so the clipped
+/// neighbour adds nothing: one branch-free form for every tap.
+fn resize_row(row: &[u8], out: &mut [i16], x_taps: &[Tap]) {
+    let last = row.len() - 1;
+    for (o, t) in out.iter_mut().zip(x_taps) {
+        let a = i32::from(row[t.index]);
+        let b = i32::from(row[(t.index + 1).min(last)]);
+        *o = ((a * t.w0 + b * t.w1) >> 4) as i16;
+    }
+}
+
+crate::simd::multiversion! {
+/// The vertical pass: `((b0·r0) >> 16 + (b1·r1) >> 16 + 2) >> 2`, saturated to 8 bits. Each
+/// product's high half is one 16-bit multiply-high per lane.
+fn blend_rows(r0: &[i16], r1: &[i16], b0: i16, b1: i16, out: &mut [u8]) {
+    let n = out.len().min(r0.len()).min(r1.len());
+    let (r0, r1, out) = (&r0[..n], &r1[..n], &mut out[..n]);
+    for x in 0..n {
+        let high = |r: i16, b: i16| ((i32::from(r) * i32::from(b)) >> 16) as i16;
+        let v = high(r0[x], b0) + high(r1[x], b1) + 2;
+        out[x] = (v >> 2).clamp(0, 255) as u8;
+    }
+}
 }
 
 /// Size of the level at `scale` of a `width × height` image, rounded as ORB-SLAM2 rounds it
