@@ -47,8 +47,16 @@ fn benches(c: &mut Criterion) {
     let mut pyramid = Pyramid::default();
     group.bench_function("stage_pyramid", |b| b.iter(|| pyramid.build(image, &scales)));
     pyramid.build(image, &scales);
+    // Every stage's input is made here first, so that a filtered run (one stage) measures it too.
     let mut scratch = DetectScratch::default();
     let mut keys: Vec<Vec<LevelKeypoint>> = vec![Vec::new(); scales.len()];
+    let (mut blurred, mut copy, mut blur) =
+        (vec![Vec::new(); scales.len()], Vec::new(), BlurScratch::default());
+    for (l, level) in pyramid.levels().iter().enumerate() {
+        detect_level(level, 20, 7, per_level[l], &mut scratch, &mut keys[l]);
+        compute_orientations(level, &mut keys[l]);
+        blur_level(level, &mut blurred[l], &mut copy, &mut blur);
+    }
     group.bench_function("stage_fast_and_quadtree", |b| {
         b.iter(|| {
             for (l, level) in pyramid.levels().iter().enumerate() {
@@ -73,8 +81,6 @@ fn benches(c: &mut Criterion) {
             }
         })
     });
-    let (mut blurred, mut copy, mut blur) =
-        (vec![Vec::new(); scales.len()], Vec::new(), BlurScratch::default());
     group.bench_function("stage_gaussian", |b| {
         b.iter(|| {
             for (l, level) in pyramid.levels().iter().enumerate() {

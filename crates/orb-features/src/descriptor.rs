@@ -6,21 +6,22 @@ pub use crate::pattern::PAIRS;
 /// A 256-bit binary descriptor.
 pub type Descriptor = [u8; 32];
 
-/// The pattern's 512 test points in pair order (`[first, second]` of each pair), as `f32`
-/// columns so that the rotation of all of them runs as vector code.
+/// The pattern's 512 test points, the first points of the 256 pairs then their second points, as
+/// `f32` columns so that the rotation of all of them runs as vector code.
 const POINTS: ([f32; 512], [f32; 512]) = {
     let (mut xs, mut ys) = ([0f32; 512], [0f32; 512]);
     let mut i = 0;
     while i < 256 {
-        xs[2 * i] = PAIRS[i][0] as f32;
-        ys[2 * i] = PAIRS[i][1] as f32;
-        xs[2 * i + 1] = PAIRS[i][2] as f32;
-        ys[2 * i + 1] = PAIRS[i][3] as f32;
+        xs[i] = PAIRS[i][0] as f32;
+        ys[i] = PAIRS[i][1] as f32;
+        xs[256 + i] = PAIRS[i][2] as f32;
+        ys[256 + i] = PAIRS[i][3] as f32;
         i += 1;
     }
     (xs, ys)
 };
 
+crate::simd::multiversion! {
 /// The descriptor of the keypoint at pixel `(x, y)` (rounded level coordinates) with angle
 /// `angle_deg`, from the blurred level `blurred` (`width` pixels a row, tightly packed).
 ///
@@ -40,19 +41,23 @@ pub fn compute(blurred: &[u8], width: usize, x: usize, y: usize, angle_deg: f32)
         offsets[k] = dy * w + dx;
     }
     let centre = (y * width + x) as isize;
-    let sample = |offset: i32| -> u8 {
+    let mut samples = [0u8; 512];
+    for (s, &offset) in samples.iter_mut().zip(&offsets) {
         let i = centre + offset as isize;
-        if i >= 0 && (i as usize) < blurred.len() { blurred[i as usize] } else { 0 }
-    };
+        *s = if i >= 0 && (i as usize) < blurred.len() { blurred[i as usize] } else { 0 };
+    }
+    // Bit k of byte i is pair 8i + k: "first point darker than the second".
+    let (first, second) = samples.split_at(256);
     let mut descriptor = [0u8; 32];
-    for (byte, points) in descriptor.iter_mut().zip(offsets.chunks_exact(16)) {
+    for (i, byte) in descriptor.iter_mut().enumerate() {
         let mut value = 0u8;
-        for (bit, pair) in points.chunks_exact(2).enumerate() {
-            value |= u8::from(sample(pair[0]) < sample(pair[1])) << bit;
+        for bit in 0..8 {
+            value |= u8::from(first[8 * i + bit] < second[8 * i + bit]) << bit;
         }
         *byte = value;
     }
     descriptor
+}
 }
 
 /// `(cos, sin)` of `angle_deg` in `f32` as ORB-SLAM2 computes them for the pattern's rotation. A
@@ -63,11 +68,14 @@ pub fn rotation(angle_deg: f32) -> (f32, f32) {
     (angle.cos(), angle.sin())
 }
 
-/// `cvRound` for `|x| < 2²²`: round half to even by the float adder itself (adding and removing
-/// 1.5·2²³ leaves no fraction bits), without a libm call on baseline x86-64.
+/// `cvRound` for `|x| < 2²²`: round half to even by the float adder itself. `x + 1.5·2²³` lies in
+/// `[2²³, 2²⁴)`, where floats are the integers, so the sum is `x` rounded half to even and its
+/// low mantissa bits are that integer: a bit cast and a subtraction, no float-to-int conversion
+/// (which Rust saturates, one lane at a time) and no libm call.
+#[inline(always)]
 pub(crate) fn round_even(x: f32) -> i32 {
     const MAGIC: f32 = 12_582_912.0;
-    ((x + MAGIC) - MAGIC) as i32
+    (x + MAGIC).to_bits() as i32 - MAGIC.to_bits() as i32
 }
 
 /// Hamming distance between two descriptors (popcount over four `u64`).

@@ -281,6 +281,7 @@ pub fn scale_keypoints(keys: &[LevelKeypoint], octave: usize, scale: f32, out: &
     }));
 }
 
+crate::simd::multiversion! {
 /// Sets the intensity-centroid angle of each keypoint, measured on the unblurred padded level.
 pub fn compute_orientations(level: &PaddedImage, keypoints: &mut [LevelKeypoint]) {
     let umax = circle_half_widths();
@@ -291,6 +292,7 @@ pub fn compute_orientations(level: &PaddedImage, keypoints: &mut [LevelKeypoint]
         let centre = level.origin() + y * stride + x;
         kp.angle_deg = ic_angle_deg(level.raw(), stride, centre, &umax);
     }
+}
 }
 
 /// Copies a level's interior into `out` (tightly packed) and blurs it there, as ORB-SLAM2 blurs a

@@ -53,7 +53,48 @@ pub fn fast_atan2_deg(y: f32, x: f32) -> f32 {
 
 /// The intensity-centroid angle, degrees, of the patch centred at `centre` (an index into `data`
 /// whose rows are `stride` apart; the 15-pixel neighbourhood must be inside `data`).
+///
+/// Each row pair `±v` is read as 32 bytes from `u = −15` and weighted by `u` and by whether
+/// `|u| ≤ umax[v]`, so that the sums run as vector code (integer sums: the order changes nothing).
+#[inline(always)]
 pub fn ic_angle_deg(data: &[u8], stride: usize, centre: usize, umax: &[usize; HALF_PATCH_SIZE + 1]) -> f32 {
+    const R: usize = HALF_PATCH_SIZE;
+    const W: usize = 32;
+    // The rows −15..=15, each read from u = −15 for 32 bytes.
+    let patch = (centre.checked_sub(R * stride + R))
+        .and_then(|first| data.get(first..first + 2 * R * stride + W));
+    let Some(patch) = patch else {
+        return ic_angle_deg_scalar(data, stride, centre, umax);
+    };
+    let row = |v: isize| -> &[u8; W] {
+        let start = (R as isize + v) as usize * stride;
+        patch[start..].first_chunk::<W>().unwrap_or(&[0; W])
+    };
+    let u = |i: usize| i as i32 - R as i32;
+    let mut m_10 = 0i32;
+    let mut m_01 = 0i32;
+    let middle = row(0);
+    for i in 0..2 * R + 1 {
+        m_10 += u(i) * i32::from(middle[i]);
+    }
+    for v in 1..=R {
+        let (plus, minus) = (row(v as isize), row(-(v as isize)));
+        let d = umax[v] as i32;
+        let mut v_sum = 0i32;
+        for i in 0..W {
+            let inside = i32::from(u(i).abs() <= d);
+            let (p, m) = (i32::from(plus[i]), i32::from(minus[i]));
+            v_sum += inside * (p - m);
+            m_10 += inside * u(i) * (p + m);
+        }
+        m_01 += v as i32 * v_sum;
+    }
+    fast_atan2_deg(m_01 as f32, m_10 as f32)
+}
+
+/// [`ic_angle_deg`] one pixel at a time, for a patch at the very end of `data` (where a 32-byte
+/// row read would leave it).
+fn ic_angle_deg_scalar(data: &[u8], stride: usize, centre: usize, umax: &[usize; HALF_PATCH_SIZE + 1]) -> f32 {
     let r = HALF_PATCH_SIZE as isize;
     let at = |offset: isize| i32::from(data[(centre as isize + offset) as usize]);
     let mut m_10 = 0i32;
@@ -94,6 +135,19 @@ mod tests {
             let got = fast_atan2_deg(y, x);
             let diff = (got - want).abs().min(360.0 - (got - want).abs());
             assert!(diff < 0.02, "{i}: {got} vs {want}");
+        }
+    }
+
+    #[test]
+    fn row_vectors_equal_pixel_by_pixel_sums() {
+        let (w, h) = (45, 40);
+        let data: Vec<u8> = (0..w * h).map(|i: usize| (i.wrapping_mul(2_654_435_761) >> 11) as u8).collect();
+        let umax = circle_half_widths();
+        // (29, 24) and (15, 24): the last row ends within 32 bytes of the buffer's end (the
+        // pixel-by-pixel fallback); the others read whole rows.
+        for (x, y) in [(15, 15), (22, 20), (29, 24), (15, 24)] {
+            let centre = y * w + x;
+            assert_eq!(ic_angle_deg(&data, w, centre, &umax), ic_angle_deg_scalar(&data, w, centre, &umax));
         }
     }
 
