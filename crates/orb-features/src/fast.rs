@@ -439,9 +439,13 @@ pub fn window_maxima(
         if s >= threshold { s } else { 0 }
     };
     let ring = |x: usize, y: usize| -> Option<Corner> {
-        let s = score(x, y);
-        if s == 0 {
+        let s = map[y * width + x];
+        if s < threshold.max(1) {
             return None;
+        }
+        // A maximum of the level is one of the window, which has fewer neighbours.
+        if maxima[y * width + x] != 0 {
+            return Some(Corner { x: (x - x0) as u16, y: (y - y0) as u16, score: s });
         }
         let neighbours = [
             score(x - 1, y - 1),

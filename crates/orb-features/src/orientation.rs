@@ -61,8 +61,8 @@ pub fn ic_angle_deg(data: &[u8], stride: usize, centre: usize, umax: &[usize; HA
     const R: usize = HALF_PATCH_SIZE;
     const W: usize = 32;
     // The rows −15..=15, each read from u = −15 for 32 bytes.
-    let patch = (centre.checked_sub(R * stride + R))
-        .and_then(|first| data.get(first..first + 2 * R * stride + W));
+    let patch =
+        (centre.checked_sub(R * stride + R)).and_then(|first| data.get(first..first + 2 * R * stride + W));
     let Some(patch) = patch else {
         return ic_angle_deg_scalar(data, stride, centre, umax);
     };
@@ -94,7 +94,12 @@ pub fn ic_angle_deg(data: &[u8], stride: usize, centre: usize, umax: &[usize; HA
 
 /// [`ic_angle_deg`] one pixel at a time, for a patch at the very end of `data` (where a 32-byte
 /// row read would leave it).
-fn ic_angle_deg_scalar(data: &[u8], stride: usize, centre: usize, umax: &[usize; HALF_PATCH_SIZE + 1]) -> f32 {
+fn ic_angle_deg_scalar(
+    data: &[u8],
+    stride: usize,
+    centre: usize,
+    umax: &[usize; HALF_PATCH_SIZE + 1],
+) -> f32 {
     let r = HALF_PATCH_SIZE as isize;
     let at = |offset: isize| i32::from(data[(centre as isize + offset) as usize]);
     let mut m_10 = 0i32;

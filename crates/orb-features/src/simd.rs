@@ -31,9 +31,19 @@ pub fn avx2_in_use() -> bool {
 
 /// Defines a free function whose body is compiled twice — for the baseline target and with AVX2
 /// enabled — and runs the AVX2 copy where [`avx2_in_use`] says so. The body must be safe code;
-/// arguments are plain `name: Type` pairs.
+/// arguments are plain `name: Type` pairs. A second block after `avx2` replaces the body in the
+/// AVX2 copy, for kernels written with `std::arch` intrinsics (safe there: the copy has the
+/// features they need); it must compute what the first block computes, bit for bit.
 macro_rules! multiversion {
     ($(#[$attr:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? $body:block) => {
+        $crate::simd::multiversion! {
+            $(#[$attr])* $vis fn $name($($arg: $ty),*) $(-> $ret)? $body avx2 {
+                portable($($arg),*)
+            }
+        }
+    };
+    ($(#[$attr:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? $body:block
+        avx2 $avx2_body:block) => {
         $(#[$attr])*
         $vis fn $name($($arg: $ty),*) $(-> $ret)? {
             #[inline(always)]
@@ -41,9 +51,7 @@ macro_rules! multiversion {
             #[cfg(target_arch = "x86_64")]
             {
                 #[target_feature(enable = "avx2")]
-                fn avx2($($arg: $ty),*) $(-> $ret)? {
-                    portable($($arg),*)
-                }
+                fn avx2($($arg: $ty),*) $(-> $ret)? $avx2_body
                 if $crate::simd::avx2_in_use() {
                     // SAFETY: `avx2` is safe code compiled with AVX2 enabled; it is called only
                     // after `avx2_in_use` has detected AVX2 on the running processor.
