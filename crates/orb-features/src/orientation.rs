@@ -73,13 +73,12 @@ pub fn ic_angle_deg(data: &[u8], stride: usize, centre: usize, umax: &[usize; HA
     let u = |i: usize| i as i32 - R as i32;
     let mut m_10 = 0i32;
     let mut m_01 = 0i32;
-    let middle = row(0);
-    for i in 0..2 * R + 1 {
-        m_10 += u(i) * i32::from(middle[i]);
+    for (i, &p) in row(0).iter().enumerate().take(2 * R + 1) {
+        m_10 += u(i) * i32::from(p);
     }
-    for v in 1..=R {
+    for (v, &d) in umax.iter().enumerate().skip(1) {
         let (plus, minus) = (row(v as isize), row(-(v as isize)));
-        let d = umax[v] as i32;
+        let d = d as i32;
         let mut v_sum = 0i32;
         for i in 0..W {
             let inside = i32::from(u(i).abs() <= d);
