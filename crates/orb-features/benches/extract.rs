@@ -4,7 +4,6 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use orb_features::blur::BlurScratch;
-use orb_features::fast::FastScratch;
 use orb_features::{
     DetectScratch, Features, ImageView, LevelKeypoint, OrbExtractor, OrbParams, Pyramid, blur_level,
     compute_descriptors, compute_orientations, detect_level, fast_scores,
@@ -66,11 +65,11 @@ fn benches(c: &mut Criterion) {
         })
     });
     // The first part of the one above: the FAST score maps of every level (at minThFAST).
-    let (mut map, mut fast) = (Vec::new(), FastScratch::default());
+    let mut map = Vec::new();
     group.bench_function("stage_fast_score_maps", |b| {
         b.iter(|| {
             for level in pyramid.levels() {
-                fast_scores(level, 7, &mut map, &mut fast);
+                fast_scores(level, 7, &mut map);
             }
         })
     });

@@ -2,7 +2,7 @@
 
 use crate::blur::{BlurScratch, gaussian_blur};
 use crate::descriptor::{Descriptor, compute};
-use crate::fast::{Corner, FastScratch, local_maxima, score_map_in, window_corners, window_maxima};
+use crate::fast::{Corner, local_maxima, score_map_in, window_corners, window_maxima};
 use crate::image::{ImageError, ImageView, PaddedImage};
 use crate::orientation::{HALF_PATCH_SIZE, circle_half_widths, ic_angle_deg};
 use crate::params::{OrbParams, ParamsError};
@@ -80,7 +80,6 @@ pub const MIN_IMAGE_SIDE: usize = 2 * (EDGE_THRESHOLD - 3) + CELL_SIZE as usize;
 /// Scratch of the per-level detection stages.
 #[derive(Clone, Debug, Default)]
 pub struct DetectScratch {
-    fast: FastScratch,
     map: Vec<u8>,
     maxima: Vec<u8>,
     cell: Vec<Corner>,
@@ -195,13 +194,13 @@ impl CellGrid {
 /// FAST scores of a level's cells (stage 1 of detection), made at the lower threshold `min_th`:
 /// a pixel's score does not depend on the threshold (a corner at `t` is a pixel whose score is
 /// at least `t`), so this one map serves both of ORB-SLAM2's thresholds.
-pub fn fast_scores(level: &PaddedImage, min_th: u8, map: &mut Vec<u8>, scratch: &mut FastScratch) {
+pub fn fast_scores(level: &PaddedImage, min_th: u8, map: &mut Vec<u8>) {
     // Only the centres some cell looks at: inside the grid, 3 pixels from its edges.
     let area = CellGrid::new(level.width(), level.height()).map_or((0, 0, 0, 0), |g| {
         let inset = |v: i32| (v.max(0) as usize).saturating_sub(3);
         ((g.min_border + 3) as usize, (g.min_border + 3) as usize, inset(g.max_x), inset(g.max_y))
     });
-    score_map_in(level.interior(), min_th, area, map, scratch);
+    score_map_in(level.interior(), min_th, area, map);
 }
 
 /// The corners of every 30-pixel cell (6 pixels of overlap) read from the level's score `map`
@@ -261,7 +260,7 @@ pub fn detect_level(
     let mut map = std::mem::take(&mut scratch.map);
     let mut candidates = std::mem::take(&mut scratch.candidates);
     let mut kept = std::mem::take(&mut scratch.kept);
-    fast_scores(level, min_th, &mut map, &mut scratch.fast);
+    fast_scores(level, min_th, &mut map);
     cell_candidates(level, &map, ini_th, min_th, scratch, &mut candidates);
     distribute_candidates(level, &candidates, wanted, &mut kept);
     out.extend_from_slice(&kept);

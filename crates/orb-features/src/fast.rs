@@ -293,35 +293,53 @@ pub fn detect(image: ImageView<'_>, threshold: u8, out: &mut Vec<Corner>, scratc
 /// with the image's width, before non-maximum suppression. Scoring a whole level once and then
 /// reading cells out of it with [`window_corners`] gives what FAST on each cell gives, without
 /// scoring the cells' overlaps twice.
-pub fn score_map(image: ImageView<'_>, threshold: u8, map: &mut Vec<u8>, scratch: &mut FastScratch) {
+pub fn score_map(image: ImageView<'_>, threshold: u8, map: &mut Vec<u8>) {
     let (w, h) = (image.width(), image.height());
-    score_map_in(image, threshold, (3, 3, w.saturating_sub(3), h.saturating_sub(3)), map, scratch);
+    score_map_in(image, threshold, (3, 3, w.saturating_sub(3), h.saturating_sub(3)), map);
 }
 
 /// [`score_map`] for the centres in `x0..x1 × y0..y1` only (clipped to `[3, w−3) × [3, h−3)`);
-/// the rest of the map is 0.
+/// the rest of the map is 0. Each chunk of centres is written whole (scores and zeros), so the
+/// map is not cleared first.
 pub fn score_map_in(
     image: ImageView<'_>,
     threshold: u8,
     (x0, y0, x1, y1): (usize, usize, usize, usize),
     map: &mut Vec<u8>,
-    scratch: &mut FastScratch,
 ) {
     let (w, h) = (image.width(), image.height());
-    map.clear();
     map.resize(w * h, 0);
     let (x0, y0, x1, y1) = (x0.max(3), y0.max(3), x1.min(w.saturating_sub(3)), y1.min(h.saturating_sub(3)));
     if x1 <= x0 || y1 <= y0 {
+        map.fill(0);
         return;
     }
+    map[..y0 * w].fill(0);
+    map[y1 * w..].fill(0);
     let offsets: [isize; 16] = CIRCLE.map(|(dx, dy)| dx + dy * image.stride() as isize);
-    let mut positions = std::mem::take(&mut scratch.positions[0]);
+    let score = |strength: u8| if strength > threshold { strength - 1 } else { 0 };
     for i in y0..y1 {
-        positions.clear();
         let row = &mut map[i * w..(i + 1) * w];
-        score_row(image.data(), i * image.stride(), x0, x1 - x0, &offsets, threshold, row, &mut positions);
+        row[..x0].fill(0);
+        row[x1..].fill(0);
+        let row_start = i * image.stride();
+        for start in (x0..x1).step_by(LANES) {
+            let dst = &mut row[start..(start + LANES).min(x1)];
+            match chunk_strengths(image.data(), row_start + start, &offsets, threshold) {
+                Some((_, 0)) => dst.fill(0),
+                Some((strengths, _)) => {
+                    for (d, &s) in dst.iter_mut().zip(&strengths) {
+                        *d = score(s);
+                    }
+                }
+                None => {
+                    for (j, d) in dst.iter_mut().enumerate() {
+                        *d = score(strength_at(image.data(), row_start + start + j, &offsets));
+                    }
+                }
+            }
+        }
     }
-    scratch.positions[0] = positions;
 }
 
 /// The corners `cv::FAST` finds at `threshold` on the sub-image `x0..x1 × y0..y1` of an image whose
@@ -588,7 +606,7 @@ mod tests {
         let image = ImageView::packed(&data, w, h).unwrap();
         let mut scratch = FastScratch::default();
         let mut map = Vec::new();
-        score_map(image, 7, &mut map, &mut scratch);
+        score_map(image, 7, &mut map);
         for (x0, y0, x1, y1) in [(0, 0, 36, 36), (30, 20, 66, 56), (50, 10, 96, 40), (10, 40, 40, 64)] {
             for t in [7u8, 20] {
                 let cell = ImageView::new(&data[y0 * w + x0..], x1 - x0, y1 - y0, w).unwrap();

@@ -15,7 +15,6 @@ use crate::extractor::{
     cell_candidates, compute_descriptors, compute_orientations, distribute_candidates, fast_scores,
     scale_keypoints,
 };
-use crate::fast::FastScratch;
 use crate::image::{ImageView, PaddedImage};
 use crate::params::OrbParams;
 use crate::pyramid::{EDGE_THRESHOLD, ResizeScratch, resize_linear};
@@ -45,7 +44,6 @@ pub struct LevelImage {
 pub struct ScoreMap {
     /// Scores, row-major over the level's interior.
     pub scores: Vec<u8>,
-    scratch: FastScratch,
 }
 
 /// The corners of the cells of a level, before distribution.
@@ -190,8 +188,7 @@ impl OrbGraph {
                 .kernel(Target::Cpu, move |ctx| {
                     let level = ctx.read(level)?;
                     let mut out = ctx.write(scores)?;
-                    let ScoreMap { scores, scratch } = &mut *out;
-                    fast_scores(&level.image, min, scores, scratch);
+                    fast_scores(&level.image, min, &mut out.scores);
                     Ok(())
                 })
                 .add();
