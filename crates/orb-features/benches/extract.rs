@@ -49,12 +49,11 @@ fn benches(c: &mut Criterion) {
     // Every stage's input is made here first, so that a filtered run (one stage) measures it too.
     let mut scratch = DetectScratch::default();
     let mut keys: Vec<Vec<LevelKeypoint>> = vec![Vec::new(); scales.len()];
-    let (mut blurred, mut copy, mut blur) =
-        (vec![Vec::new(); scales.len()], Vec::new(), BlurScratch::default());
+    let (mut blurred, mut blur) = (vec![Vec::new(); scales.len()], BlurScratch::default());
     for (l, level) in pyramid.levels().iter().enumerate() {
         detect_level(level, 20, 7, per_level[l], &mut scratch, &mut keys[l]);
         compute_orientations(level, &mut keys[l]);
-        blur_level(level, &mut blurred[l], &mut copy, &mut blur);
+        blur_level(level, &mut blurred[l], &mut blur);
     }
     group.bench_function("stage_fast_and_quadtree", |b| {
         b.iter(|| {
@@ -83,7 +82,7 @@ fn benches(c: &mut Criterion) {
     group.bench_function("stage_gaussian", |b| {
         b.iter(|| {
             for (l, level) in pyramid.levels().iter().enumerate() {
-                blur_level(level, &mut blurred[l], &mut copy, &mut blur);
+                blur_level(level, &mut blurred[l], &mut blur);
             }
         })
     });

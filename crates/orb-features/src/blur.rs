@@ -2,7 +2,7 @@
 //! `GaussianBlur` on 8-bit images: Q8 taps (error-diffused so they sum to 256), an exact
 //! horizontal pass, a vertical pass in Q16 rounded to nearest, `BORDER_REFLECT_101`.
 
-use crate::image::reflect101;
+use crate::image::{PaddedImage, reflect101};
 
 /// The Q8 taps of a 7-tap Gaussian of standard deviation `sigma` (`[18, 34, 48, 56, 48, 34, 18]`
 /// for σ = 2), quantized with OpenCV's error diffusion.
@@ -34,40 +34,52 @@ pub fn gaussian_taps_q8(sigma: f64) -> [u32; 7] {
 /// and adds ([`gaussian_taps_q8`]`(2.0)`, checked by a test).
 const TAPS: [u16; 7] = [18, 34, 48, 56, 48, 34, 18];
 
-/// Scratch of [`gaussian_blur`], reused across calls.
+/// Scratch of [`gaussian_blur`] and [`blur_bordered`], reused across calls.
 #[derive(Clone, Debug, Default)]
 pub struct BlurScratch {
     horizontal: Vec<u16>,
-    padded_row: Vec<u16>,
+    bordered: PaddedImage,
+}
+
+/// Blurs a tightly packed `width × height` image into `dst` (same size): [`blur_bordered`] on a
+/// copy with a 3-pixel `BORDER_REFLECT_101` border.
+pub fn gaussian_blur(src: &[u8], width: usize, height: usize, dst: &mut [u8], scratch: &mut BlurScratch) {
+    let mut bordered = std::mem::take(&mut scratch.bordered);
+    bordered.reshape(width, height, 3);
+    for y in 0..height {
+        bordered.interior_row_mut(y).copy_from_slice(&src[y * width..(y + 1) * width]);
+    }
+    bordered.fill_border_reflect101();
+    blur_bordered(&bordered, dst, scratch);
+    scratch.bordered = bordered;
+}
+
+/// Blurs the interior of `image` into `dst` (tightly packed, the interior's size), reading the
+/// image's border (at least 3 pixels, reflected as `BORDER_REFLECT_101` — what
+/// [`PaddedImage::fill_border_reflect101`] writes, and what every pyramid level has) as the
+/// filter's border, so that neither the rows nor the image are copied first.
+pub fn blur_bordered(image: &PaddedImage, dst: &mut [u8], scratch: &mut BlurScratch) {
+    let (width, height) = (image.width(), image.height());
+    assert!(image.border() >= 3 && dst.len() >= width * height, "blur_bordered needs a 3-pixel border");
+    let h = &mut scratch.horizontal;
+    // Every entry is written below: no clearing.
+    h.resize(width * height, 0);
+    blur_passes(image.raw(), image.stride(), image.origin(), width, height, h, dst);
 }
 
 crate::simd::multiversion! {
-/// Blurs a tightly packed `width × height` image into `dst` (same size).
-pub fn gaussian_blur(src: &[u8], width: usize, height: usize, dst: &mut [u8], scratch: &mut BlurScratch) {
+/// The two passes of [`blur_bordered`] on rows `stride` apart with the interior's first pixel at
+/// `origin`: exact horizontal sums in `u16` into `h`, then the vertical sums rounded into `dst`.
+fn blur_passes(src: &[u8], stride: usize, origin: usize, width: usize, height: usize, h: &mut [u16], dst: &mut [u8]) {
     let taps = TAPS;
-    let h = &mut scratch.horizontal;
-    h.clear();
-    h.resize(width * height, 0);
-    let row_buf = &mut scratch.padded_row;
     for y in 0..height {
-        let row = &src[y * width..(y + 1) * width];
-        // The row with 3 reflected pixels on each side, so the inner loop has no branches.
-        let reflected = |i: isize| u16::from(row[reflect101(i, width)]);
-        row_buf.clear();
-        row_buf.extend((-3..0).map(reflected));
-        row_buf.extend(row.iter().map(|&v| u16::from(v)));
-        row_buf.extend((width as isize..width as isize + 3).map(reflected));
+        let start = origin + y * stride - 3;
+        let p = &src[start..start + width + 6];
         let out = &mut h[y * width..(y + 1) * width];
-        let p = &row_buf[..width + 6];
         for x in 0..width {
+            let at = |k: usize| taps[k] * u16::from(p[x + k]);
             // At most 255 · 256: fits u16.
-            out[x] = taps[0] * p[x]
-                + taps[1] * p[x + 1]
-                + taps[2] * p[x + 2]
-                + taps[3] * p[x + 3]
-                + taps[4] * p[x + 4]
-                + taps[5] * p[x + 5]
-                + taps[6] * p[x + 6];
+            out[x] = at(0) + at(1) + at(2) + at(3) + at(4) + at(5) + at(6);
         }
     }
     let taps = taps.map(u32::from);

@@ -1,6 +1,6 @@
 //! The whole extraction, stage by stage, as ORB-SLAM2's `ORBextractor::operator()`.
 
-use crate::blur::{BlurScratch, gaussian_blur};
+use crate::blur::{BlurScratch, blur_bordered};
 use crate::descriptor::{Descriptor, compute};
 use crate::fast::{Corner, local_maxima, score_map_in, window_corners, window_maxima};
 use crate::image::{ImageError, ImageView, PaddedImage};
@@ -294,17 +294,11 @@ pub fn compute_orientations(level: &PaddedImage, keypoints: &mut [LevelKeypoint]
 }
 }
 
-/// Copies a level's interior into `out` (tightly packed) and blurs it there, as ORB-SLAM2 blurs a
-/// clone of the level before descriptors.
-pub fn blur_level(level: &PaddedImage, out: &mut Vec<u8>, copy: &mut Vec<u8>, scratch: &mut BlurScratch) {
-    let (w, h) = (level.width(), level.height());
-    copy.clear();
-    let interior = level.interior();
-    for y in 0..h {
-        copy.extend_from_slice(interior.row(y));
-    }
-    out.resize(w * h, 0);
-    gaussian_blur(copy, w, h, out, scratch);
+/// Blurs a level into `out` (tightly packed, the level's size), as ORB-SLAM2 blurs a clone of the
+/// level before descriptors; the level's reflected border serves as the filter's.
+pub fn blur_level(level: &PaddedImage, out: &mut Vec<u8>, scratch: &mut BlurScratch) {
+    out.resize(level.width() * level.height(), 0);
+    blur_bordered(level, out, scratch);
 }
 
 /// Descriptors of level keypoints from their blurred level (`width` pixels a row).
@@ -335,7 +329,6 @@ pub struct OrbExtractor {
     detect: DetectScratch,
     level_keys: Vec<LevelKeypoint>,
     blurred: Vec<u8>,
-    copy: Vec<u8>,
     blur: BlurScratch,
     level_descriptors: Vec<Descriptor>,
 }
@@ -352,7 +345,6 @@ impl OrbExtractor {
             detect: DetectScratch::default(),
             level_keys: Vec::new(),
             blurred: Vec::new(),
-            copy: Vec::new(),
             blur: BlurScratch::default(),
             level_descriptors: Vec::new(),
         })
@@ -393,7 +385,7 @@ impl OrbExtractor {
                 &mut self.level_keys,
             );
             compute_orientations(level, &mut self.level_keys);
-            blur_level(level, &mut self.blurred, &mut self.copy, &mut self.blur);
+            blur_level(level, &mut self.blurred, &mut self.blur);
             self.level_descriptors.clear();
             compute_descriptors(&self.blurred, level.width(), &self.level_keys, &mut self.level_descriptors);
             scale_keypoints(&self.level_keys, level_index, self.scales[level_index], &mut out.keypoints);

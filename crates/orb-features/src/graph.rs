@@ -59,7 +59,6 @@ pub struct CellCorners {
 pub struct Blurred {
     /// Pixels, tightly packed, the level's size.
     pub pixels: Vec<u8>,
-    copy: Vec<u8>,
     scratch: BlurScratch,
 }
 
@@ -235,8 +234,8 @@ impl OrbGraph {
                 .kernel(Target::Cpu, move |ctx| {
                     let level = ctx.read(level)?;
                     let mut out = ctx.write(blurred)?;
-                    let Blurred { pixels, copy, scratch } = &mut *out;
-                    blur_level(&level.image, pixels, copy, scratch);
+                    let Blurred { pixels, scratch } = &mut *out;
+                    blur_level(&level.image, pixels, scratch);
                     Ok(())
                 })
                 .add();
