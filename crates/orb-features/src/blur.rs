@@ -2,7 +2,7 @@
 //! `GaussianBlur` on 8-bit images: Q8 taps (error-diffused so they sum to 256), an exact
 //! horizontal pass, a vertical pass in Q16 rounded to nearest, `BORDER_REFLECT_101`.
 
-use crate::image::{PaddedImage, reflect101};
+use crate::image::PaddedImage;
 
 /// The Q8 taps of a 7-tap Gaussian of standard deviation `sigma` (`[18, 34, 48, 56, 48, 34, 18]`
 /// for σ = 2), quantized with OpenCV's error diffusion.
@@ -61,42 +61,58 @@ pub fn gaussian_blur(src: &[u8], width: usize, height: usize, dst: &mut [u8], sc
 pub fn blur_bordered(image: &PaddedImage, dst: &mut [u8], scratch: &mut BlurScratch) {
     let (width, height) = (image.width(), image.height());
     assert!(image.border() >= 3 && dst.len() >= width * height, "blur_bordered needs a 3-pixel border");
-    let h = &mut scratch.horizontal;
-    // Every entry is written below: no clearing.
-    h.resize(width * height, 0);
-    blur_passes(image.raw(), image.stride(), image.origin(), width, height, h, dst);
+    // Seven rows of horizontal sums, reused as a ring: every entry is written before it is read.
+    let ring = &mut scratch.horizontal;
+    ring.resize(7 * width, 0);
+    blur_passes(image.raw(), image.stride(), image.origin(), width, height, ring, dst);
 }
 
 crate::simd::multiversion! {
 /// The two passes of [`blur_bordered`] on rows `stride` apart with the interior's first pixel at
-/// `origin`: exact horizontal sums in `u16` into `h`, then the vertical sums rounded into `dst`.
-fn blur_passes(src: &[u8], stride: usize, origin: usize, width: usize, height: usize, h: &mut [u16], dst: &mut [u8]) {
-    let taps = TAPS;
-    for y in 0..height {
-        let start = origin + y * stride - 3;
-        let p = &src[start..start + width + 6];
-        let out = &mut h[y * width..(y + 1) * width];
-        for x in 0..width {
-            let at = |k: usize| taps[k] * u16::from(p[x + k]);
-            // At most 255 · 256: fits u16.
-            out[x] = at(0) + at(1) + at(2) + at(3) + at(4) + at(5) + at(6);
+/// `origin`, one output row at a time: the exact horizontal sums (`u16`) of source rows `y − 3 ..=
+/// y + 3` — border rows included, which are the reflected ones — kept in a ring of 7 rows, then
+/// their vertical sum rounded into `dst`.
+fn blur_passes(src: &[u8], stride: usize, origin: usize, width: usize, height: usize, ring: &mut [u16], dst: &mut [u8]) {
+    // Source row `v` (−3 ≤ v < height + 3) into ring slot `(v + 3) % 7`. Functions, not
+    // closures, so that they are inlined into (and compiled for) the kernel's AVX2 copy.
+    #[inline(always)]
+    fn horizontal(src: &[u8], start: usize, out: &mut [u16]) {
+        let taps = TAPS;
+        let p = &src[start..start + out.len() + 6];
+        for x in 0..out.len() {
+            // At most 255 · 256: fits u16. The taps are symmetric: four products, not seven.
+            let pair = |a: usize, b: usize| u16::from(p[x + a]) + u16::from(p[x + b]);
+            out[x] = taps[0] * pair(0, 6) + taps[1] * pair(1, 5) + taps[2] * pair(2, 4) + taps[3] * u16::from(p[x + 3]);
         }
     }
-    let taps = taps.map(u32::from);
+    #[inline(always)]
+    fn slot(ring: &[u16], width: usize, k: usize) -> &[u16] {
+        &ring[(k % 7) * width..(k % 7 + 1) * width]
+    }
+    let row_start = |v: isize| (origin as isize + v * stride as isize) as usize - 3;
+    for v in -3..3isize {
+        let k = (v + 3) as usize;
+        horizontal(src, row_start(v), &mut ring[k * width..(k + 1) * width]);
+    }
+    let taps = TAPS.map(u32::from);
     for y in 0..height {
-        let r: [&[u16]; 7] = std::array::from_fn(|k| {
-            let row = reflect101(y as isize + k as isize - 3, height) * width;
-            &h[row..row + width]
-        });
+        let k = (y + 6) % 7;
+        horizontal(src, row_start(y as isize + 3), &mut ring[k * width..(k + 1) * width]);
+        // Rows y − 3 ..= y + 3 are slots y, y + 1, …, y + 6 (mod 7).
+        let r = [
+            slot(ring, width, y),
+            slot(ring, width, y + 1),
+            slot(ring, width, y + 2),
+            slot(ring, width, y + 3),
+            slot(ring, width, y + 4),
+            slot(ring, width, y + 5),
+            slot(ring, width, y + 6),
+        ];
         let out = &mut dst[y * width..(y + 1) * width];
         for x in 0..width {
-            let sum = taps[0] * u32::from(r[0][x])
-                + taps[1] * u32::from(r[1][x])
-                + taps[2] * u32::from(r[2][x])
-                + taps[3] * u32::from(r[3][x])
-                + taps[4] * u32::from(r[4][x])
-                + taps[5] * u32::from(r[5][x])
-                + taps[6] * u32::from(r[6][x]);
+            // The taps are symmetric: four products instead of seven.
+            let pair = |a: usize, b: usize| u32::from(r[a][x]) + u32::from(r[b][x]);
+            let sum = taps[0] * pair(0, 6) + taps[1] * pair(1, 5) + taps[2] * pair(2, 4) + taps[3] * u32::from(r[3][x]);
             out[x] = ((sum + (1 << 15)) >> 16).min(255) as u8;
         }
     }
