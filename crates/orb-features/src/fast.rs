@@ -403,24 +403,63 @@ pub fn window_corners(
     }
 }
 
-crate::simd::multiversion! {
-/// The strict 3×3 maxima at `threshold` of a `width × height` score map (made at a threshold ≤
-/// `threshold`; scores below it count as 0): `out[i] = map[i]` where it is at least `threshold`
-/// and exceeds all 8 neighbours, 0 elsewhere and on the map's outer ring. Made once per level, it
-/// lets [`window_maxima`] skip the non-max suppression inside each cell.
-pub fn local_maxima(map: &[u8], width: usize, height: usize, threshold: u8, out: &mut Vec<u8>) {
-    out.clear();
-    out.resize(width * height, 0);
+/// Strict 3×3 maxima of some rows of a score map, made by [`local_maxima`].
+#[derive(Clone, Debug, Default)]
+pub struct MaximaRows {
+    values: Vec<u8>,
+    width: usize,
+    rows: std::ops::Range<usize>,
+}
+
+impl MaximaRows {
+    /// Row `y` of the map's maxima (`y` within the rows they were made for).
+    pub fn row(&self, y: usize) -> &[u8] {
+        let i = y.saturating_sub(self.rows.start) * self.width;
+        self.values.get(i..i + self.width).unwrap_or(&[])
+    }
+}
+
+/// The strict 3×3 maxima at `threshold` of rows `rows` of a `width × height` score map (made at a
+/// threshold ≤ `threshold`; scores below it count as 0): the score where it is at least
+/// `threshold` and exceeds all 8 neighbours, 0 elsewhere and on the map's outer ring. Made for
+/// the rows of one row of cells at a time (while they are in cache), it lets [`window_maxima`]
+/// skip the non-max suppression inside each cell.
+pub fn local_maxima(
+    map: &[u8],
+    width: usize,
+    height: usize,
+    rows: std::ops::Range<usize>,
+    threshold: u8,
+    out: &mut MaximaRows,
+) {
+    let rows = rows.start.min(height)..rows.end.min(height);
+    out.width = width;
+    out.rows = rows.clone();
+    out.values.resize(rows.len() * width, 0);
     if width < 3 || height < 3 || map.len() < width * height {
+        out.values.fill(0);
         return;
     }
+    maxima_rows(map, width, height, rows, threshold, &mut out.values);
+}
+
+crate::simd::multiversion! {
+/// The body of [`local_maxima`]: every entry of `out` (the rows' maxima, `width` a row) written.
+fn maxima_rows(map: &[u8], width: usize, height: usize, rows: std::ops::Range<usize>, threshold: u8, out: &mut [u8]) {
     let n = width - 2;
-    for y in 1..height - 1 {
+    for (r, y) in rows.clone().enumerate() {
+        let dst = &mut out[r * width..(r + 1) * width];
+        if y == 0 || y + 1 >= height {
+            dst.fill(0);
+            continue;
+        }
+        dst[0] = 0;
+        dst[width - 1] = 0;
         let row = |r: usize, dx: usize| &map[r * width + dx..r * width + dx + n];
         let (a0, a1, a2) = (row(y - 1, 0), row(y - 1, 1), row(y - 1, 2));
         let (b0, b1, b2) = (row(y, 0), row(y, 1), row(y, 2));
         let (c0, c1, c2) = (row(y + 1, 0), row(y + 1, 1), row(y + 1, 2));
-        let dst = &mut out[y * width + 1..y * width + 1 + n];
+        let dst = &mut dst[1..1 + n];
         let at = |s: u8| if s >= threshold { s } else { 0 };
         for j in 0..n {
             let around = at(a0[j]).max(at(a1[j])).max(at(a2[j])).max(at(b0[j]));
@@ -438,7 +477,7 @@ pub fn local_maxima(map: &[u8], width: usize, height: usize, threshold: u8, out:
 /// neighbours outside the window count as 0. Same corners, same order.
 pub fn window_maxima(
     map: &[u8],
-    maxima: &[u8],
+    maxima: &MaximaRows,
     width: usize,
     (x0, y0, x1, y1): (usize, usize, usize, usize),
     threshold: u8,
@@ -462,7 +501,7 @@ pub fn window_maxima(
             return None;
         }
         // A maximum of the level is one of the window, which has fewer neighbours.
-        if maxima[y * width + x] != 0 {
+        if maxima.row(y).get(x).is_some_and(|&m| m != 0) {
             return Some(Corner { x: (x - x0) as u16, y: (y - y0) as u16, score: s });
         }
         let neighbours = [
@@ -487,7 +526,13 @@ pub fn window_maxima(
             continue;
         }
         out.extend(ring(left, y));
-        let row = &maxima[y * width..(y + 1) * width];
+        let row = maxima.row(y);
+        if row.len() < right {
+            // Rows the maxima were not made for: suppress here.
+            out.extend((left + 1..right - 1).filter_map(|x| ring(x, y)));
+            out.extend(ring(right - 1, y));
+            continue;
+        }
         let mut x = left + 1;
         // Maxima are sparse: read eight bytes at a time and visit the nonzero ones.
         while x + 8 < right {
@@ -617,8 +662,8 @@ mod tests {
                 assert_eq!(got, want, "window {:?} threshold {t}", (x0, y0, x1, y1));
                 {
                     // Through the level's maxima.
-                    let mut maxima = Vec::new();
-                    local_maxima(&map, w, h, t, &mut maxima);
+                    let mut maxima = MaximaRows::default();
+                    local_maxima(&map, w, h, y0..y1, t, &mut maxima);
                     got.clear();
                     window_maxima(&map, &maxima, w, (x0, y0, x1, y1), t, &mut got);
                     assert_eq!(got, want, "maxima, window {:?}", (x0, y0, x1, y1));
