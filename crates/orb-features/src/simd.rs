@@ -34,6 +34,10 @@ pub fn avx2_in_use() -> bool {
 /// arguments are plain `name: Type` pairs. A second block after `avx2` replaces the body in the
 /// AVX2 copy, for kernels written with `std::arch` intrinsics (safe there: the copy has the
 /// features they need); it must compute what the first block computes, bit for bit.
+///
+/// Only what is inlined into the body gets the AVX2 copy's instructions: a helper closure the
+/// compiler keeps out of line, or a function called without `#[inline(always)]`, runs its
+/// baseline code. Helpers of kernels are therefore `#[inline(always)]` functions.
 macro_rules! multiversion {
     ($(#[$attr:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) $(-> $ret:ty)? $body:block) => {
         $crate::simd::multiversion! {
