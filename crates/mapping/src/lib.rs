@@ -15,7 +15,8 @@
 //! - Monocular keyframes (no depth) take ORB-SLAM2's way: keypoints without a point are matched
 //!   with each neighbour's through the direct index and the epipolar constraint, and triangulated
 //!   where the rays have parallax ([`MapperCamera::monocular`]).
-//! - Local BA runs to completion (ORB-SLAM2's can be interrupted by a new keyframe).
+//! - Local BA runs to completion in lock-step; beside a mapping thread, tracking's interrupt
+//!   (a keyframe wanted while mapping is busy) ends it early, as ORB-SLAM2's `InterruptBA`.
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::sync::Arc;
@@ -110,8 +111,8 @@ pub struct MappingReport {
 pub struct LocalMapper {
     camera: MapperCamera,
     config: MappingConfig,
-    /// When raised, a local BA in progress ends at its next iteration (the run is stopping).
-    abort: Option<Arc<AtomicBool>>,
+    /// When one is raised, a local BA in progress ends at its next iteration.
+    aborts: Vec<Arc<AtomicBool>>,
     /// Points created in the last keyframes, still on probation.
     recent: VecDeque<MapPointId>,
 }
@@ -163,13 +164,14 @@ impl Grid {
 impl LocalMapper {
     /// A mapper for `camera`.
     pub fn new(camera: MapperCamera, config: MappingConfig) -> Self {
-        Self { camera, config, abort: None, recent: VecDeque::new() }
+        Self { camera, config, aborts: Vec::new(), recent: VecDeque::new() }
     }
 
-    /// The same mapper, its local BAs cut short (at the next iteration) whenever `flag` is up:
-    /// ORB-SLAM2's BA abort, used here to stop a run promptly.
+    /// The same mapper, its local BAs cut short at the next iteration (keeping the last accepted
+    /// step) whenever `flag` is up: ORB-SLAM2's BA abort. Flags add up — a run's stop flag,
+    /// tracking's interrupt (`tracking::mapping_status::MappingStatus::interrupt_flag`).
     pub fn with_abort(mut self, flag: Arc<AtomicBool>) -> Self {
-        self.abort = Some(flag);
+        self.aborts.push(flag);
         self
     }
 
@@ -591,7 +593,7 @@ impl LocalMapper {
                 .map(|o| BaObservation::new(o.pose, o.point, o.uv, o.u_right, o.information))
                 .collect(),
         );
-        let abort = || self.abort.as_ref().is_some_and(|f| f.load(Ordering::Relaxed));
+        let abort = || self.aborts.iter().any(|f| f.load(Ordering::Relaxed));
         let (camera, bf) = (&self.camera.camera, self.camera.bf);
         let inliers = solve_rejecting_outliers(&mut problem, camera, bf, self.config.ba_iterations, &abort);
         window.poses = problem.poses;

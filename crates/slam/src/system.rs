@@ -21,6 +21,7 @@ pub use crate::keyframes::{GLOBAL_BA_JOIN_KEYFRAMES, KeyframeReport};
 use crate::keyframes::{KeyframeWorker, WorkerConfig};
 use orb_features::{ExtractError, OrbParams};
 use tracking::frame::CameraSetup;
+use tracking::mapping_status::MappingStatus;
 use tracking::tracker::{Tracker, TrackerConfig, TrackingState};
 use vx_graph::{Profiler, Target};
 
@@ -71,8 +72,10 @@ pub struct SystemConfig {
     /// Process only the first this many frames of the sequence.
     pub max_frames: Option<usize>,
     /// Run local mapping on its own thread beside tracking, as ORB-SLAM2 does, instead of in
-    /// lock-step after each keyframe. Faster where cores are free, but the trajectory then
-    /// depends on thread timing (lock-step is the deterministic mode).
+    /// lock-step after each keyframe. Tracking then holds keyframes back while mapping is busy
+    /// and interrupts its local BA, as ORB-SLAM2's does (`tracking::mapping_status`). Faster
+    /// where cores are free, but the trajectory then depends on thread timing (lock-step is the
+    /// deterministic mode).
     pub mapping_thread: bool,
     /// The bag-of-words vocabulary for reference-keyframe tracking, keyframe indexing and
     /// relocalization ([`crate::vocabulary`]); `None` tracks without (no relocalization).
@@ -490,6 +493,12 @@ fn run(
     if let Some(v) = &config.vocabulary {
         tracker = tracker.with_vocabulary(Arc::clone(v) as Arc<dyn map::bow::BowEncoder>);
     }
+    // Beside a mapping thread, tracking holds keyframes back while mapping is busy and
+    // interrupts its local BA, as ORB-SLAM2 does; in lock-step mapping is always idle.
+    let mapping_status = config.mapping_thread.then(MappingStatus::new);
+    if let Some(status) = &mapping_status {
+        tracker = tracker.with_mapping_status(status.clone());
+    }
     let scales: Vec<f32> = (0..setup.orb.n_levels).map(|l| setup.orb.scale_factor.powi(l as i32)).collect();
     let rig = setup.camera.rig;
     let mapper_camera = MapperCamera {
@@ -501,11 +510,14 @@ fn run(
         monocular,
     };
     let mapper = config.mapping.filter(|_| !localizing).map(|c| {
-        let mapper = LocalMapper::new(mapper_camera.clone(), c);
-        match &config.stop {
-            Some(stop) => mapper.with_abort(Arc::clone(stop)),
-            None => mapper,
+        let mut mapper = LocalMapper::new(mapper_camera.clone(), c);
+        if let Some(stop) = &config.stop {
+            mapper = mapper.with_abort(Arc::clone(stop));
         }
+        if let Some(status) = &mapping_status {
+            mapper = mapper.with_abort(status.interrupt_flag());
+        }
+        mapper
     });
     let worker = KeyframeWorker::new(
         WorkerConfig {
@@ -538,13 +550,16 @@ fn run(
             let (shared, mut worker, stop) = (shared.clone(), worker, config.stop.clone());
             let stopped = move || raised(stop.as_ref());
             let profiler = Arc::clone(&profiler);
+            let status = mapping_status.clone().unwrap_or_default();
             let handle = scope.spawn(move || {
                 let reports: Vec<_> = receiver
                     .into_iter()
                     .take_while(|_| !stopped())
                     .map(|(kf, frame_no)| {
                         let start = profiler.now_ns();
+                        status.started();
                         let report = worker.process(&shared, kf);
+                        status.finished();
                         let end = profiler.now_ns();
                         profiler.record_span("keyframes", "keyframe", Target::Cpu, frame_no, start, end);
                         report
@@ -601,6 +616,9 @@ fn run(
                 && let Some(kf) = tracker.reference_keyframe()
             {
                 if let Some(sender) = &keyframes {
+                    if let Some(status) = &mapping_status {
+                        status.queued();
+                    }
                     let _ = sender.send((kf, frame_no));
                 } else if let Some(worker) = lock_step.as_mut() {
                     let start = profiler.now_ns();

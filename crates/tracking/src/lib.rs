@@ -11,6 +11,7 @@
 //! mapping), and monocular initialization.
 
 pub mod frame;
+pub mod mapping_status;
 pub mod monocular;
 pub mod search;
 pub mod stereo;

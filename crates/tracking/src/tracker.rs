@@ -42,6 +42,7 @@ use orb_features::matching::TH_HIGH;
 use parking_lot::{RwLockReadGuard, RwLockWriteGuard};
 
 use crate::frame::Frame;
+use crate::mapping_status::MappingStatus;
 use crate::monocular::{Initializer, MIN_INITIAL_MATCHES};
 use crate::search::{ProjectedPoint, SearchParams, search_by_bow, search_by_projection};
 
@@ -159,6 +160,10 @@ pub struct Tracker {
     /// The monocular start, while the map has none.
     initializer: Initializer,
     resets: usize,
+    /// Local mapping's state when it runs on its own thread; `None`: lock-step (always idle).
+    mapping: Option<MappingStatus>,
+    /// Sequence index of the frame that became the last keyframe.
+    last_keyframe_frame: Option<usize>,
 }
 
 impl Tracker {
@@ -178,7 +183,20 @@ impl Tracker {
             relocalizations: 0,
             initializer: Initializer::new(TwoViewConfig::default()),
             resets: 0,
+            mapping: None,
+            last_keyframe_frame: None,
         }
+    }
+
+    /// The same tracker deciding keyframes as ORB-SLAM2's does beside a local mapping thread
+    /// whose state `status` reports: while mapping is busy, a keyframe needs
+    /// [`TrackerConfig::relocalization_frames`] frames since the last one or weak stereo tracking
+    /// (ORB-SLAM2's c1a, c1c), interrupts the running local BA, and is inserted only for stereo /
+    /// RGB-D with fewer than 3 keyframes waiting. Whoever hands keyframes to the mapping thread
+    /// calls [`MappingStatus::queued`] for each.
+    pub fn with_mapping_status(mut self, status: MappingStatus) -> Self {
+        self.mapping = Some(status);
+        self
     }
 
     /// The same tracker starting from `map` (a loaded map file) instead of an empty one: with
@@ -559,14 +577,15 @@ impl Tracker {
         };
         let n = inliers.len() as f64;
         // ORB-SLAM2 inserts when (c1a: max frames passed ∨ c1b: local mapping idle ∨ c1c: weak
-        // tracking) ∧ c2. Local mapping runs in lock-step here, so it is always idle and c1 holds.
-        // No keyframe right after a relocalization (once the map has more than that many).
+        // tracking) ∧ c2. In lock-step local mapping is always idle, so c1 holds. No keyframe
+        // right after a relocalization (once the map has more than that many).
         let blocked = recently_relocalized && self.map.keyframe_count() > self.config.relocalization_frames;
-        let new_keyframe = (n < reference_matches as f64 * ratio || need_close)
-            && n > 15.0
-            && !blocked
-            && !self.config.localization_only;
+        let c2 = (n < reference_matches as f64 * ratio || need_close) && n > 15.0;
+        let wanted = c2 && !blocked && !self.config.localization_only;
+        let new_keyframe =
+            wanted && self.mapping_accepts(frame.index, n < reference_matches as f64 * 0.25 || need_close);
         if new_keyframe {
+            self.last_keyframe_frame = Some(frame.index);
             self.compute_bow(&mut frame);
             self.insert_keyframe(&frame, pose, &inliers, false);
         }
@@ -577,6 +596,24 @@ impl Tracker {
         self.last = Some((frame, inliers));
         self.state = TrackingState::Ok;
         TrackResult { state: self.state, camera_from_world: Some(pose), tracked_points, new_keyframe }
+    }
+
+    /// ORB-SLAM2's c1 and its answer to a busy local mapping, for a frame whose c2 holds:
+    /// `weak` is its c1c (few inliers or close points wanted; stereo / RGB-D only).
+    fn mapping_accepts(&self, frame_index: usize, weak: bool) -> bool {
+        let Some(status) = &self.mapping else { return true };
+        let idle = status.idle();
+        let c1a =
+            self.last_keyframe_frame.is_none_or(|k| frame_index >= k + self.config.relocalization_frames);
+        let c1c = !self.config.monocular && weak;
+        if !(c1a || idle || c1c) {
+            return false;
+        }
+        if idle {
+            return true;
+        }
+        status.interrupt();
+        !self.config.monocular && status.waiting() < 3
     }
 
     /// The constant-velocity prediction from the last tracked frame: its tracked points searched

@@ -44,3 +44,51 @@ fn tracks_a_synthetic_stereo_sequence() {
     // varied in size (generator v4), 0.282 % since; the pin sits above the latter.
     assert!(ate_percent < 0.35, "ATE {ate_percent} % of the path");
 }
+
+/// Beside a mapping thread (ORB-SLAM2's layout): an idle mapping changes no keyframe decision;
+/// one that is busy with three keyframes waiting gets none (stereo) and has its local BA
+/// interrupted whenever tracking wanted one.
+#[test]
+fn a_busy_mapping_thread_holds_keyframes_back() {
+    use tracking::mapping_status::MappingStatus;
+    let frames = 60;
+    let config = SynthConfig::kitti_like(frames, 4);
+    let setup = common::setup_of(&config);
+    let scene = Scene::new(config);
+    // Keyframe frames, and whether every frame was tracked.
+    let run = |status: Option<MappingStatus>| -> (Vec<usize>, bool) {
+        let mut tracker = Tracker::new(TrackerConfig::default());
+        if let Some(status) = status {
+            tracker = tracker.with_mapping_status(status);
+        }
+        let (mut left, mut right) = (
+            OrbExtractor::new(OrbParams::default()).unwrap(),
+            OrbExtractor::new(OrbParams::default()).unwrap(),
+        );
+        let (mut keyframes, mut tracked) = (Vec::new(), true);
+        for index in 0..frames {
+            let result = tracker.track(common::stereo_frame(&scene, index, setup, &mut left, &mut right));
+            tracked &= result.state == TrackingState::Ok;
+            if result.new_keyframe {
+                keyframes.push(index);
+            }
+        }
+        (keyframes, tracked)
+    };
+    let (lock_step, tracked) = run(None);
+    assert!(tracked && lock_step.len() >= 3, "keyframes at {lock_step:?}");
+    let idle = MappingStatus::new();
+    assert_eq!(run(Some(idle.clone())), (lock_step.clone(), true), "an idle mapping thread");
+    assert!(!idle.interrupt_flag().load(std::sync::atomic::Ordering::SeqCst));
+
+    let busy = MappingStatus::new();
+    for _ in 0..3 {
+        busy.queued();
+    }
+    // Without keyframes the map stops growing and tracking is lost once the camera leaves it,
+    // as ORB-SLAM2's would be with a mapping thread that never catches up.
+    let (held, _) = run(Some(busy.clone()));
+    eprintln!("keyframes in lock-step at {lock_step:?}; beside a busy mapping at {held:?}");
+    assert_eq!(held, vec![0], "only the first frame, which starts the map");
+    assert!(busy.interrupt_flag().load(std::sync::atomic::Ordering::SeqCst), "local BA interrupted");
+}
