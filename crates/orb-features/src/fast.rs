@@ -342,6 +342,35 @@ pub fn score_map_in(
     }
 }
 
+/// A window's detection area `[x0+3, x1−3) × [y0+3, y1−3)` on a score map at `threshold`: what
+/// FAST on the window alone would see.
+#[derive(Clone)]
+struct Area<'a> {
+    map: &'a [u8],
+    width: usize,
+    x: std::ops::Range<usize>,
+    y: std::ops::Range<usize>,
+    threshold: u8,
+}
+
+impl Area<'_> {
+    /// The score at `(x, y)` as the window sees it: 0 outside the area or below the threshold.
+    fn score(&self, x: usize, y: usize) -> u8 {
+        if !self.x.contains(&x) || !self.y.contains(&y) {
+            return 0;
+        }
+        let s = self.map[y * self.width + x];
+        if s >= self.threshold { s } else { 0 }
+    }
+
+    /// Whether `s`, the score at `(x, y)`, exceeds its 8 neighbours in the area.
+    fn is_maximum(&self, x: usize, y: usize, s: u8) -> bool {
+        [(0, 0), (1, 0), (2, 0), (0, 1), (2, 1), (0, 2), (1, 2), (2, 2)]
+            .iter()
+            .all(|&(dx, dy)| s > self.score(x + dx - 1, y + dy - 1))
+    }
+}
+
 /// The corners `cv::FAST` finds at `threshold` on the sub-image `x0..x1 × y0..y1` of an image whose
 /// [`score_map`] (made at a threshold ≤ `threshold`, width `width`) is `map`: scores inside the
 /// sub-image's own detection area `[3, w−3) × [3, h−3)`, non-max suppressed against neighbours in
@@ -357,28 +386,9 @@ pub fn window_corners(
         return;
     }
     let (left, right, top, bottom) = (x0 + 3, x1 - 3, y0 + 3, y1 - 3);
-    let score = |x: usize, y: usize| -> u8 {
-        if x < left || x >= right || y < top || y >= bottom {
-            return 0;
-        }
-        let s = map[y * width + x];
-        if s >= threshold { s } else { 0 }
-    };
+    let area = Area { map, width, x: left..right, y: top..bottom, threshold };
     let mut consider = |x: usize, y: usize, s: u8| {
-        if s < threshold {
-            return;
-        }
-        let neighbours = [
-            score(x - 1, y - 1),
-            score(x, y - 1),
-            score(x + 1, y - 1),
-            score(x - 1, y),
-            score(x + 1, y),
-            score(x - 1, y + 1),
-            score(x, y + 1),
-            score(x + 1, y + 1),
-        ];
-        if neighbours.iter().all(|&n| s > n) {
+        if s >= threshold && area.is_maximum(x, y, s) {
             out.push(Corner { x: (x - x0) as u16, y: (y - y0) as u16, score: s });
         }
     };
@@ -488,37 +498,13 @@ pub fn window_maxima(
         return;
     }
     let (left, right, top, bottom) = (x0 + 3, x1 - 3, y0 + 3, y1 - 3);
-    let score = |x: usize, y: usize| -> u8 {
-        if x < left || x >= right || y < top || y >= bottom {
-            return 0;
-        }
-        let s = map[y * width + x];
-        if s >= threshold { s } else { 0 }
-    };
+    let area = Area { map, width, x: left..right, y: top..bottom, threshold };
     let ring = |x: usize, y: usize| -> Option<Corner> {
         let s = map[y * width + x];
-        if s < threshold.max(1) {
-            return None;
-        }
         // A maximum of the level is one of the window, which has fewer neighbours.
-        if maxima.row(y).get(x).is_some_and(|&m| m != 0) {
-            return Some(Corner { x: (x - x0) as u16, y: (y - y0) as u16, score: s });
-        }
-        let neighbours = [
-            score(x - 1, y - 1),
-            score(x, y - 1),
-            score(x + 1, y - 1),
-            score(x - 1, y),
-            score(x + 1, y),
-            score(x - 1, y + 1),
-            score(x, y + 1),
-            score(x + 1, y + 1),
-        ];
-        neighbours.iter().all(|&n| s > n).then_some(Corner {
-            x: (x - x0) as u16,
-            y: (y - y0) as u16,
-            score: s,
-        })
+        let maximum = s >= threshold.max(1)
+            && (maxima.row(y).get(x).is_some_and(|&m| m != 0) || area.is_maximum(x, y, s));
+        maximum.then_some(Corner { x: (x - x0) as u16, y: (y - y0) as u16, score: s })
     };
     for y in top..bottom {
         if y == top || y + 1 == bottom {
