@@ -186,7 +186,7 @@ fn strength_at(data: &[u8], centre: usize, offsets: &[isize; 16]) -> u8 {
     strongest_arc(&diffs, true).max(strongest_arc(&diffs, false)).max(0) as u8
 }
 
-/// Scores pixels `[first, first + n)` of the row starting at `row_start` (an index into `data`): writes
+/// Scores pixels `[3, 3 + n)` of the row starting at `row_start` (an index into `data`): writes
 /// each corner's score to `scores[j]` and pushes `j` (in increasing order); leaves the other
 /// entries alone. [`LANES`] centres at a time; lanes past the row's end are computed and dropped
 /// (they read pixels that exist: the next ones in `data`), except at the very end of `data`,
@@ -195,7 +195,6 @@ fn strength_at(data: &[u8], centre: usize, offsets: &[isize; 16]) -> u8 {
 fn score_row(
     data: &[u8],
     row_start: usize,
-    first: usize,
     n: usize,
     offsets: &[isize; 16],
     threshold: u8,
@@ -210,7 +209,7 @@ fn score_row(
     };
     for start in (0..n).step_by(LANES) {
         let lanes = (n - start).min(LANES);
-        match chunk_strengths(data, row_start + first + start, offsets, threshold) {
+        match chunk_strengths(data, row_start + 3 + start, offsets, threshold) {
             Some((strengths, mut corners)) => {
                 if lanes < LANES {
                     corners &= (1u32 << lanes) - 1;
@@ -218,11 +217,11 @@ fn score_row(
                 while corners != 0 {
                     let lane = corners.trailing_zeros() as usize;
                     corners &= corners - 1;
-                    push(first + start + lane, strengths[lane]);
+                    push(3 + start + lane, strengths[lane]);
                 }
             }
             None => {
-                for j in first + start..first + start + lanes {
+                for j in 3 + start..3 + start + lanes {
                     push(j, strength_at(data, row_start + j, offsets));
                 }
             }
@@ -256,7 +255,6 @@ pub fn detect(image: ImageView<'_>, threshold: u8, out: &mut Vec<Corner>, scratc
             score_row(
                 data,
                 i * image.stride(),
-                3,
                 w - 6,
                 &offsets,
                 threshold,

@@ -296,6 +296,7 @@ impl Tracker {
         matched: &[(usize, MapPointId)],
         all: bool,
     ) -> KeyFrameId {
+        self.last_keyframe_frame = Some(frame.index);
         let features = frame
             .features
             .keypoints
@@ -585,7 +586,6 @@ impl Tracker {
         let new_keyframe =
             wanted && self.mapping_accepts(frame.index, n < reference_matches as f64 * 0.25 || need_close);
         if new_keyframe {
-            self.last_keyframe_frame = Some(frame.index);
             self.compute_bow(&mut frame);
             self.insert_keyframe(&frame, pose, &inliers, false);
         }
