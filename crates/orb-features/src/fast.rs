@@ -76,9 +76,28 @@ const LANES: usize = 32;
 /// One byte per centre of a chunk.
 type Lanes = [u8; LANES];
 
+/// `[e(0), e(1), …, e(15)]` for an expression `e` of the circle position `k`, written out: arrays
+/// of lanes built by a loop stay in memory, array literals with constant indices stay in
+/// registers.
+macro_rules! per_position {
+    ($k:ident => $e:expr) => {
+        [
+            { let $k = 0usize; $e }, { let $k = 1usize; $e }, { let $k = 2usize; $e },
+            { let $k = 3usize; $e }, { let $k = 4usize; $e }, { let $k = 5usize; $e },
+            { let $k = 6usize; $e }, { let $k = 7usize; $e }, { let $k = 8usize; $e },
+            { let $k = 9usize; $e }, { let $k = 10usize; $e }, { let $k = 11usize; $e },
+            { let $k = 12usize; $e }, { let $k = 13usize; $e }, { let $k = 14usize; $e },
+            { let $k = 15usize; $e },
+        ]
+    };
+}
+
 /// The strength of the strongest arc of 9, per lane, from the 16 circle contrasts of one
 /// polarity saturated at 0 (`c[k][j]` for circle position `k` of centre `j`): the largest over
-/// the 16 arcs of the smallest contrast on the arc, by minima over runs of 2, 4, 8, then 9.
+/// the 16 arcs of the smallest contrast on the arc. Two neighbouring arcs, from `k` and `k + 1`
+/// (`k` even), share the 8 pixels `k + 1 ..= k + 8`, so the stronger of the two is the minimum of
+/// that run and of `max(c[k], c[k + 9])`; the runs of 8 from odd positions come from runs of 2
+/// and 4 from odd positions — 47 minima and maxima instead of 80 for the arcs one by one.
 #[inline(always)]
 fn strongest_arcs(c: &[Lanes; 16]) -> Lanes {
     #[inline(always)]
@@ -89,48 +108,57 @@ fn strongest_arcs(c: &[Lanes; 16]) -> Lanes {
         }
         out
     }
-    let mut runs2 = [[0u8; LANES]; 16];
-    for k in 0..16 {
-        runs2[k] = min(&c[k], &c[(k + 1) & 15]);
-    }
-    let mut runs4 = [[0u8; LANES]; 16];
-    for k in 0..16 {
-        runs4[k] = min(&runs2[k], &runs2[(k + 2) & 15]);
-    }
-    let mut best = [0u8; LANES];
-    for k in 0..16 {
-        let arc = min(&min(&runs4[k], &runs4[(k + 4) & 15]), &c[(k + 8) & 15]);
+    #[inline(always)]
+    fn max(a: &Lanes, b: &Lanes) -> Lanes {
+        let mut out = [0u8; LANES];
         for j in 0..LANES {
-            best[j] = best[j].max(arc[j]);
+            out[j] = a[j].max(b[j]);
         }
+        out
     }
-    best
+    // `r2[i]`: positions 2i+1, 2i+2; `r4[i]`: 2i+1 ..= 2i+4; their mins 2i+1 ..= 2i+8. Written
+    // out with constant indices so that every run stays in a register (loops over the 16
+    // positions are not unrolled, and would keep the runs in memory).
+    let r2 = [
+        min(&c[1], &c[2]),
+        min(&c[3], &c[4]),
+        min(&c[5], &c[6]),
+        min(&c[7], &c[8]),
+        min(&c[9], &c[10]),
+        min(&c[11], &c[12]),
+        min(&c[13], &c[14]),
+        min(&c[15], &c[0]),
+    ];
+    let r4 = [
+        min(&r2[0], &r2[1]),
+        min(&r2[1], &r2[2]),
+        min(&r2[2], &r2[3]),
+        min(&r2[3], &r2[4]),
+        min(&r2[4], &r2[5]),
+        min(&r2[5], &r2[6]),
+        min(&r2[6], &r2[7]),
+        min(&r2[7], &r2[0]),
+    ];
+    #[inline(always)]
+    fn pair(c: &[Lanes; 16], r4: &[Lanes; 8], i: usize) -> Lanes {
+        min(&min(&r4[i], &r4[(i + 2) & 7]), &max(&c[2 * i], &c[(2 * i + 9) & 15]))
+    }
+    let (p01, p23) = (max(&pair(c, &r4, 0), &pair(c, &r4, 1)), max(&pair(c, &r4, 2), &pair(c, &r4, 3)));
+    let (p45, p67) = (max(&pair(c, &r4, 4), &pair(c, &r4, 5)), max(&pair(c, &r4, 6), &pair(c, &r4, 7)));
+    max(&max(&p01, &p23), &max(&p45, &p67))
 }
 
-crate::simd::multiversion! {
-/// FAST for the [`LANES`] centres starting at `data[centre]`, all lanes at once: per lane the
-/// strength of the strongest arc of 9 (darker or brighter), which exceeds `threshold` exactly
-/// where the centre is a corner, its OpenCV score then being the strength minus one. Contrasts
-/// are saturated bytes (`v ⊖ p`, `p ⊖ v`): a pixel on the wrong side counts 0, which changes no
-/// arc above the threshold — and two arcs of 9 on 16 pixels share one, so at most one polarity
-/// has an arc above 0. `None` when the circles leave `data`; all zeros when OpenCV's quick test
-/// (one of positions 0 and 8 and one of 4 and 12 past the threshold) rejects every lane.
+/// FAST for [`LANES`] centres at once, from their pixels `v` and their 16 circle pixels
+/// (`circle[k]` for circle position `k`): per lane the strength of the strongest arc of 9 (darker
+/// or brighter), which exceeds `threshold` exactly where the centre is a corner, its OpenCV score
+/// then being the strength minus one; and the mask of those lanes. Contrasts are saturated bytes
+/// (`v ⊖ p`, `p ⊖ v`): a pixel on the wrong side counts 0, which changes no arc above the
+/// threshold — and two arcs of 9 on 16 pixels share one, so at most one polarity has an arc
+/// above 0. All zeros when OpenCV's quick test (one of positions 0 and 8 and one of 4 and 12 past
+/// the threshold) rejects every lane.
+#[inline(always)]
 #[allow(clippy::needless_range_loop)] // lane loops read several arrays at the same index
-fn chunk_strengths(
-    data: &[u8],
-    centre: usize,
-    offsets: &[isize; 16],
-    threshold: u8,
-) -> Option<(Lanes, u32)> {
-    // The part of `data` the 16 circles of the chunk reach (±3 rows, ±3 columns).
-    let (lowest, highest) = (offsets.iter().min().copied()?, offsets.iter().max().copied()?);
-    let first = centre.checked_add_signed(lowest)?;
-    let window = data.get(first..centre.checked_add_signed(highest)? + LANES)?;
-    let lanes = |offset: isize| -> &Lanes {
-        let start = (offset - lowest) as usize;
-        window[start..].first_chunk::<LANES>().unwrap_or(&[0; LANES])
-    };
-    let v = lanes(0);
+fn circle_strengths(v: &Lanes, circle: &[&Lanes; 16], threshold: u8) -> (Lanes, u32) {
     #[inline(always)]
     fn contrast(a: &Lanes, b: &Lanes) -> Lanes {
         let mut out = [0u8; LANES];
@@ -139,42 +167,96 @@ fn chunk_strengths(
         }
         out
     }
-    let darker = |k: usize| contrast(v, lanes(offsets[k]));
-    let brighter = |k: usize| contrast(lanes(offsets[k]), v);
-    let quick = |c: [Lanes; 4]| -> u8 {
+    #[inline(always)]
+    fn quick(c: [Lanes; 4]) -> u8 {
         let mut most = 0u8;
         for j in 0..LANES {
             most = most.max(c[0][j].max(c[2][j]).min(c[1][j].max(c[3][j])));
         }
         most
-    };
-    if quick([darker(0), darker(4), darker(8), darker(12)]).max(quick([
-        brighter(0),
-        brighter(4),
-        brighter(8),
-        brighter(12),
-    ])) <= threshold
-    {
-        return Some(([0; LANES], 0));
     }
-    let d = [
-        darker(0), darker(1), darker(2), darker(3), darker(4), darker(5), darker(6), darker(7),
-        darker(8), darker(9), darker(10), darker(11), darker(12), darker(13), darker(14), darker(15),
-    ];
-    let dark = strongest_arcs(&d);
-    let b = [
-        brighter(0), brighter(1), brighter(2), brighter(3), brighter(4), brighter(5), brighter(6),
-        brighter(7), brighter(8), brighter(9), brighter(10), brighter(11), brighter(12), brighter(13),
-        brighter(14), brighter(15),
-    ];
-    let bright = strongest_arcs(&b);
+    let d = per_position!(k => contrast(v, circle[k]));
+    let b = per_position!(k => contrast(circle[k], v));
+    if quick([d[0], d[4], d[8], d[12]]).max(quick([b[0], b[4], b[8], b[12]])) <= threshold {
+        return ([0; LANES], 0);
+    }
+    let (dark, bright) = (strongest_arcs(&d), strongest_arcs(&b));
     let mut out = [0u8; LANES];
     let mut corners = 0u32;
     for j in 0..LANES {
         out[j] = dark[j].max(bright[j]);
         corners |= u32::from(out[j] > threshold) << j;
     }
-    Some((out, corners))
+    (out, corners)
+}
+
+/// The smallest and largest circle offset.
+fn reach(offsets: &[isize; 16]) -> (isize, isize) {
+    offsets.iter().fold((0, 0), |(lo, hi), &o| (lo.min(o), hi.max(o)))
+}
+
+crate::simd::multiversion! {
+/// [`circle_strengths`] for the [`LANES`] centres starting at `data[centre]`; `None` when their
+/// circles leave `data`.
+fn chunk_strengths(
+    data: &[u8],
+    centre: usize,
+    offsets: &[isize; 16],
+    threshold: u8,
+) -> Option<(Lanes, u32)> {
+    // The part of `data` the 16 circles of the chunk reach (±3 rows, ±3 columns).
+    let (lowest, highest) = reach(offsets);
+    let first = centre.checked_add_signed(lowest)?;
+    let window = data.get(first..centre.checked_add_signed(highest)? + LANES)?;
+    let lanes = |offset: isize| -> &Lanes {
+        let start = (offset - lowest) as usize;
+        window[start..].first_chunk::<LANES>().unwrap_or(&[0; LANES])
+    };
+    let circle = per_position!(k => lanes(offsets[k]));
+    Some(circle_strengths(lanes(0), &circle, threshold))
+}
+}
+
+crate::simd::multiversion! {
+/// The OpenCV score at `threshold` (0 where there is no corner) of the `out.len()` centres from
+/// `data[first]` on — one row of [`score_map_in`] — [`LANES`] at a time; the last chunk's extra
+/// lanes are computed (on pixels that exist) and dropped. Centres whose chunk would reach past
+/// the end of `data` go one by one. Every circle must start inside `data`.
+fn score_centres(data: &[u8], first: usize, offsets: &[isize; 16], threshold: u8, out: &mut [u8]) {
+    let (lowest, highest) = reach(offsets);
+    let score = |strength: u8| if strength > threshold { strength - 1 } else { 0 };
+    // Chunks whose circles lie inside `data`, and the part of `data` they reach.
+    let chunks = data
+        .len()
+        .checked_sub(first + highest as usize + LANES)
+        .map_or(0, |room| (room / LANES + 1).min(out.len().div_ceil(LANES)));
+    let base = first.saturating_sub(lowest.unsigned_abs());
+    let span = data.get(base..first + highest as usize + chunks * LANES).unwrap_or(&[]);
+    let at = per_position!(k => (offsets[k] - lowest) as usize);
+    let centre_at = (-lowest) as usize;
+    let mut done = 0;
+    for c in 0..if span.is_empty() { 0 } else { chunks } {
+        let s = c * LANES;
+        #[inline(always)]
+        fn lanes(span: &[u8], at: usize) -> &Lanes {
+            span[at..at + LANES].first_chunk::<LANES>().unwrap_or(&[0; LANES])
+        }
+        let circle = per_position!(k => lanes(span, s + at[k]));
+        let end = (s + LANES).min(out.len());
+        let dst = &mut out[s..end];
+        match circle_strengths(lanes(span, s + centre_at), &circle, threshold) {
+            (_, 0) => dst.fill(0),
+            (strengths, _) => {
+                for (d, &st) in dst.iter_mut().zip(&strengths) {
+                    *d = score(st);
+                }
+            }
+        }
+        done = end;
+    }
+    for (j, d) in out.iter_mut().enumerate().skip(done) {
+        *d = score(strength_at(data, first + j, offsets));
+    }
 }
 }
 
@@ -315,28 +397,11 @@ pub fn score_map_in(
     map[..y0 * w].fill(0);
     map[y1 * w..].fill(0);
     let offsets: [isize; 16] = CIRCLE.map(|(dx, dy)| dx + dy * image.stride() as isize);
-    let score = |strength: u8| if strength > threshold { strength - 1 } else { 0 };
     for i in y0..y1 {
         let row = &mut map[i * w..(i + 1) * w];
         row[..x0].fill(0);
         row[x1..].fill(0);
-        let row_start = i * image.stride();
-        for start in (x0..x1).step_by(LANES) {
-            let dst = &mut row[start..(start + LANES).min(x1)];
-            match chunk_strengths(image.data(), row_start + start, &offsets, threshold) {
-                Some((_, 0)) => dst.fill(0),
-                Some((strengths, _)) => {
-                    for (d, &s) in dst.iter_mut().zip(&strengths) {
-                        *d = score(s);
-                    }
-                }
-                None => {
-                    for (j, d) in dst.iter_mut().enumerate() {
-                        *d = score(strength_at(image.data(), row_start + start + j, &offsets));
-                    }
-                }
-            }
-        }
+        score_centres(image.data(), i * image.stride() + x0, &offsets, threshold, &mut row[x0..x1]);
     }
 }
 
