@@ -21,6 +21,16 @@ const POINTS: ([f32; 512], [f32; 512]) = {
     (xs, ys)
 };
 
+/// The farthest a rotated test point lies from the keypoint along either axis, pixels: the
+/// pattern's points are within `13·√2 < 18.5` of it, so their rounded rotations within 18.
+const REACH: usize = 18;
+/// Side of the square of pixels the rotated pattern can sample.
+const SIDE: usize = 2 * REACH + 1;
+/// Size of the local copy of that square: a power of two above `SIDE²`, so that a masked index
+/// needs no bounds check.
+const PATCH: usize = 2048;
+const _: () = assert!(SIDE * SIDE <= PATCH);
+
 crate::simd::multiversion! {
 /// The descriptor of the keypoint at pixel `(x, y)` (rounded level coordinates) with angle
 /// `angle_deg`, from the blurred level `blurred` (`width` pixels a row, tightly packed).
@@ -29,32 +39,51 @@ crate::simd::multiversion! {
 /// that falls a pixel or two past the left or right edge reads the neighbouring row; points
 /// beyond the buffer read 0. The 512 rotated offsets are computed first, in one loop the
 /// compiler vectorizes (the same `f32` products, sums and roundings as one point at a time), then
-/// sampled.
+/// sampled — from a copy of the 37×37 pixels around the keypoint where they lie inside the image
+/// (always, for keypoints the extractor finds), which stays in the L1 cache.
 pub fn compute(blurred: &[u8], width: usize, x: usize, y: usize, angle_deg: f32) -> Descriptor {
     let (a, b) = rotation(angle_deg);
     let (xs, ys) = (&POINTS.0, &POINTS.1);
-    let w = width as i32;
-    let mut offsets = [0i32; 512];
-    for k in 0..512 {
-        let dy = round_even(xs[k] * b + ys[k] * a);
-        let dx = round_even(xs[k] * a - ys[k] * b);
-        offsets[k] = dy * w + dx;
-    }
-    let centre = (y * width + x) as isize;
+    let inside = x >= REACH && y >= REACH && x + REACH < width && (y + REACH + 1) * width <= blurred.len();
     let mut samples = [0u8; 512];
-    for (s, &offset) in samples.iter_mut().zip(&offsets) {
-        let i = centre + offset as isize;
-        *s = if i >= 0 && (i as usize) < blurred.len() { blurred[i as usize] } else { 0 };
+    if inside {
+        let mut patch = [0u8; PATCH];
+        for (r, row) in patch.chunks_exact_mut(SIDE).take(SIDE).enumerate() {
+            let start = (y + r - REACH) * width + x - REACH;
+            row.copy_from_slice(&blurred[start..start + SIDE]);
+        }
+        let mut at = [0u32; 512];
+        for k in 0..512 {
+            let dy = round_even(xs[k] * b + ys[k] * a);
+            let dx = round_even(xs[k] * a - ys[k] * b);
+            at[k] = ((dy + REACH as i32) * SIDE as i32 + dx + REACH as i32) as u32;
+        }
+        for (s, &i) in samples.iter_mut().zip(&at) {
+            *s = patch[i as usize & (PATCH - 1)];
+        }
+    } else {
+        let w = width as i32;
+        let mut offsets = [0i32; 512];
+        for k in 0..512 {
+            let dy = round_even(xs[k] * b + ys[k] * a);
+            let dx = round_even(xs[k] * a - ys[k] * b);
+            offsets[k] = dy * w + dx;
+        }
+        let centre = (y * width + x) as isize;
+        for (s, &offset) in samples.iter_mut().zip(&offsets) {
+            let i = centre + offset as isize;
+            *s = if i >= 0 && (i as usize) < blurred.len() { blurred[i as usize] } else { 0 };
+        }
     }
-    // Bit k of byte i is pair 8i + k: "first point darker than the second".
+    // Bit k of byte i is pair 8i + k: "first point darker than the second"; 32 pairs a word.
     let (first, second) = samples.split_at(256);
     let mut descriptor = [0u8; 32];
-    for (i, byte) in descriptor.iter_mut().enumerate() {
-        let mut value = 0u8;
-        for bit in 0..8 {
-            value |= u8::from(first[8 * i + bit] < second[8 * i + bit]) << bit;
+    for ((bytes, p), q) in descriptor.chunks_exact_mut(4).zip(first.chunks_exact(32)).zip(second.chunks_exact(32)) {
+        let mut mask = 0u32;
+        for j in 0..32 {
+            mask |= u32::from(p[j] < q[j]) << j;
         }
-        *byte = value;
+        bytes.copy_from_slice(&mask.to_le_bytes());
     }
     descriptor
 }

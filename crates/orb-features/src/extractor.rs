@@ -2,7 +2,7 @@
 
 use crate::blur::{BlurScratch, blur_bordered};
 use crate::descriptor::{Descriptor, compute};
-use crate::fast::{Corner, MaximaRows, local_maxima, score_map_in, window_corners, window_maxima};
+use crate::fast::{Corner, score_map_in, window_corners};
 use crate::image::{ImageError, ImageView, PaddedImage};
 use crate::orientation::{HALF_PATCH_SIZE, circle_half_widths, ic_angle_deg};
 use crate::params::{OrbParams, ParamsError};
@@ -81,7 +81,6 @@ pub const MIN_IMAGE_SIDE: usize = 2 * (EDGE_THRESHOLD - 3) + CELL_SIZE as usize;
 #[derive(Clone, Debug, Default)]
 pub struct DetectScratch {
     map: Vec<u8>,
-    maxima: MaximaRows,
     cell: Vec<Corner>,
     candidates: Vec<Candidate>,
     kept: Vec<LevelKeypoint>,
@@ -219,15 +218,9 @@ pub fn cell_candidates(
     out.clear();
     let Some(grid) = CellGrid::new(level.width(), level.height()) else { return };
     let width = level.width();
-    let mut band = 0..0;
     for CellWindow { x0, y0, x1, y1 } in grid.windows() {
-        // The maxima of each row of cells, made when its first cell comes.
-        if band != (y0..y1) {
-            band = y0..y1;
-            local_maxima(map, width, level.height(), band.clone(), ini_th, &mut scratch.maxima);
-        }
         scratch.cell.clear();
-        window_maxima(map, &scratch.maxima, width, (x0, y0, x1, y1), ini_th, &mut scratch.cell);
+        window_corners(map, width, (x0, y0, x1, y1), ini_th, &mut scratch.cell);
         if scratch.cell.is_empty() {
             window_corners(map, width, (x0, y0, x1, y1), min_th, &mut scratch.cell);
         }

@@ -405,35 +405,6 @@ pub fn score_map_in(
     }
 }
 
-/// A window's detection area `[x0+3, x1−3) × [y0+3, y1−3)` on a score map at `threshold`: what
-/// FAST on the window alone would see.
-#[derive(Clone)]
-struct Area<'a> {
-    map: &'a [u8],
-    width: usize,
-    x: std::ops::Range<usize>,
-    y: std::ops::Range<usize>,
-    threshold: u8,
-}
-
-impl Area<'_> {
-    /// The score at `(x, y)` as the window sees it: 0 outside the area or below the threshold.
-    fn score(&self, x: usize, y: usize) -> u8 {
-        if !self.x.contains(&x) || !self.y.contains(&y) {
-            return 0;
-        }
-        let s = self.map[y * self.width + x];
-        if s >= self.threshold { s } else { 0 }
-    }
-
-    /// Whether `s`, the score at `(x, y)`, exceeds its 8 neighbours in the area.
-    fn is_maximum(&self, x: usize, y: usize, s: u8) -> bool {
-        [(0, 0), (1, 0), (2, 0), (0, 1), (2, 1), (0, 2), (1, 2), (2, 2)]
-            .iter()
-            .all(|&(dx, dy)| s > self.score(x + dx - 1, y + dy - 1))
-    }
-}
-
 /// The corners `cv::FAST` finds at `threshold` on the sub-image `x0..x1 × y0..y1` of an image whose
 /// [`score_map`] (made at a threshold ≤ `threshold`, width `width`) is `map`: scores inside the
 /// sub-image's own detection area `[3, w−3) × [3, h−3)`, non-max suppressed against neighbours in
@@ -445,161 +416,143 @@ pub fn window_corners(
     threshold: u8,
     out: &mut Vec<Corner>,
 ) {
-    if x1 < x0 + 7 || y1 < y0 + 7 {
+    if x1 < x0 + 7 || y1 < y0 + 7 || width == 0 {
         return;
     }
-    let (left, right, top, bottom) = (x0 + 3, x1 - 3, y0 + 3, y1 - 3);
-    let area = Area { map, width, x: left..right, y: top..bottom, threshold };
-    let mut consider = |x: usize, y: usize, s: u8| {
-        if s >= threshold && area.is_maximum(x, y, s) {
-            out.push(Corner { x: (x - x0) as u16, y: (y - y0) as u16, score: s });
+    let area = (x0 + 3, y0 + 3, (x1 - 3).min(width), y1 - 3);
+    area_maxima(map, width, area, (x0, y0), threshold, out);
+}
+
+/// `LANES` scores of `map` from `start` on; past the end of `map`, 0.
+#[inline(always)]
+fn map_lanes(map: &[u8], start: usize) -> Lanes {
+    match map.get(start..start + LANES).and_then(|s| s.first_chunk::<LANES>()) {
+        Some(lanes) => *lanes,
+        None => map_lanes_at_end(map, start),
+    }
+}
+
+#[cold]
+fn map_lanes_at_end(map: &[u8], start: usize) -> Lanes {
+    std::array::from_fn(|j| map.get(start + j).copied().unwrap_or(0))
+}
+
+/// Lanes `j` with `first <= j < end`, as 0xFF; the others 0: two windows on constant
+/// patterns (lane comparisons against an index get widened to 64 bits by the compiler).
+#[inline(always)]
+fn lane_mask(first: usize, end: usize) -> Lanes {
+    const FROM: [u8; 2 * LANES] = {
+        let mut p = [0u8; 2 * LANES];
+        let mut j = LANES;
+        while j < 2 * LANES {
+            p[j] = 0xFF;
+            j += 1;
         }
+        p
     };
-    for y in top..bottom {
-        let row = &map[y * width..(y + 1) * width];
-        let mut x = left;
-        // Most of a score map is zero: read it eight bytes at a time and visit the nonzero ones.
-        while x + 8 <= right {
-            let mut word = u64::from_le_bytes(row[x..x + 8].try_into().unwrap_or([0; 8]));
-            while word != 0 {
-                let byte = word.trailing_zeros() as usize / 8;
-                word &= !(0xFF << (byte * 8));
-                consider(x + byte, y, row[x + byte]);
-            }
-            x += 8;
+    const BEFORE: [u8; 2 * LANES] = {
+        let mut p = [0u8; 2 * LANES];
+        let mut j = 0;
+        while j < LANES {
+            p[j] = 0xFF;
+            j += 1;
         }
-        for (x, &s) in row.iter().enumerate().take(right).skip(x) {
-            if s != 0 {
-                consider(x, y, s);
-            }
-        }
+        p
+    };
+    let window = |pattern: &'static [u8; 2 * LANES], at: usize| -> Lanes {
+        *pattern[at.min(LANES)..].first_chunk::<LANES>().unwrap_or(&[0; LANES])
+    };
+    // FROM[LANES − first + j] is set for j ≥ first; BEFORE[LANES − end + j] for j < end.
+    let (from, before) = (window(&FROM, LANES - first.min(LANES)), window(&BEFORE, LANES - end.min(LANES)));
+    let mut mask = [0u8; LANES];
+    for j in 0..LANES {
+        mask[j] = from[j] & before[j];
     }
+    mask
 }
 
-/// Strict 3×3 maxima of some rows of a score map, made by [`local_maxima`].
-#[derive(Clone, Debug, Default)]
-pub struct MaximaRows {
-    values: Vec<u8>,
-    width: usize,
-    rows: std::ops::Range<usize>,
+/// Bit `j` set where lane `j` is 0xFF (lanes are 0 or 0xFF): the top bit of each byte, eight
+/// bytes at a time gathered into the top byte by one multiplication.
+#[inline(always)]
+fn lane_bits(lanes: &Lanes) -> u32 {
+    let word = |k: usize| u64::from_le_bytes(lanes[8 * k..8 * k + 8].try_into().unwrap_or([0; 8]));
+    let gather = |w: u64| ((w & 0x8080_8080_8080_8080).wrapping_mul(0x0002_0408_1020_4081) >> 56) as u32;
+    gather(word(0)) | gather(word(1)) << 8 | gather(word(2)) << 16 | gather(word(3)) << 24
 }
 
-impl MaximaRows {
-    /// Row `y` of the map's maxima (`y` within the rows they were made for).
-    pub fn row(&self, y: usize) -> &[u8] {
-        let i = y.saturating_sub(self.rows.start) * self.width;
-        self.values.get(i..i + self.width).unwrap_or(&[])
+/// The scores of `row` (a slice of the map) under `mask`, those below `threshold` as 0.
+#[inline(always)]
+fn masked(scores: Lanes, mask: &Lanes, threshold: u8) -> Lanes {
+    let mut out = [0u8; LANES];
+    for j in 0..LANES {
+        out[j] = if scores[j] >= threshold { scores[j] & mask[j] } else { 0 };
     }
+    out
 }
 
-/// The strict 3×3 maxima at `threshold` of rows `rows` of a `width × height` score map (made at a
-/// threshold ≤ `threshold`; scores below it count as 0): the score where it is at least
-/// `threshold` and exceeds all 8 neighbours, 0 elsewhere and on the map's outer ring. Made for
-/// the rows of one row of cells at a time (while they are in cache), it lets [`window_maxima`]
-/// skip the non-max suppression inside each cell.
-pub fn local_maxima(
-    map: &[u8],
-    width: usize,
-    height: usize,
-    rows: std::ops::Range<usize>,
-    threshold: u8,
-    out: &mut MaximaRows,
-) {
-    let rows = rows.start.min(height)..rows.end.min(height);
-    out.width = width;
-    out.rows = rows.clone();
-    out.values.resize(rows.len() * width, 0);
-    if width < 3 || height < 3 || map.len() < width * height {
-        out.values.fill(0);
-        return;
-    }
-    maxima_rows(map, width, height, rows, threshold, &mut out.values);
+/// Row `r` of the map around the [`LANES`] columns from `cx` on, as the window sees it: the
+/// scores one column to the left, at, and one to the right of each lane's column, under the
+/// area's column `masks`, those below `threshold` as 0.
+#[inline(always)]
+fn area_row(map: &[u8], start: usize, masks: &[Lanes; 3], threshold: u8) -> [Lanes; 3] {
+    [
+        masked(map_lanes(map, start), &masks[0], threshold),
+        masked(map_lanes(map, start + 1), &masks[1], threshold),
+        masked(map_lanes(map, start + 2), &masks[2], threshold),
+    ]
 }
 
 crate::simd::multiversion! {
-/// The body of [`local_maxima`]: every entry of `out` (the rows' maxima, `width` a row) written.
-fn maxima_rows(map: &[u8], width: usize, height: usize, rows: std::ops::Range<usize>, threshold: u8, out: &mut [u8]) {
-    let n = width - 2;
-    for (r, y) in rows.clone().enumerate() {
-        let dst = &mut out[r * width..(r + 1) * width];
-        if y == 0 || y + 1 >= height {
-            dst.fill(0);
-            continue;
-        }
-        dst[0] = 0;
-        dst[width - 1] = 0;
-        let row = |r: usize, dx: usize| &map[r * width + dx..r * width + dx + n];
-        let (a0, a1, a2) = (row(y - 1, 0), row(y - 1, 1), row(y - 1, 2));
-        let (b0, b1, b2) = (row(y, 0), row(y, 1), row(y, 2));
-        let (c0, c1, c2) = (row(y + 1, 0), row(y + 1, 1), row(y + 1, 2));
-        let dst = &mut dst[1..1 + n];
-        let at = |s: u8| if s >= threshold { s } else { 0 };
-        for j in 0..n {
-            let around = at(a0[j]).max(at(a1[j])).max(at(a2[j])).max(at(b0[j]));
-            let around = around.max(at(b2[j])).max(at(c0[j])).max(at(c1[j])).max(at(c2[j]));
-            let s = at(b1[j]);
-            dst[j] = if s > around { s } else { 0 };
-        }
-    }
-}
-}
-
-/// [`window_corners`], reading the interior of the window's detection area from the level's
-/// [`local_maxima`] at the same `threshold` (where every neighbour is inside the area, the
-/// window's suppression is the level's) and suppressing only on the area's outer ring, where
-/// neighbours outside the window count as 0. Same corners, same order.
-pub fn window_maxima(
+/// The body of [`window_corners`] for the detection area `left..right × top..bottom`: strips of
+/// [`LANES`] columns, down each strip row by row (each row of scores read once), every centre
+/// compared with its 8 neighbours, those outside the area (or below `threshold`) counting 0.
+/// Corners are pushed relative to `origin`, row-major (strips after the first are merged in).
+#[allow(clippy::needless_range_loop)] // lane loops read several arrays at the same index
+fn area_maxima(
     map: &[u8],
-    maxima: &MaximaRows,
     width: usize,
-    (x0, y0, x1, y1): (usize, usize, usize, usize),
+    area: (usize, usize, usize, usize),
+    origin: (usize, usize),
     threshold: u8,
     out: &mut Vec<Corner>,
 ) {
-    if x1 < x0 + 9 || y1 < y0 + 9 {
-        window_corners(map, width, (x0, y0, x1, y1), threshold, out);
+    let (left, top, right, bottom) = area;
+    if right <= left || bottom <= top || left == 0 {
         return;
     }
-    let (left, right, top, bottom) = (x0 + 3, x1 - 3, y0 + 3, y1 - 3);
-    let area = Area { map, width, x: left..right, y: top..bottom, threshold };
-    let ring = |x: usize, y: usize| -> Option<Corner> {
-        let s = map[y * width + x];
-        // A maximum of the level is one of the window, which has fewer neighbours.
-        let maximum = s >= threshold.max(1)
-            && (maxima.row(y).get(x).is_some_and(|&m| m != 0) || area.is_maximum(x, y, s));
-        maximum.then_some(Corner { x: (x - x0) as u16, y: (y - y0) as u16, score: s })
-    };
-    for y in top..bottom {
-        if y == top || y + 1 == bottom {
-            out.extend((left..right).filter_map(|x| ring(x, y)));
-            continue;
-        }
-        out.extend(ring(left, y));
-        let row = maxima.row(y);
-        if row.len() < right {
-            // Rows the maxima were not made for: suppress here.
-            out.extend((left + 1..right - 1).filter_map(|x| ring(x, y)));
-            out.extend(ring(right - 1, y));
-            continue;
-        }
-        let mut x = left + 1;
-        // Maxima are sparse: read eight bytes at a time and visit the nonzero ones.
-        while x + 8 < right {
-            let mut word = u64::from_le_bytes(row[x..x + 8].try_into().unwrap_or([0; 8]));
-            while word != 0 {
-                let byte = word.trailing_zeros() as usize / 8;
-                word &= !(0xFF << (byte * 8));
-                out.push(Corner { x: (x + byte - x0) as u16, y: (y - y0) as u16, score: row[x + byte] });
+    let first = out.len();
+    for cx in (left..right).step_by(LANES) {
+        // Lane `j` of shift `dx` is column `cx + j + dx − 1`, inside the area for
+        // `left + 1 − dx − cx ≤ j < right + 1 − dx − cx`.
+        let shifted = |dx: usize| lane_mask((left + 1).saturating_sub(cx + dx), (right + 1).saturating_sub(cx + dx));
+        let masks = [shifted(0), shifted(1), shifted(2)];
+        let outside = [[0u8; LANES]; 3];
+        let mut above = outside;
+        let mut here = area_row(map, top * width + cx - 1, &masks, threshold);
+        for y in top..bottom {
+            let below =
+                if y + 1 < bottom { area_row(map, (y + 1) * width + cx - 1, &masks, threshold) } else { outside };
+            let [a0, a1, a2] = above;
+            let [b0, b1, b2] = here;
+            let [c0, c1, c2] = below;
+            let mut is_maximum = [0u8; LANES];
+            for j in 0..LANES {
+                let around = a0[j].max(a1[j]).max(a2[j]).max(b0[j]).max(b2[j]).max(c0[j]).max(c1[j]).max(c2[j]);
+                is_maximum[j] = if b1[j] > around { 0xFF } else { 0 };
             }
-            x += 8;
-        }
-        for (x, &s) in row.iter().enumerate().take(right - 1).skip(x) {
-            if s != 0 {
-                out.push(Corner { x: (x - x0) as u16, y: (y - y0) as u16, score: s });
+            let mut maxima = lane_bits(&is_maximum);
+            while maxima != 0 {
+                let j = maxima.trailing_zeros() as usize;
+                maxima &= maxima - 1;
+                out.push(Corner { x: (cx + j - origin.0) as u16, y: (y - origin.1) as u16, score: b1[j] });
             }
+            (above, here) = (here, below);
         }
-        out.extend(ring(right - 1, y));
     }
+    if right - left > LANES {
+        out[first..].sort_unstable_by_key(|c| (c.y, c.x));
+    }
+}
 }
 
 #[cfg(test)]
@@ -709,14 +662,6 @@ mod tests {
                 let mut got = Vec::new();
                 window_corners(&map, w, (x0, y0, x1, y1), t, &mut got);
                 assert_eq!(got, want, "window {:?} threshold {t}", (x0, y0, x1, y1));
-                {
-                    // Through the level's maxima.
-                    let mut maxima = MaximaRows::default();
-                    local_maxima(&map, w, h, y0..y1, t, &mut maxima);
-                    got.clear();
-                    window_maxima(&map, &maxima, w, (x0, y0, x1, y1), t, &mut got);
-                    assert_eq!(got, want, "maxima, window {:?}", (x0, y0, x1, y1));
-                }
             }
         }
     }
