@@ -35,13 +35,23 @@ struct Node {
 
 const NIL: usize = usize::MAX;
 
+/// A point in a node's range: where it is and which candidate it is, so that splitting a node
+/// reads its range in order instead of looking every point up.
+#[derive(Clone, Copy, Debug, Default)]
+struct Key {
+    x: f32,
+    y: f32,
+    index: u32,
+}
+
 /// A doubly linked list in an arena, with `std::list` semantics for push_front and erase.
 #[derive(Default)]
 struct NodeList {
     nodes: Vec<Node>,
     /// The points of every node, each node's in one range.
-    keys: Vec<u32>,
-    scratch: Vec<u32>,
+    keys: Vec<Key>,
+    scratch: Vec<Key>,
+    quadrants: Vec<u8>,
     head: usize,
     tail: usize,
     len: usize,
@@ -101,12 +111,12 @@ impl NodeList {
         next
     }
 
-    fn keys(&self, node: &Node) -> &[u32] {
+    fn keys(&self, node: &Node) -> &[Key] {
         &self.keys[node.start as usize..(node.start + node.len) as usize]
     }
 
     /// The four children of node `id`, its range partitioned among them in place (stable).
-    fn divide(&mut self, id: usize, points: &[Candidate]) -> [Node; 4] {
+    fn divide(&mut self, id: usize) -> [Node; 4] {
         let node = self.nodes[id];
         let half_x = ((node.ur.0 - node.ul.0) as f32 / 2.0).ceil() as i32;
         let half_y = ((node.br.1 - node.ul.1) as f32 / 2.0).ceil() as i32;
@@ -128,36 +138,31 @@ impl NodeList {
         n[3].bl = n[2].br;
         n[3].br = node.br;
         let (split_x, split_y) = (n[0].ur.0 as f32, n[0].br.1 as f32);
-        let quadrant = |k: u32| {
-            let p = &points[k as usize];
-            match (p.x < split_x, p.y < split_y) {
-                (true, true) => 0,
-                (true, false) => 2,
-                (false, true) => 1,
-                (false, false) => 3,
-            }
-        };
+        // Quadrants 0 1 / 2 3: right adds 1, bottom adds 2.
         let range = node.start as usize..(node.start + node.len) as usize;
-        let mut counts = [0u32; 4];
-        for &k in &self.keys[range.clone()] {
-            counts[quadrant(k)] += 1;
-        }
-        let mut at = [0u32; 4];
-        let mut start = node.start;
-        for q in 0..4 {
-            n[q].start = start;
-            n[q].len = counts[q];
-            n[q].no_more = counts[q] == 1;
-            at[q] = start - node.start;
-            start += counts[q];
-        }
+        self.quadrants.clear();
+        self.quadrants.extend(
+            self.keys[range.clone()].iter().map(|k| u8::from(k.x >= split_x) | u8::from(k.y >= split_y) << 1),
+        );
+        // A stable partition, one pass per quadrant: every key is written at the cursor, which
+        // moves on only for keys of that quadrant (per-quadrant cursors in memory would make
+        // each write wait for the previous one).
         self.scratch.clear();
-        self.scratch.resize(range.len(), 0);
-        for &k in &self.keys[range.clone()] {
-            let q = quadrant(k);
-            self.scratch[at[q] as usize] = k;
-            at[q] += 1;
+        self.scratch.resize(range.len() + 1, Key::default());
+        let mut cursor = 0;
+        for (q, child) in n.iter_mut().enumerate() {
+            let first = cursor;
+            for (&k, &code) in self.keys[range.clone()].iter().zip(&self.quadrants) {
+                if let Some(slot) = self.scratch.get_mut(cursor) {
+                    *slot = k;
+                }
+                cursor += usize::from(usize::from(code) == q);
+            }
+            child.start = node.start + first as u32;
+            child.len = (cursor - first) as u32;
+            child.no_more = child.len == 1;
         }
+        self.scratch.truncate(range.len());
         self.keys[range].copy_from_slice(&self.scratch);
         n
     }
@@ -173,35 +178,25 @@ pub fn distribute(points: &[Candidate], width: i32, height: i32, wanted: usize) 
     let n_initial = ((width as f32 / height as f32).round() as i32).max(1);
     let h_x = width as f32 / n_initial as f32;
     let mut list = NodeList::new();
-    let which = |p: &Candidate| ((p.x / h_x) as usize).min(n_initial as usize - 1);
-    let mut counts = vec![0u32; n_initial as usize];
-    for p in points {
-        counts[which(p)] += 1;
-    }
-    let mut starts = Vec::with_capacity(counts.len());
-    let mut start = 0u32;
+    // The initial node of each point (ORB-SLAM2 divides, then truncates), computed once.
+    let which: Vec<u32> = points.iter().map(|p| ((p.x / h_x) as u32).min(n_initial as u32 - 1)).collect();
+    // Each initial node's keys, in the points' order: one pass per node (few; see `divide`).
+    list.keys.reserve(points.len());
     for i in 0..n_initial {
-        let x0 = (h_x * i as f32) as i32;
-        let x1 = (h_x * (i + 1) as f32) as i32;
-        let n = counts[i as usize];
+        let start = list.keys.len() as u32;
+        let mine = points.iter().zip(&which).enumerate().filter(|&(_, (_, &w))| w == i as u32);
+        list.keys.extend(mine.map(|(k, (p, _))| Key { x: p.x, y: p.y, index: k as u32 }));
+        let (x0, x1) = ((h_x * i as f32) as i32, (h_x * (i + 1) as f32) as i32);
         let node = Node {
             ul: (x0, 0),
             ur: (x1, 0),
             bl: (x0, height),
             br: (x1, height),
             start,
-            len: n,
+            len: list.keys.len() as u32 - start,
             ..Default::default()
         };
-        starts.push(start);
-        start += n;
         list.push(node, false);
-    }
-    list.keys.resize(points.len(), 0);
-    for (k, p) in points.iter().enumerate() {
-        let i = which(p);
-        list.keys[starts[i] as usize] = k as u32;
-        starts[i] += 1;
     }
     let mut it = list.head;
     while it != NIL {
@@ -228,7 +223,7 @@ pub fn distribute(points: &[Candidate], width: i32, height: i32, wanted: usize) 
                 it = list.nodes[it].next;
                 continue;
             }
-            let children = list.divide(it, points);
+            let children = list.divide(it);
             for child in children {
                 let size = child.len as usize;
                 if size > 0 {
@@ -250,7 +245,7 @@ pub fn distribute(points: &[Candidate], width: i32, height: i32, wanted: usize) 
                 // ORB-SLAM2 sorts (size, address) pairs ascending and walks them from the back.
                 previous.sort_by_key(|&(size, id)| (size, list.nodes[id].created));
                 for &(_, id) in previous.iter().rev() {
-                    let children = list.divide(id, points);
+                    let children = list.divide(id);
                     for child in children {
                         let size = child.len as usize;
                         if size > 0 {
@@ -277,10 +272,10 @@ pub fn distribute(points: &[Candidate], width: i32, height: i32, wanted: usize) 
     while it != NIL {
         let node = &list.nodes[it];
         let keys = list.keys(node);
-        let mut best = keys[0] as usize;
-        for &k in &keys[1..] {
-            if points[k as usize].response > points[best].response {
-                best = k as usize;
+        let mut best = keys[0].index as usize;
+        for k in &keys[1..] {
+            if points[k.index as usize].response > points[best].response {
+                best = k.index as usize;
             }
         }
         result.push(best);
