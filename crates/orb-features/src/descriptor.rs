@@ -31,7 +31,6 @@ const SIDE: usize = 2 * REACH + 1;
 const PATCH: usize = 2048;
 const _: () = assert!(SIDE * SIDE <= PATCH);
 
-crate::simd::multiversion! {
 /// The descriptor of the keypoint at pixel `(x, y)` (rounded level coordinates) with angle
 /// `angle_deg`, from the blurred level `blurred` (`width` pixels a row, tightly packed).
 ///
@@ -42,12 +41,31 @@ crate::simd::multiversion! {
 /// sampled — from a copy of the 37×37 pixels around the keypoint where they lie inside the image
 /// (always, for keypoints the extractor finds), which stays in the L1 cache.
 pub fn compute(blurred: &[u8], width: usize, x: usize, y: usize, angle_deg: f32) -> Descriptor {
+    describe(blurred, width, (x, y), angle_deg, &mut [0; PATCH])
+}
+
+/// [`compute`] for each of `keypoints` (`(x, y, angle_deg)`), appended to `out`, with one buffer
+/// for the patches of all.
+pub(crate) fn compute_all(
+    blurred: &[u8],
+    width: usize,
+    keypoints: impl Iterator<Item = (usize, usize, f32)>,
+    out: &mut Vec<Descriptor>,
+) {
+    let mut patch = [0; PATCH];
+    out.extend(keypoints.map(|(x, y, angle)| describe(blurred, width, (x, y), angle, &mut patch)));
+}
+
+crate::simd::multiversion! {
+/// The body of [`compute`]; `patch` receives the keypoint's surroundings (what it held before
+/// is never read).
+fn describe(blurred: &[u8], width: usize, at: (usize, usize), angle_deg: f32, patch: &mut [u8; PATCH]) -> Descriptor {
+    let (x, y) = at;
     let (a, b) = rotation(angle_deg);
     let (xs, ys) = (&POINTS.0, &POINTS.1);
     let inside = x >= REACH && y >= REACH && x + REACH < width && (y + REACH + 1) * width <= blurred.len();
     let mut samples = [0u8; 512];
     if inside {
-        let mut patch = [0u8; PATCH];
         for (r, row) in patch.chunks_exact_mut(SIDE).take(SIDE).enumerate() {
             let start = (y + r - REACH) * width + x - REACH;
             row.copy_from_slice(&blurred[start..start + SIDE]);

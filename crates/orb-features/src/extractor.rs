@@ -1,7 +1,7 @@
 //! The whole extraction, stage by stage, as ORB-SLAM2's `ORBextractor::operator()`.
 
 use crate::blur::{BlurScratch, blur_bordered};
-use crate::descriptor::{Descriptor, compute};
+use crate::descriptor::{Descriptor, compute_all};
 use crate::fast::{Corner, score_map_in, window_corners};
 use crate::image::{ImageError, ImageView, PaddedImage};
 use crate::orientation::{HALF_PATCH_SIZE, circle_half_widths, ic_angle_deg};
@@ -306,15 +306,9 @@ pub fn compute_descriptors(
     keypoints: &[LevelKeypoint],
     out: &mut Vec<Descriptor>,
 ) {
-    out.extend(keypoints.iter().map(|kp| {
-        compute(
-            blurred,
-            width,
-            kp.x.round_ties_even() as usize,
-            kp.y.round_ties_even() as usize,
-            kp.angle_deg,
-        )
-    }));
+    let at =
+        |kp: &LevelKeypoint| (kp.x.round_ties_even() as usize, kp.y.round_ties_even() as usize, kp.angle_deg);
+    compute_all(blurred, width, keypoints.iter().map(at), out);
 }
 
 /// The ORB extractor with all its buffers, reused from one image to the next.
