@@ -126,6 +126,7 @@ pub(crate) fn round_even(x: f32) -> i32 {
 }
 
 /// Hamming distance between two descriptors (popcount over four `u64`).
+#[inline]
 pub fn distance(a: &Descriptor, b: &Descriptor) -> u32 {
     let mut d = 0;
     for k in 0..4 {

@@ -28,21 +28,48 @@ pub struct StereoView<'a> {
 const WINDOW: isize = 5;
 const SEARCH: isize = 5;
 
-/// SAD of the `(2w+1)²` windows, each made relative to its centre pixel, as ORB-SLAM2 computes it
-/// (in `f32`, through OpenCV's `norm(NORM_L1)`).
-fn window_sad(left: &ImageView<'_>, right: &ImageView<'_>, (ul, vl): (isize, isize), ur: isize) -> f32 {
-    let centre_l = f32::from(left.row(vl as usize)[ul as usize]);
-    let centre_r = f32::from(right.row(vl as usize)[ur as usize]);
-    let mut sum = 0.0f32;
+/// Offsets searched around the descriptor match, `−SEARCH..=SEARCH`.
+const OFFSETS: usize = (2 * SEARCH + 1) as usize;
+
+/// SADs of the `(2w+1)²` left window at `(ul, vl)` against the right windows at `ur0 + inc` for
+/// every `inc` in `−SEARCH..=SEARCH`, each window made relative to its centre pixel. ORB-SLAM2
+/// computes them in `f32` (through OpenCV's `norm(NORM_L1)`); every term and partial sum is an
+/// integer below 2²⁴, so those sums are exact and equal these integer ones, which run as vector
+/// code across the offsets (16 lanes, the last five computed and dropped). The windows must lie
+/// inside both images.
+#[allow(clippy::needless_range_loop)] // lanes of three arrays at the same index
+fn window_sads(
+    left: &ImageView<'_>,
+    right: &ImageView<'_>,
+    (ul, vl): (isize, isize),
+    ur0: isize,
+) -> [f32; OFFSETS] {
+    const LANES: usize = 16;
+    // Sixteen pixels of a row from `start` (zeros past its end).
+    let lanes = |row: &[u8], start: usize| -> [i16; LANES] {
+        let mut out = [0i16; LANES];
+        match row.get(start..start + LANES) {
+            Some(pixels) => out.iter_mut().zip(pixels).for_each(|(o, &p)| *o = i16::from(p)),
+            None => out.iter_mut().zip(row.get(start..).unwrap_or(&[])).for_each(|(o, &p)| *o = i16::from(p)),
+        }
+        out
+    };
+    let first = (ur0 - SEARCH) as usize;
+    let centre_l = i16::from(left.row(vl as usize)[ul as usize]);
+    let centres_r = lanes(right.row(vl as usize), first);
+    // Terms are at most 510 and there are 121: the sums fit 16 bits.
+    let mut sums = [0u16; LANES];
     for dy in -WINDOW..=WINDOW {
         let (lrow, rrow) = (left.row((vl + dy) as usize), right.row((vl + dy) as usize));
         for dx in -WINDOW..=WINDOW {
-            let a = f32::from(lrow[(ul + dx) as usize]) - centre_l;
-            let b = f32::from(rrow[(ur + dx) as usize]) - centre_r;
-            sum += (a - b).abs();
+            let a = i16::from(lrow[(ul + dx) as usize]) - centre_l;
+            let r = lanes(rrow, (first as isize + dx) as usize);
+            for i in 0..LANES {
+                sums[i] += (a - (r[i] - centres_r[i])).unsigned_abs();
+            }
         }
     }
-    sum
+    std::array::from_fn(|i| f32::from(sums[i]))
 }
 
 /// Matches every left keypoint to the right image. `scales` are the pyramid's level scales, `bf`
@@ -119,10 +146,11 @@ pub fn match_stereo(
         {
             continue;
         }
-        let mut dists = [0.0f32; (2 * SEARCH + 1) as usize];
+        let mut dists = [0.0f32; OFFSETS];
         let (mut best_sad, mut best_inc) = (i32::MAX, 0isize);
+        let sads = window_sads(l_img, r_img, (ul, vl), ur0);
         for inc in -SEARCH..=SEARCH {
-            let d = window_sad(l_img, r_img, (ul, vl), ur0 + inc);
+            let d = sads[(SEARCH + inc) as usize];
             // ORB-SLAM2 keeps the best SAD in an int: the comparison is against the truncated value.
             if d < best_sad as f32 {
                 best_sad = d as i32;
