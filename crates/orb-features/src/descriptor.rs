@@ -96,12 +96,16 @@ fn describe(blurred: &[u8], width: usize, at: (usize, usize), angle_deg: f32, pa
     // Bit k of byte i is pair 8i + k: "first point darker than the second"; 32 pairs a word.
     let (first, second) = samples.split_at(256);
     let mut descriptor = [0u8; 32];
-    for ((bytes, p), q) in descriptor.chunks_exact_mut(4).zip(first.chunks_exact(32)).zip(second.chunks_exact(32)) {
-        let mut mask = 0u32;
-        for j in 0..32 {
-            mask |= u32::from(p[j] < q[j]) << j;
+    for ((bytes, p), q) in descriptor.chunks_exact_mut(8).zip(first.chunks_exact(64)).zip(second.chunks_exact(64)) {
+        // 0xFF where the first is darker, then each byte's top bit gathered by a multiplication.
+        let mut darker = [0u8; 64];
+        for j in 0..64 {
+            darker[j] = if p[j] < q[j] { 0xFF } else { 0 };
         }
-        bytes.copy_from_slice(&mask.to_le_bytes());
+        for (byte, word) in bytes.iter_mut().zip(darker.chunks_exact(8)) {
+            let w = u64::from_le_bytes(word.try_into().unwrap_or([0; 8]));
+            *byte = ((w & 0x8080_8080_8080_8080).wrapping_mul(0x0002_0408_1020_4081) >> 56) as u8;
+        }
     }
     descriptor
 }
