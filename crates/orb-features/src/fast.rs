@@ -151,14 +151,14 @@ fn strongest_arcs(c: &[Lanes; 16]) -> Lanes {
 /// FAST for [`LANES`] centres at once, from their pixels `v` and their 16 circle pixels
 /// (`circle[k]` for circle position `k`): per lane the strength of the strongest arc of 9 (darker
 /// or brighter), which exceeds `threshold` exactly where the centre is a corner, its OpenCV score
-/// then being the strength minus one; and the mask of those lanes. Contrasts are saturated bytes
+/// then being the strength minus one. Contrasts are saturated bytes
 /// (`v ⊖ p`, `p ⊖ v`): a pixel on the wrong side counts 0, which changes no arc above the
 /// threshold — and two arcs of 9 on 16 pixels share one, so at most one polarity has an arc
 /// above 0. All zeros when OpenCV's quick test (one of positions 0 and 8 and one of 4 and 12 past
 /// the threshold) rejects every lane.
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // lane loops read several arrays at the same index
-fn circle_strengths(v: &Lanes, circle: &[&Lanes; 16], threshold: u8) -> (Lanes, u32) {
+fn circle_strengths(v: &Lanes, circle: &[&Lanes; 16], threshold: u8) -> Lanes {
     #[inline(always)]
     fn contrast(a: &Lanes, b: &Lanes) -> Lanes {
         let mut out = [0u8; LANES];
@@ -178,16 +178,14 @@ fn circle_strengths(v: &Lanes, circle: &[&Lanes; 16], threshold: u8) -> (Lanes, 
     let d = per_position!(k => contrast(v, circle[k]));
     let b = per_position!(k => contrast(circle[k], v));
     if quick([d[0], d[4], d[8], d[12]]).max(quick([b[0], b[4], b[8], b[12]])) <= threshold {
-        return ([0; LANES], 0);
+        return [0; LANES];
     }
     let (dark, bright) = (strongest_arcs(&d), strongest_arcs(&b));
     let mut out = [0u8; LANES];
-    let mut corners = 0u32;
     for j in 0..LANES {
         out[j] = dark[j].max(bright[j]);
-        corners |= u32::from(out[j] > threshold) << j;
     }
-    (out, corners)
+    out
 }
 
 /// The smallest and largest circle offset.
@@ -196,8 +194,8 @@ fn reach(offsets: &[isize; 16]) -> (isize, isize) {
 }
 
 crate::simd::multiversion! {
-/// [`circle_strengths`] for the [`LANES`] centres starting at `data[centre]`; `None` when their
-/// circles leave `data`.
+/// [`circle_strengths`] for the [`LANES`] centres starting at `data[centre]`, and the mask of the
+/// lanes above `threshold` (the corners); `None` when their circles leave `data`.
 fn chunk_strengths(
     data: &[u8],
     centre: usize,
@@ -213,7 +211,12 @@ fn chunk_strengths(
         window[start..].first_chunk::<LANES>().unwrap_or(&[0; LANES])
     };
     let circle = per_position!(k => lanes(offsets[k]));
-    Some(circle_strengths(lanes(0), &circle, threshold))
+    let strengths = circle_strengths(lanes(0), &circle, threshold);
+    let mut corners = [0u8; LANES];
+    for (c, &s) in corners.iter_mut().zip(&strengths) {
+        *c = if s > threshold { 0xFF } else { 0 };
+    }
+    Some((strengths, lane_bits(&corners)))
 }
 }
 
@@ -244,13 +247,9 @@ fn score_centres(data: &[u8], first: usize, offsets: &[isize; 16], threshold: u8
         let circle = per_position!(k => lanes(span, s + at[k]));
         let end = (s + LANES).min(out.len());
         let dst = &mut out[s..end];
-        match circle_strengths(lanes(span, s + centre_at), &circle, threshold) {
-            (_, 0) => dst.fill(0),
-            (strengths, _) => {
-                for (d, &st) in dst.iter_mut().zip(&strengths) {
-                    *d = score(st);
-                }
-            }
+        let strengths = circle_strengths(lanes(span, s + centre_at), &circle, threshold);
+        for (d, &st) in dst.iter_mut().zip(&strengths) {
+            *d = score(st);
         }
         done = end;
     }
