@@ -152,9 +152,21 @@ impl PaddedImage {
         let (w, h, b, stride) = (self.width, self.height, self.border, self.stride());
         for y in 0..h {
             let row = &mut self.data[(y + b) * stride..(y + b + 1) * stride];
-            for i in 0..b {
-                row[b - 1 - i] = row[b + reflect101(-(i as isize) - 1, w)];
-                row[b + w + i] = row[b + reflect101((w + i) as isize, w)];
+            if b < w {
+                // One reflection each side: mirrored copies of the pixels next to the edge pixel.
+                let (left, rest) = row.split_at_mut(b);
+                for (l, &p) in left.iter_mut().rev().zip(&rest[1..=b]) {
+                    *l = p;
+                }
+                let (inner, right) = row.split_at_mut(b + w);
+                for (r, &p) in right.iter_mut().zip(inner[b + w - 1 - b..b + w - 1].iter().rev()) {
+                    *r = p;
+                }
+            } else {
+                for i in 0..b {
+                    row[b - 1 - i] = row[b + reflect101(-(i as isize) - 1, w)];
+                    row[b + w + i] = row[b + reflect101((w + i) as isize, w)];
+                }
             }
         }
         for i in 0..b {
@@ -207,6 +219,21 @@ mod tests {
         assert_eq!(rows[0], rows[2]);
         assert_eq!(rows[4], rows[2]);
         assert_eq!(rows[1], &[6, 5, 4, 5, 6, 5, 4]);
+        // Borders wider than the image reflect more than once (and the wide and narrow cases
+        // agree with `reflect101` pixel by pixel).
+        for (w, b) in [(2, 3), (5, 3), (9, 4)] {
+            let mut p = PaddedImage::default();
+            p.reshape(w, 3, b);
+            for y in 0..3 {
+                p.interior_row_mut(y).iter_mut().enumerate().for_each(|(x, v)| *v = (10 * y + x) as u8);
+            }
+            p.fill_border_reflect101();
+            let stride = w + 2 * b;
+            for (i, &v) in p.raw().iter().enumerate() {
+                let (x, y) = ((i % stride) as isize - b as isize, (i / stride) as isize - b as isize);
+                assert_eq!(v, (10 * reflect101(y, 3) + reflect101(x, w)) as u8, "w {w} b {b} at ({x}, {y})");
+            }
+        }
     }
 
     #[test]
