@@ -534,16 +534,21 @@ fn area_maxima(
             let [a0, a1, a2] = above;
             let [b0, b1, b2] = here;
             let [c0, c1, c2] = below;
-            let mut is_maximum = [0u8; LANES];
+            // The score where the centre is a maximum, 0 elsewhere; then the nonzero bytes, eight
+            // at a time (most words are zero).
+            let mut maxima = [0u8; LANES];
             for j in 0..LANES {
                 let around = a0[j].max(a1[j]).max(a2[j]).max(b0[j]).max(b2[j]).max(c0[j]).max(c1[j]).max(c2[j]);
-                is_maximum[j] = if b1[j] > around { 0xFF } else { 0 };
+                maxima[j] = if b1[j] > around { b1[j] } else { 0 };
             }
-            let mut maxima = lane_bits(&is_maximum);
-            while maxima != 0 {
-                let j = maxima.trailing_zeros() as usize;
-                maxima &= maxima - 1;
-                out.push(Corner { x: (cx + j - origin.0) as u16, y: (y - origin.1) as u16, score: b1[j] });
+            for (k, word) in maxima.chunks_exact(8).enumerate() {
+                let mut word = u64::from_le_bytes(word.try_into().unwrap_or([0; 8]));
+                while word != 0 {
+                    let byte = word.trailing_zeros() as usize / 8;
+                    word &= !(0xFF << (8 * byte));
+                    let j = 8 * k + byte;
+                    out.push(Corner { x: (cx + j - origin.0) as u16, y: (y - origin.1) as u16, score: maxima[j] });
+                }
             }
             (above, here) = (here, below);
         }
