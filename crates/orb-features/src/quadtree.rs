@@ -35,12 +35,14 @@ struct Node {
 
 const NIL: usize = usize::MAX;
 
-/// A point in a node's range: where it is and which candidate it is, so that splitting a node
-/// reads its range in order instead of looking every point up.
+/// A point in a node's range: where it is, its response and which candidate it is, so that
+/// splitting a node and choosing its best point read the range in order instead of looking every
+/// point up.
 #[derive(Clone, Copy, Debug, Default)]
 struct Key {
     x: f32,
     y: f32,
+    response: f32,
     index: u32,
 }
 
@@ -185,7 +187,7 @@ pub fn distribute(points: &[Candidate], width: i32, height: i32, wanted: usize) 
     for i in 0..n_initial {
         let start = list.keys.len() as u32;
         let mine = points.iter().zip(&which).enumerate().filter(|&(_, (_, &w))| w == i as u32);
-        list.keys.extend(mine.map(|(k, (p, _))| Key { x: p.x, y: p.y, index: k as u32 }));
+        list.keys.extend(mine.map(|(k, (p, _))| Key { x: p.x, y: p.y, response: p.response, index: k as u32 }));
         let (x0, x1) = ((h_x * i as f32) as i32, (h_x * (i + 1) as f32) as i32);
         let node = Node {
             ul: (x0, 0),
@@ -272,13 +274,13 @@ pub fn distribute(points: &[Candidate], width: i32, height: i32, wanted: usize) 
     while it != NIL {
         let node = &list.nodes[it];
         let keys = list.keys(node);
-        let mut best = keys[0].index as usize;
+        let mut best = &keys[0];
         for k in &keys[1..] {
-            if points[k.index as usize].response > points[best].response {
-                best = k.index as usize;
+            if k.response > best.response {
+                best = k;
             }
         }
-        result.push(best);
+        result.push(best.index as usize);
         it = node.next;
     }
     result
