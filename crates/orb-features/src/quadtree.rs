@@ -187,7 +187,12 @@ pub fn distribute(points: &[Candidate], width: i32, height: i32, wanted: usize) 
     for i in 0..n_initial {
         let start = list.keys.len() as u32;
         let mine = points.iter().zip(&which).enumerate().filter(|&(_, (_, &w))| w == i as u32);
-        list.keys.extend(mine.map(|(k, (p, _))| Key { x: p.x, y: p.y, response: p.response, index: k as u32 }));
+        list.keys.extend(mine.map(|(k, (p, _))| Key {
+            x: p.x,
+            y: p.y,
+            response: p.response,
+            index: k as u32,
+        }));
         let (x0, x1) = ((h_x * i as f32) as i32, (h_x * (i + 1) as f32) as i32);
         let node = Node {
             ul: (x0, 0),
