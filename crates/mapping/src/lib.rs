@@ -20,7 +20,7 @@
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
 use bundle_adjust::ba::{BaObservation, Problem, solve_rejecting_outliers};
@@ -105,6 +105,9 @@ pub struct MappingReport {
     pub total_ms: f64,
     /// Of which local BA, milliseconds.
     pub ba_ms: f64,
+    /// Fusion, local BA and keyframe culling were left out because more keyframes were waiting
+    /// (ORB-SLAM2's `CheckNewKeyFrames`; see [`LocalMapper::with_queue`]).
+    pub hurried: bool,
 }
 
 /// Local mapping state carried from keyframe to keyframe.
@@ -113,6 +116,8 @@ pub struct LocalMapper {
     config: MappingConfig,
     /// When one is raised, a local BA in progress ends at its next iteration.
     aborts: Vec<Arc<AtomicBool>>,
+    /// Keyframes waiting behind the one being mapped, when mapping runs on its own thread.
+    queue: Option<Arc<AtomicUsize>>,
     /// Points created in the last keyframes, still on probation.
     recent: VecDeque<MapPointId>,
 }
@@ -164,7 +169,7 @@ impl Grid {
 impl LocalMapper {
     /// A mapper for `camera`.
     pub fn new(camera: MapperCamera, config: MappingConfig) -> Self {
-        Self { camera, config, aborts: Vec::new(), recent: VecDeque::new() }
+        Self { camera, config, aborts: Vec::new(), queue: None, recent: VecDeque::new() }
     }
 
     /// The same mapper, its local BAs cut short at the next iteration (keeping the last accepted
@@ -173,6 +178,20 @@ impl LocalMapper {
     pub fn with_abort(mut self, flag: Arc<AtomicBool>) -> Self {
         self.aborts.push(flag);
         self
+    }
+
+    /// The same mapper, hurrying while `waiting` (keyframes queued behind the one being mapped)
+    /// is above 0, as ORB-SLAM2's mapping thread does: it still culls recent points and creates
+    /// new ones, but leaves out fusion with the neighbours, local BA and keyframe culling, so
+    /// that it catches up with tracking (`tracking::mapping_status::MappingStatus::waiting_counter`).
+    pub fn with_queue(mut self, waiting: Arc<AtomicUsize>) -> Self {
+        self.queue = Some(waiting);
+        self
+    }
+
+    /// Whether keyframes wait behind the one being mapped.
+    fn behind(&self) -> bool {
+        self.queue.as_ref().is_some_and(|w| w.load(Ordering::SeqCst) > 0)
     }
 
     /// Processes a new keyframe; the map must already hold it with its tracked observations and
@@ -184,6 +203,11 @@ impl LocalMapper {
             return report;
         }
         self.prepare(map, keyframe, &mut report);
+        if report.hurried || self.behind() {
+            report.hurried = true;
+            report.total_ms = start.elapsed().as_secs_f64() * 1e3;
+            return report;
+        }
         if self.config.local_ba && map.keyframe_count() > 2 {
             let ba_start = Instant::now();
             (report.ba_keyframes, report.ba_points, report.ba_outliers) = self.local_ba(map, keyframe);
@@ -206,6 +230,11 @@ impl LocalMapper {
                 return report;
             }
             self.prepare(&mut m, keyframe, &mut report);
+            report.hurried |= self.behind();
+            if report.hurried {
+                report.total_ms = start.elapsed().as_secs_f64() * 1e3;
+                return report;
+            }
             if self.config.local_ba && m.keyframe_count() > 2 {
                 Window::local(&m, keyframe, &self.camera.scales)
             } else {
@@ -248,6 +277,10 @@ impl LocalMapper {
         } else {
             self.create_points(map, keyframe, &neighbours, &mut grids)
         };
+        if self.behind() {
+            report.hurried = true;
+            return;
+        }
         report.fused = self.fuse(map, keyframe, &neighbours, &mut grids);
         // As ORB-SLAM2 after fusing: the keyframe's points take their most central descriptor.
         let points: Vec<MapPointId> =

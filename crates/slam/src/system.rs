@@ -515,7 +515,7 @@ fn run(
             mapper = mapper.with_abort(Arc::clone(stop));
         }
         if let Some(status) = &mapping_status {
-            mapper = mapper.with_abort(status.interrupt_flag());
+            mapper = mapper.with_abort(status.interrupt_flag()).with_queue(status.waiting_counter());
         }
         mapper
     });

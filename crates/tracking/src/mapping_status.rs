@@ -15,7 +15,7 @@ pub struct MappingStatus(Arc<Inner>);
 #[derive(Debug, Default)]
 struct Inner {
     /// Keyframes queued and not yet taken.
-    waiting: AtomicUsize,
+    waiting: Arc<AtomicUsize>,
     /// Whether a keyframe is being mapped.
     busy: AtomicBool,
     /// ORB-SLAM2's `mbAbortBA`: set by tracking when it wants a keyframe while mapping is busy,
@@ -60,6 +60,12 @@ impl MappingStatus {
     /// Asks the running local bundle adjustment to stop early (ORB-SLAM2's `InterruptBA`).
     pub fn interrupt(&self) {
         self.0.interrupt.store(true, Ordering::SeqCst);
+    }
+
+    /// The count [`MappingStatus::waiting`] reads, for the local mapper's check for keyframes
+    /// that came in meanwhile (`mapping::LocalMapper::with_queue`).
+    pub fn waiting_counter(&self) -> Arc<AtomicUsize> {
+        Arc::clone(&self.0.waiting)
     }
 
     /// The flag [`MappingStatus::interrupt`] raises, for the local mapper's abort check.

@@ -1,0 +1,88 @@
+//! Local mapping hurries while keyframes wait behind the one it maps (ORB-SLAM2's
+//! `CheckNewKeyFrames`): the same keyframe on two copies of one map, with nothing waiting and
+//! with one keyframe waiting.
+
+use std::sync::Arc;
+use std::sync::atomic::AtomicUsize;
+
+use slam::geometry::{Pinhole, StereoRig};
+use slam::map::SharedMap;
+use slam::mapping::{LocalMapper, MapperCamera, MappingConfig};
+use slam::orb_features::{Features, ImageView, OrbExtractor, OrbParams};
+use slam::synth::{Scene, SynthConfig, builtin_trajectory};
+use slam::tracking::frame::{CameraSetup, Frame};
+use slam::tracking::stereo::StereoView;
+use slam::tracking::tracker::{Tracker, TrackerConfig};
+
+#[test]
+fn a_waiting_keyframe_leaves_out_fusion_local_ba_and_culling() {
+    let frames = 80;
+    let mut config = SynthConfig::kitti_like(0, 1);
+    config.trajectory = builtin_trajectory(frames);
+    let k = config.intrinsics;
+    let setup = CameraSetup {
+        rig: StereoRig {
+            camera: Pinhole { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy },
+            baseline_m: config.baseline_m,
+        },
+        close_depth_m: 40.0 * config.baseline_m,
+        size: (k.width as usize, k.height as usize),
+    };
+    let scene = Scene::new(config);
+    let params = OrbParams::default();
+    let camera = MapperCamera {
+        camera: setup.rig.camera,
+        bf: setup.rig.bf(),
+        close_depth_m: setup.close_depth_m,
+        scales: (0..params.n_levels).map(|l| params.scale_factor.powi(l as i32)).collect(),
+        size: setup.size,
+        monocular: false,
+    };
+    let (mut left, mut right) = (OrbExtractor::new(params).unwrap(), OrbExtractor::new(params).unwrap());
+    let mut tracker = Tracker::new(TrackerConfig::default());
+    let mut mapper = LocalMapper::new(camera.clone(), MappingConfig::default());
+    let (w, h) = setup.size;
+    let mut compared = 0;
+    for index in 0..frames {
+        let rendered = scene.render_frame(index, true);
+        let right_image = rendered.right.as_ref().unwrap();
+        let (mut lf, mut rf) = (Features::default(), Features::default());
+        left.extract(ImageView::packed(rendered.left.as_raw(), w, h).unwrap(), &mut lf).unwrap();
+        right.extract(ImageView::packed(right_image.as_raw(), w, h).unwrap(), &mut rf).unwrap();
+        let right_levels = right.pyramid().views();
+        let frame = Frame::stereo(
+            index,
+            index as f64 * 0.1,
+            lf,
+            &left.pyramid().views(),
+            StereoView { features: &rf, levels: &right_levels },
+            left.scales(),
+            setup,
+        );
+        let result = tracker.track(frame);
+        let Some(keyframe) = result.new_keyframe.then(|| tracker.reference_keyframe()).flatten() else {
+            continue;
+        };
+        if tracker.map().keyframe_count() > 3 {
+            // The same keyframe, mapped on two copies of the map.
+            let copy =
+                |map: &slam::map::Map| -> SharedMap { Arc::new(parking_lot::RwLock::new(map.clone())) };
+            let (calm_map, hurried_map) = (copy(&tracker.map()), copy(&tracker.map()));
+            let calm = LocalMapper::new(camera.clone(), MappingConfig::default())
+                .with_queue(Arc::new(AtomicUsize::new(0)))
+                .process_shared(&calm_map, keyframe);
+            let hurried = LocalMapper::new(camera.clone(), MappingConfig::default())
+                .with_queue(Arc::new(AtomicUsize::new(1)))
+                .process_shared(&hurried_map, keyframe);
+            assert!(!calm.hurried && calm.ba_keyframes > 0 && calm.fused > 0, "nothing waiting: {calm:?}");
+            assert!(hurried.hurried, "one waiting: {hurried:?}");
+            assert_eq!((hurried.fused, hurried.ba_keyframes, hurried.culled_keyframes), (0, 0, 0));
+            // What it still does is what the calm mapper did first.
+            assert_eq!(hurried.created_points, calm.created_points);
+            assert_eq!(hurried.culled_points, calm.culled_points);
+            compared += 1;
+        }
+        mapper.process(&mut tracker.map_mut(), keyframe);
+    }
+    assert!(compared >= 3, "{compared} keyframes compared");
+}
