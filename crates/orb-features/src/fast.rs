@@ -479,7 +479,7 @@ fn lane_bits(lanes: &Lanes) -> u32 {
     gather(word(0)) | gather(word(1)) << 8 | gather(word(2)) << 16 | gather(word(3)) << 24
 }
 
-/// The scores of `row` (a slice of the map) under `mask`, those below `threshold` as 0.
+/// `scores` under `mask` (0 where it is 0), those below `threshold` as 0.
 #[inline(always)]
 fn masked(scores: Lanes, mask: &Lanes, threshold: u8) -> Lanes {
     let mut out = [0u8; LANES];
@@ -489,9 +489,10 @@ fn masked(scores: Lanes, mask: &Lanes, threshold: u8) -> Lanes {
     out
 }
 
-/// Row `r` of the map around the [`LANES`] columns from `cx` on, as the window sees it: the
-/// scores one column to the left, at, and one to the right of each lane's column, under the
-/// area's column `masks`, those below `threshold` as 0.
+/// One map row around [`LANES`] columns, as the window sees it: the scores from `start` (one
+/// column left of the first lane's), `start + 1` and `start + 2` — each lane's left neighbour,
+/// itself and its right neighbour — under the area's column `masks`, those below `threshold`
+/// as 0.
 #[inline(always)]
 fn area_row(map: &[u8], start: usize, masks: &[Lanes; 3], threshold: u8) -> [Lanes; 3] {
     [
