@@ -203,8 +203,7 @@ impl LocalMapper {
             return report;
         }
         self.prepare(map, keyframe, &mut report);
-        if report.hurried || self.behind() {
-            report.hurried = true;
+        if report.hurried {
             report.total_ms = start.elapsed().as_secs_f64() * 1e3;
             return report;
         }
@@ -230,7 +229,6 @@ impl LocalMapper {
                 return report;
             }
             self.prepare(&mut m, keyframe, &mut report);
-            report.hurried |= self.behind();
             if report.hurried {
                 report.total_ms = start.elapsed().as_secs_f64() * 1e3;
                 return report;
@@ -254,7 +252,9 @@ impl LocalMapper {
         report
     }
 
-    /// The map edits before local BA: connections, point culling, new points, fusion.
+    /// The map edits before local BA: connections, point culling, new points, fusion — the last
+    /// left out, and `report.hurried` set, while keyframes wait behind this one (checked before
+    /// fusion and again after it, as ORB-SLAM2 does).
     fn prepare(&mut self, map: &mut Map, keyframe: KeyFrameId, report: &mut MappingReport) {
         let _ = map.update_connections(keyframe);
         report.culled_points = self.cull_points(map, keyframe);
@@ -288,6 +288,8 @@ impl LocalMapper {
         for p in points {
             let _ = map.update_descriptor(p);
         }
+        // ORB-SLAM2 looks at its queue again before the local BA.
+        report.hurried = self.behind();
     }
 
     /// ORB-SLAM2's `MapPointCulling`: a recent point goes when fewer than a quarter of the frames

@@ -72,8 +72,7 @@ fn describe(blurred: &[u8], width: usize, at: (usize, usize), angle_deg: f32, pa
         }
         let mut at = [0u32; 512];
         for k in 0..512 {
-            let dy = round_even(xs[k] * b + ys[k] * a);
-            let dx = round_even(xs[k] * a - ys[k] * b);
+            let (dx, dy) = rotated(xs[k], ys[k], a, b);
             at[k] = ((dy + REACH as i32) * SIDE as i32 + dx + REACH as i32) as u32;
         }
         for (s, &i) in samples.iter_mut().zip(&at) {
@@ -83,8 +82,7 @@ fn describe(blurred: &[u8], width: usize, at: (usize, usize), angle_deg: f32, pa
         let w = width as i32;
         let mut offsets = [0i32; 512];
         for k in 0..512 {
-            let dy = round_even(xs[k] * b + ys[k] * a);
-            let dx = round_even(xs[k] * a - ys[k] * b);
+            let (dx, dy) = rotated(xs[k], ys[k], a, b);
             offsets[k] = dy * w + dx;
         }
         let centre = (y * width + x) as isize;
@@ -117,6 +115,13 @@ fn describe(blurred: &[u8], width: usize, at: (usize, usize), angle_deg: f32, pa
 pub fn rotation(angle_deg: f32) -> (f32, f32) {
     let angle = angle_deg * (std::f64::consts::PI / 180.0) as f32;
     (angle.cos(), angle.sin())
+}
+
+/// The pixel offset `(dx, dy)` of test point `(x, y)` rotated by `(cos, sin) = (a, b)`, as
+/// ORB-SLAM2 rounds it (each product in `f32`, then `cvRound`).
+#[inline(always)]
+fn rotated(x: f32, y: f32, a: f32, b: f32) -> (i32, i32) {
+    (round_even(x * a - y * b), round_even(x * b + y * a))
 }
 
 /// `cvRound` for `|x| < 2²²`: round half to even by the float adder itself. `x + 1.5·2²³` lies in

@@ -146,7 +146,6 @@ pub fn match_stereo(
         {
             continue;
         }
-        let mut dists = [0.0f32; OFFSETS];
         let (mut best_sad, mut best_inc) = (i32::MAX, 0isize);
         let sads = window_sads(l_img, r_img, (ul, vl), ur0);
         for inc in -SEARCH..=SEARCH {
@@ -156,15 +155,14 @@ pub fn match_stereo(
                 best_sad = d as i32;
                 best_inc = inc;
             }
-            dists[(SEARCH + inc) as usize] = d;
         }
         if best_inc == -SEARCH || best_inc == SEARCH {
             continue;
         }
         let (d1, d2, d3) = (
-            dists[(SEARCH + best_inc - 1) as usize],
-            dists[(SEARCH + best_inc) as usize],
-            dists[(SEARCH + best_inc + 1) as usize],
+            sads[(SEARCH + best_inc - 1) as usize],
+            sads[(SEARCH + best_inc) as usize],
+            sads[(SEARCH + best_inc + 1) as usize],
         );
         let delta = (d1 - d3) / (2.0 * (d1 + d3 - 2.0 * d2));
         if !(-1.0..=1.0).contains(&delta) {
