@@ -92,132 +92,118 @@ macro_rules! per_position {
     };
 }
 
-/// The strength of the strongest arc of 9, per lane, from the 16 circle contrasts of one
-/// polarity saturated at 0 (`c[k][j]` for circle position `k` of centre `j`): the largest over
-/// the 16 arcs of the smallest contrast on the arc. Two neighbouring arcs, from `k` and `k + 1`
-/// (`k` even), share the 8 pixels `k + 1 ..= k + 8`, so the stronger of the two is the minimum of
-/// that run and of `max(c[k], c[k + 9])`; the runs of 8 from odd positions come from runs of 2
-/// and 4 from odd positions — 47 minima and maxima instead of 80 for the arcs one by one.
+/// `min(a, b)` per lane.
 #[inline(always)]
-fn strongest_arcs(c: &[Lanes; 16]) -> Lanes {
-    #[inline(always)]
-    fn min(a: &Lanes, b: &Lanes) -> Lanes {
-        let mut out = [0u8; LANES];
-        for j in 0..LANES {
-            out[j] = a[j].min(b[j]);
-        }
-        out
+fn lanes_min(a: &Lanes, b: &Lanes) -> Lanes {
+    let mut out = [0u8; LANES];
+    for j in 0..LANES {
+        out[j] = a[j].min(b[j]);
     }
-    #[inline(always)]
-    fn max(a: &Lanes, b: &Lanes) -> Lanes {
-        let mut out = [0u8; LANES];
-        for j in 0..LANES {
-            out[j] = a[j].max(b[j]);
-        }
-        out
+    out
+}
+
+/// `max(a, b)` per lane.
+#[inline(always)]
+fn lanes_max(a: &Lanes, b: &Lanes) -> Lanes {
+    let mut out = [0u8; LANES];
+    for j in 0..LANES {
+        out[j] = a[j].max(b[j]);
     }
-    // `r2[i]`: positions 2i+1, 2i+2; `r4[i]`: 2i+1 ..= 2i+4; their mins 2i+1 ..= 2i+8. Written
+    out
+}
+
+/// `a ⊖ b` per lane (saturating at 0).
+#[inline(always)]
+fn lanes_sub(a: &Lanes, b: &Lanes) -> Lanes {
+    let mut out = [0u8; LANES];
+    for j in 0..LANES {
+        out[j] = a[j].saturating_sub(b[j]);
+    }
+    out
+}
+
+/// Per lane, over the 16 arcs of 9 contiguous circle pixels (`p[k][j]`: circle position `k` of
+/// centre `j`), the `outer` of each arc's `inner`: with `inner = min`, `outer = max`, the
+/// brightest arc's darkest pixel; with them swapped, the darkest arc's brightest pixel. Two
+/// neighbouring arcs, from `k` and `k + 1` (`k` even), share the 8 pixels `k + 1 ..= k + 8`, so
+/// the better of the two is `inner` of that run and of `outer(p[k], p[k + 9])`; the runs of 8
+/// from odd positions come from runs of 2 and 4 from odd positions — 47 operations instead of
+/// 80 for the arcs one by one.
+#[inline(always)]
+fn best_arcs(
+    p: &[Lanes; 16],
+    inner: impl Fn(&Lanes, &Lanes) -> Lanes,
+    outer: impl Fn(&Lanes, &Lanes) -> Lanes,
+) -> Lanes {
+    // `r2[i]`: positions 2i+1, 2i+2; `r4[i]`: 2i+1 ..= 2i+4; their pairs 2i+1 ..= 2i+8. Written
     // out with constant indices so that every run stays in a register (loops over the 16
     // positions are not unrolled, and would keep the runs in memory).
     let r2 = [
-        min(&c[1], &c[2]),
-        min(&c[3], &c[4]),
-        min(&c[5], &c[6]),
-        min(&c[7], &c[8]),
-        min(&c[9], &c[10]),
-        min(&c[11], &c[12]),
-        min(&c[13], &c[14]),
-        min(&c[15], &c[0]),
+        inner(&p[1], &p[2]),
+        inner(&p[3], &p[4]),
+        inner(&p[5], &p[6]),
+        inner(&p[7], &p[8]),
+        inner(&p[9], &p[10]),
+        inner(&p[11], &p[12]),
+        inner(&p[13], &p[14]),
+        inner(&p[15], &p[0]),
     ];
     let r4 = [
-        min(&r2[0], &r2[1]),
-        min(&r2[1], &r2[2]),
-        min(&r2[2], &r2[3]),
-        min(&r2[3], &r2[4]),
-        min(&r2[4], &r2[5]),
-        min(&r2[5], &r2[6]),
-        min(&r2[6], &r2[7]),
-        min(&r2[7], &r2[0]),
+        inner(&r2[0], &r2[1]),
+        inner(&r2[1], &r2[2]),
+        inner(&r2[2], &r2[3]),
+        inner(&r2[3], &r2[4]),
+        inner(&r2[4], &r2[5]),
+        inner(&r2[5], &r2[6]),
+        inner(&r2[6], &r2[7]),
+        inner(&r2[7], &r2[0]),
     ];
     #[inline(always)]
-    fn pair(c: &[Lanes; 16], r4: &[Lanes; 8], i: usize) -> Lanes {
-        min(&min(&r4[i], &r4[(i + 2) & 7]), &max(&c[2 * i], &c[(2 * i + 9) & 15]))
+    fn pair(
+        p: &[Lanes; 16],
+        r4: &[Lanes; 8],
+        i: usize,
+        inner: &impl Fn(&Lanes, &Lanes) -> Lanes,
+        outer: &impl Fn(&Lanes, &Lanes) -> Lanes,
+    ) -> Lanes {
+        inner(&inner(&r4[i], &r4[(i + 2) & 7]), &outer(&p[2 * i], &p[(2 * i + 9) & 15]))
     }
-    let (p01, p23) = (max(&pair(c, &r4, 0), &pair(c, &r4, 1)), max(&pair(c, &r4, 2), &pair(c, &r4, 3)));
-    let (p45, p67) = (max(&pair(c, &r4, 4), &pair(c, &r4, 5)), max(&pair(c, &r4, 6), &pair(c, &r4, 7)));
-    max(&max(&p01, &p23), &max(&p45, &p67))
+    let pair = |i| pair(p, &r4, i, &inner, &outer);
+    let (p01, p23) = (outer(&pair(0), &pair(1)), outer(&pair(2), &pair(3)));
+    let (p45, p67) = (outer(&pair(4), &pair(5)), outer(&pair(6), &pair(7)));
+    outer(&outer(&p01, &p23), &outer(&p45, &p67))
 }
 
 /// FAST for [`LANES`] centres at once, from their pixels `v` and their 16 circle pixels
 /// (`circle[k]` for circle position `k`): per lane the strength of the strongest arc of 9 (darker
 /// or brighter), which exceeds `threshold` exactly where the centre is a corner, its OpenCV score
-/// then being the strength minus one. Contrasts are saturated bytes
-/// (`v ⊖ p`, `p ⊖ v`): a pixel on the wrong side counts 0, which changes no arc above the
-/// threshold — and two arcs of 9 on 16 pixels share one, so at most one polarity has an arc
-/// above 0. All zeros when OpenCV's quick test (one of positions 0 and 8 and one of 4 and 12 past
-/// the threshold) rejects every lane.
+/// then being the strength minus one. An arc's strength is its weakest contrast, saturated at 0
+/// (`v ⊖ p` for a darker arc, `p ⊖ v` for a brighter one; a pixel on the wrong side counts 0,
+/// which changes no arc above the threshold, and two arcs of 9 on 16 pixels share one, so at
+/// most one polarity has an arc above 0). Saturated subtraction is monotone, so the strongest
+/// darker arc is `v ⊖` the smallest over arcs of their brightest pixel, and the strongest
+/// brighter arc the largest over arcs of their darkest pixel `⊖ v`: the arcs are searched on
+/// the pixels themselves, two subtractions in all. All zeros when OpenCV's quick test (one of
+/// positions 0 and 8 and one of 4 and 12 past the threshold) rejects every lane.
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // lane loops read several arrays at the same index
 fn circle_strengths(v: &Lanes, circle: &[&Lanes; 16], threshold: u8) -> Lanes {
-    #[inline(always)]
-    fn contrast(a: &Lanes, b: &Lanes) -> Lanes {
-        let mut out = [0u8; LANES];
-        for j in 0..LANES {
-            out[j] = a[j].saturating_sub(b[j]);
-        }
-        out
-    }
-    #[inline(always)]
-    fn quick(c: [Lanes; 4]) -> u8 {
-        let mut most = 0u8;
-        for j in 0..LANES {
-            most = most.max(c[0][j].max(c[2][j]).min(c[1][j].max(c[3][j])));
-        }
-        most
-    }
-    let d = per_position!(k => contrast(v, circle[k]));
-    let b = per_position!(k => contrast(circle[k], v));
-    if quick([d[0], d[4], d[8], d[12]]).max(quick([b[0], b[4], b[8], b[12]])) <= threshold {
+    let p = per_position!(k => *circle[k]);
+    // Quick test: darker, `v ⊖ max(min(p0, p8), min(p4, p12))`; brighter, the dual.
+    let dark_quick = lanes_sub(v, &lanes_max(&lanes_min(&p[0], &p[8]), &lanes_min(&p[4], &p[12])));
+    let bright_quick = lanes_sub(&lanes_min(&lanes_max(&p[0], &p[8]), &lanes_max(&p[4], &p[12])), v);
+    let quick = lanes_max(&dark_quick, &bright_quick);
+    if quick.iter().fold(0u8, |m, &q| m.max(q)) <= threshold {
         return [0; LANES];
     }
-    let (dark, bright) = (strongest_arcs(&d), strongest_arcs(&b));
-    let mut out = [0u8; LANES];
-    for j in 0..LANES {
-        out[j] = dark[j].max(bright[j]);
-    }
-    out
+    let dark = lanes_sub(v, &best_arcs(&p, lanes_max, lanes_min));
+    let bright = lanes_sub(&best_arcs(&p, lanes_min, lanes_max), v);
+    lanes_max(&dark, &bright)
 }
 
 /// The smallest and largest circle offset.
 fn reach(offsets: &[isize; 16]) -> (isize, isize) {
     offsets.iter().fold((0, 0), |(lo, hi), &o| (lo.min(o), hi.max(o)))
-}
-
-crate::simd::multiversion! {
-/// [`circle_strengths`] for the [`LANES`] centres starting at `data[centre]`, and the mask of the
-/// lanes above `threshold` (the corners); `None` when their circles leave `data`.
-fn chunk_strengths(
-    data: &[u8],
-    centre: usize,
-    offsets: &[isize; 16],
-    threshold: u8,
-) -> Option<(Lanes, u32)> {
-    // The part of `data` the 16 circles of the chunk reach (±3 rows, ±3 columns).
-    let (lowest, highest) = reach(offsets);
-    let first = centre.checked_add_signed(lowest)?;
-    let window = data.get(first..centre.checked_add_signed(highest)? + LANES)?;
-    let lanes = |offset: isize| -> &Lanes {
-        let start = (offset - lowest) as usize;
-        window[start..].first_chunk::<LANES>().unwrap_or(&[0; LANES])
-    };
-    let circle = per_position!(k => lanes(offsets[k]));
-    let strengths = circle_strengths(lanes(0), &circle, threshold);
-    let mut corners = [0u8; LANES];
-    for (c, &s) in corners.iter_mut().zip(&strengths) {
-        *c = if s > threshold { 0xFF } else { 0 };
-    }
-    Some((strengths, lane_bits(&corners)))
-}
 }
 
 crate::simd::multiversion! {
@@ -267,45 +253,17 @@ fn strength_at(data: &[u8], centre: usize, offsets: &[isize; 16]) -> u8 {
     strongest_arc(&diffs, true).max(strongest_arc(&diffs, false)).max(0) as u8
 }
 
-/// Scores pixels `[3, 3 + n)` of the row starting at `row_start` (an index into `data`): writes
-/// each corner's score to `scores[j]` and pushes `j` (in increasing order); leaves the other
-/// entries alone. [`LANES`] centres at a time; lanes past the row's end are computed and dropped
-/// (they read pixels that exist: the next ones in `data`), except at the very end of `data`,
-/// where the last centres go one by one.
-#[allow(clippy::too_many_arguments)]
-fn score_row(
-    data: &[u8],
-    row_start: usize,
-    n: usize,
-    offsets: &[isize; 16],
-    threshold: u8,
-    scores: &mut [u8],
-    positions: &mut Vec<u16>,
-) {
-    let mut push = |j: usize, strength: u8| {
-        if strength > threshold {
-            scores[j] = strength - 1;
-            positions.push(j as u16);
-        }
-    };
-    for start in (0..n).step_by(LANES) {
-        let lanes = (n - start).min(LANES);
-        match chunk_strengths(data, row_start + 3 + start, offsets, threshold) {
-            Some((strengths, mut corners)) => {
-                if lanes < LANES {
-                    corners &= (1u32 << lanes) - 1;
-                }
-                while corners != 0 {
-                    let lane = corners.trailing_zeros() as usize;
-                    corners &= corners - 1;
-                    push(3 + start + lane, strengths[lane]);
-                }
-            }
-            None => {
-                for j in 3 + start..3 + start + lanes {
-                    push(j, strength_at(data, row_start + j, offsets));
-                }
-            }
+/// Pushes the indices of the nonzero entries of `scores`, in increasing order, eight at a time
+/// (most words are zero).
+fn push_nonzero(scores: &[u8], positions: &mut Vec<u16>) {
+    for (k, word) in scores.chunks(8).enumerate() {
+        let mut bytes = [0u8; 8];
+        bytes[..word.len()].copy_from_slice(word);
+        let mut word = u64::from_le_bytes(bytes);
+        while word != 0 {
+            let byte = word.trailing_zeros() as usize / 8;
+            word &= !(0xFF << (8 * byte));
+            positions.push((8 * k + byte) as u16);
         }
     }
 }
@@ -317,9 +275,8 @@ pub fn detect(image: ImageView<'_>, threshold: u8, out: &mut Vec<Corner>, scratc
     if w < 7 || h < 7 {
         return;
     }
-    let stride = image.stride() as isize;
-    let data = image.data();
-    let offsets: [isize; 16] = CIRCLE.map(|(dx, dy)| dx + dy * stride);
+    let (data, stride) = (image.data(), image.stride());
+    let offsets: [isize; 16] = CIRCLE.map(|(dx, dy)| dx + dy * stride as isize);
     let mut scores = std::mem::take(&mut scratch.scores);
     let mut positions = std::mem::take(&mut scratch.positions);
     for k in 0..3 {
@@ -333,15 +290,11 @@ pub fn detect(image: ImageView<'_>, threshold: u8, out: &mut Vec<Corner>, scratc
         scores[slot].fill(0);
         positions[slot].clear();
         if i < h - 3 {
-            score_row(
-                data,
-                i * image.stride(),
-                w - 6,
-                &offsets,
-                threshold,
-                &mut scores[slot],
-                &mut positions[slot],
-            );
+            // A corner's score is at least its threshold; one of score 0 (threshold 0) is never
+            // a maximum, as in OpenCV, so the nonzero scores are the corners that count.
+            score_centres(data, i * stride + 3, &offsets, threshold, &mut scores[slot][3..w - 3]);
+            push_nonzero(&scores[slot][3..w - 3], &mut positions[slot]);
+            positions[slot].iter_mut().for_each(|j| *j += 3);
         }
         if i == 3 {
             continue;
@@ -419,21 +372,40 @@ pub fn window_corners(
         return;
     }
     let area = (x0 + 3, y0 + 3, (x1 - 3).min(width), y1 - 3);
-    area_maxima(map, width, area, (x0, y0), threshold, out);
-}
-
-/// `LANES` scores of `map` from `start` on; past the end of `map`, 0.
-#[inline(always)]
-fn map_lanes(map: &[u8], start: usize) -> Lanes {
-    match map.get(start..start + LANES).and_then(|s| s.first_chunk::<LANES>()) {
-        Some(lanes) => *lanes,
-        None => map_lanes_at_end(map, start),
+    // The strips read whole lanes, up to 2 + LANES columns right of the last one's start.
+    let (left, _, right, bottom) = area;
+    let last_strip = left + (right.saturating_sub(left + 1) / LANES) * LANES;
+    let reach = (bottom - 1) * width + last_strip + 1 + LANES;
+    if map.len() < reach {
+        padded_maxima(map, width, area, (x0, y0), threshold, out, reach);
+    } else {
+        area_maxima(map, width, area, (x0, y0), threshold, out);
     }
 }
 
+/// [`area_maxima`] on a copy of `map` padded with zeros to `len`, for windows whose last lanes
+/// would read past a map that ends at the window (never a level's map in the extractor: its
+/// cells stay 3 rows clear of the end).
 #[cold]
-fn map_lanes_at_end(map: &[u8], start: usize) -> Lanes {
-    std::array::from_fn(|j| map.get(start + j).copied().unwrap_or(0))
+fn padded_maxima(
+    map: &[u8],
+    width: usize,
+    area: (usize, usize, usize, usize),
+    origin: (usize, usize),
+    threshold: u8,
+    out: &mut Vec<Corner>,
+    len: usize,
+) {
+    let mut padded = map.to_vec();
+    padded.resize(len, 0);
+    area_maxima(&padded, width, area, origin, threshold, out);
+}
+
+/// `LANES` scores of `map` from `start` on, by reference (a copy would go through memory);
+/// [`window_corners`] makes sure they exist.
+#[inline(always)]
+fn map_lanes(map: &[u8], start: usize) -> &Lanes {
+    map.get(start..).and_then(|s| s.first_chunk::<LANES>()).unwrap_or(&[0; LANES])
 }
 
 /// Lanes `j` with `first <= j < end`, as 0xFF; the others 0: two windows on constant
@@ -470,42 +442,34 @@ fn lane_mask(first: usize, end: usize) -> Lanes {
     mask
 }
 
-/// Bit `j` set where lane `j` is 0xFF (lanes are 0 or 0xFF): the top bit of each byte, eight
-/// bytes at a time gathered into the top byte by one multiplication.
+/// `scores` under `mask` (0 where it is 0).
 #[inline(always)]
-fn lane_bits(lanes: &Lanes) -> u32 {
-    let word = |k: usize| u64::from_le_bytes(lanes[8 * k..8 * k + 8].try_into().unwrap_or([0; 8]));
-    let gather = |w: u64| ((w & 0x8080_8080_8080_8080).wrapping_mul(0x0002_0408_1020_4081) >> 56) as u32;
-    gather(word(0)) | gather(word(1)) << 8 | gather(word(2)) << 16 | gather(word(3)) << 24
-}
-
-/// `scores` under `mask` (0 where it is 0), those below `threshold` as 0.
-#[inline(always)]
-fn masked(scores: Lanes, mask: &Lanes, threshold: u8) -> Lanes {
+fn masked(scores: &Lanes, mask: &Lanes) -> Lanes {
     let mut out = [0u8; LANES];
     for j in 0..LANES {
-        out[j] = if scores[j] >= threshold { scores[j] & mask[j] } else { 0 };
+        out[j] = scores[j] & mask[j];
     }
     out
 }
 
 /// One map row around [`LANES`] columns, as the window sees it: the scores from `start` (one
 /// column left of the first lane's), `start + 1` and `start + 2` — each lane's left neighbour,
-/// itself and its right neighbour — under the area's column `masks`, those below `threshold`
-/// as 0.
+/// itself and its right neighbour — under the area's column `masks`.
 #[inline(always)]
-fn area_row(map: &[u8], start: usize, masks: &[Lanes; 3], threshold: u8) -> [Lanes; 3] {
+fn area_row(map: &[u8], start: usize, masks: &[Lanes; 3]) -> [Lanes; 3] {
     [
-        masked(map_lanes(map, start), &masks[0], threshold),
-        masked(map_lanes(map, start + 1), &masks[1], threshold),
-        masked(map_lanes(map, start + 2), &masks[2], threshold),
+        masked(map_lanes(map, start), &masks[0]),
+        masked(map_lanes(map, start + 1), &masks[1]),
+        masked(map_lanes(map, start + 2), &masks[2]),
     ]
 }
 
 crate::simd::multiversion! {
 /// The body of [`window_corners`] for the detection area `left..right × top..bottom`: strips of
 /// [`LANES`] columns, down each strip row by row (each row of scores read once), every centre
-/// compared with its 8 neighbours, those outside the area (or below `threshold`) counting 0.
+/// compared with its 8 neighbours, those outside the area counting 0; maxima from `threshold` up
+/// are corners. FAST at `threshold` counts a pixel scoring below it as 0, but such a neighbour
+/// is below every centre that could be a corner there, so the map's own scores decide alike.
 /// Corners are pushed relative to `origin`, row-major (strips after the first are merged in).
 #[allow(clippy::needless_range_loop)] // lane loops read several arrays at the same index
 fn area_maxima(
@@ -528,10 +492,10 @@ fn area_maxima(
         let masks = [shifted(0), shifted(1), shifted(2)];
         let outside = [[0u8; LANES]; 3];
         let mut above = outside;
-        let mut here = area_row(map, top * width + cx - 1, &masks, threshold);
+        let mut here = area_row(map, top * width + cx - 1, &masks);
         for y in top..bottom {
             let below =
-                if y + 1 < bottom { area_row(map, (y + 1) * width + cx - 1, &masks, threshold) } else { outside };
+                if y + 1 < bottom { area_row(map, (y + 1) * width + cx - 1, &masks) } else { outside };
             let [a0, a1, a2] = above;
             let [b0, b1, b2] = here;
             let [c0, c1, c2] = below;
@@ -540,7 +504,7 @@ fn area_maxima(
             let mut maxima = [0u8; LANES];
             for j in 0..LANES {
                 let around = a0[j].max(a1[j]).max(a2[j]).max(b0[j]).max(b2[j]).max(c0[j]).max(c1[j]).max(c2[j]);
-                maxima[j] = if b1[j] > around { b1[j] } else { 0 };
+                maxima[j] = if b1[j] > around && b1[j] >= threshold { b1[j] } else { 0 };
             }
             for (k, word) in maxima.chunks_exact(8).enumerate() {
                 let mut word = u64::from_le_bytes(word.try_into().unwrap_or([0; 8]));
@@ -659,7 +623,9 @@ mod tests {
         let mut scratch = FastScratch::default();
         let mut map = Vec::new();
         score_map(image, 7, &mut map);
-        for (x0, y0, x1, y1) in [(0, 0, 36, 36), (30, 20, 66, 56), (50, 10, 96, 40), (10, 40, 40, 64)] {
+        for (x0, y0, x1, y1) in
+            [(0, 0, 36, 36), (30, 20, 66, 56), (50, 10, 96, 40), (10, 40, 40, 64), (60, 28, 96, 64)]
+        {
             for t in [7u8, 20] {
                 let cell = ImageView::new(&data[y0 * w + x0..], x1 - x0, y1 - y0, w).unwrap();
                 let mut want = Vec::new();
@@ -667,6 +633,11 @@ mod tests {
                 let mut got = Vec::new();
                 window_corners(&map, w, (x0, y0, x1, y1), t, &mut got);
                 assert_eq!(got, want, "window {:?} threshold {t}", (x0, y0, x1, y1));
+                // A map that ends right after the window's last detection pixel: the same.
+                let end = (y1 - 4) * w + x1 - 3;
+                got.clear();
+                window_corners(&map[..end], w, (x0, y0, x1, y1), t, &mut got);
+                assert_eq!(got, want, "window {:?} threshold {t}, map cut at {end}", (x0, y0, x1, y1));
             }
         }
     }
