@@ -64,33 +64,30 @@ fn describe(blurred: &[u8], width: usize, at: (usize, usize), angle_deg: f32, pa
     let (a, b) = rotation(angle_deg);
     let (xs, ys) = (&POINTS.0, &POINTS.1);
     let inside = x >= REACH && y >= REACH && x + REACH < width && (y + REACH + 1) * width <= blurred.len();
-    let mut samples = [0u8; 512];
-    if inside {
+    // Arrays built by `from_fn`, each element written once (zeroing them first would cost as
+    // much as the sampling).
+    let samples: [u8; 512] = if inside {
         for (r, row) in patch.chunks_exact_mut(SIDE).take(SIDE).enumerate() {
             let start = (y + r - REACH) * width + x - REACH;
             row.copy_from_slice(&blurred[start..start + SIDE]);
         }
-        let mut at = [0u32; 512];
-        for k in 0..512 {
+        let at: [u32; 512] = std::array::from_fn(|k| {
             let (dx, dy) = rotated(xs[k], ys[k], a, b);
-            at[k] = ((dy + REACH as i32) * SIDE as i32 + dx + REACH as i32) as u32;
-        }
-        for (s, &i) in samples.iter_mut().zip(&at) {
-            *s = patch[i as usize & (PATCH - 1)];
-        }
+            ((dy + REACH as i32) * SIDE as i32 + dx + REACH as i32) as u32
+        });
+        std::array::from_fn(|k| patch[at[k] as usize & (PATCH - 1)])
     } else {
         let w = width as i32;
-        let mut offsets = [0i32; 512];
-        for k in 0..512 {
+        let offsets: [i32; 512] = std::array::from_fn(|k| {
             let (dx, dy) = rotated(xs[k], ys[k], a, b);
-            offsets[k] = dy * w + dx;
-        }
+            dy * w + dx
+        });
         let centre = (y * width + x) as isize;
-        for (s, &offset) in samples.iter_mut().zip(&offsets) {
-            let i = centre + offset as isize;
-            *s = if i >= 0 && (i as usize) < blurred.len() { blurred[i as usize] } else { 0 };
-        }
-    }
+        std::array::from_fn(|k| {
+            let i = centre + offsets[k] as isize;
+            if i >= 0 && (i as usize) < blurred.len() { blurred[i as usize] } else { 0 }
+        })
+    };
     // Bit k of byte i is pair 8i + k: "first point darker than the second"; 32 pairs a word.
     let (first, second) = samples.split_at(256);
     let mut descriptor = [0u8; 32];

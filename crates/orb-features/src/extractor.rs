@@ -4,7 +4,7 @@ use crate::blur::{BlurScratch, blur_bordered};
 use crate::descriptor::{Descriptor, compute_all};
 use crate::fast::{Corner, score_map_in, window_corners};
 use crate::image::{ImageError, ImageView, PaddedImage};
-use crate::orientation::{HALF_PATCH_SIZE, circle_half_widths, ic_angle_deg};
+use crate::orientation::{CirclePatch, HALF_PATCH_SIZE, ic_angle_deg};
 use crate::params::{OrbParams, ParamsError};
 use crate::pyramid::{EDGE_THRESHOLD, Pyramid};
 use crate::quadtree::{Candidate, distribute};
@@ -281,13 +281,13 @@ pub fn scale_keypoints(keys: &[LevelKeypoint], octave: usize, scale: f32, out: &
 crate::simd::multiversion! {
 /// Sets the intensity-centroid angle of each keypoint, measured on the unblurred padded level.
 pub fn compute_orientations(level: &PaddedImage, keypoints: &mut [LevelKeypoint]) {
-    let umax = circle_half_widths();
+    let circle = CirclePatch::new();
     let stride = level.stride();
     debug_assert!(level.border() + 1 >= HALF_PATCH_SIZE.saturating_sub(3));
     for kp in keypoints {
         let (x, y) = (kp.x.round_ties_even() as usize, kp.y.round_ties_even() as usize);
         let centre = level.origin() + y * stride + x;
-        kp.angle_deg = ic_angle_deg(level.raw(), stride, centre, &umax);
+        kp.angle_deg = ic_angle_deg(level.raw(), stride, centre, &circle);
     }
 }
 }

@@ -51,42 +51,88 @@ pub fn fast_atan2_deg(y: f32, x: f32) -> f32 {
     a
 }
 
+/// Columns read per patch row by [`ic_angle_deg`]: `u = −15 ..= 16`.
+const ROW: usize = 32;
+
+/// The circular patch of the intensity centroid: ORB-SLAM2's half-widths per row offset
+/// ([`circle_half_widths`]) and, per row offset `v`, the mask of the columns `u = −15 ..= 16`
+/// inside the circle (0xFF where `|u| ≤ umax[v]`).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct CirclePatch {
+    half_widths: [usize; HALF_PATCH_SIZE + 1],
+    masks: [[u8; ROW]; HALF_PATCH_SIZE + 1],
+}
+
+impl Default for CirclePatch {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl CirclePatch {
+    /// The patch of radius [`HALF_PATCH_SIZE`]. Kept out of line: masks the compiler could
+    /// fold into the angle's code get turned into per-lane shuffles, slower than the masks.
+    #[inline(never)]
+    pub fn new() -> Self {
+        let half_widths = circle_half_widths();
+        let masks = half_widths.map(|d| {
+            std::array::from_fn(|i| {
+                if (i as isize - HALF_PATCH_SIZE as isize).unsigned_abs() <= d { 0xFF } else { 0 }
+            })
+        });
+        Self { half_widths, masks }
+    }
+
+    /// Half-width of the patch at each row offset `v = 0..=15`, pixels.
+    pub fn half_widths(&self) -> &[usize; HALF_PATCH_SIZE + 1] {
+        &self.half_widths
+    }
+}
+
 /// The intensity-centroid angle, degrees, of the patch centred at `centre` (an index into `data`
 /// whose rows are `stride` apart; the 15-pixel neighbourhood must be inside `data`).
 ///
-/// Each row pair `±v` is read as 32 bytes from `u = −15` and weighted by `u` and by whether
-/// `|u| ≤ umax[v]`, so that the sums run as vector code (integer sums: the order changes nothing).
+/// Each row pair `±v` is read as 32 bytes from `u = −15` and masked to the circle, so that the
+/// sums run as vector code in 16-bit lanes (integer sums: the order changes nothing). Per
+/// column, `Σᵥ (p + m)` (at most 31 · 255) and `Σᵥ v·(p − m)` (at most 120 · 255, made as a
+/// running sum of running sums from `v = 15` down, no multiplications) fit `i16`; the weights
+/// `u` are applied once, to the column sums.
 #[inline(always)]
-pub fn ic_angle_deg(data: &[u8], stride: usize, centre: usize, umax: &[usize; HALF_PATCH_SIZE + 1]) -> f32 {
+pub fn ic_angle_deg(data: &[u8], stride: usize, centre: usize, circle: &CirclePatch) -> f32 {
     const R: usize = HALF_PATCH_SIZE;
-    const W: usize = 32;
     // The rows −15..=15, each read from u = −15 for 32 bytes.
     let patch =
-        (centre.checked_sub(R * stride + R)).and_then(|first| data.get(first..first + 2 * R * stride + W));
+        (centre.checked_sub(R * stride + R)).and_then(|first| data.get(first..first + 2 * R * stride + ROW));
     let Some(patch) = patch else {
-        return ic_angle_deg_scalar(data, stride, centre, umax);
+        return ic_angle_deg_scalar(data, stride, centre, &circle.half_widths);
     };
-    let row = |v: isize| -> &[u8; W] {
+    /// Row `v` of the patch under `mask`, widened.
+    #[inline(always)]
+    fn masked(patch: &[u8], stride: usize, v: isize, mask: &[u8; ROW]) -> [i16; ROW] {
         let start = (R as isize + v) as usize * stride;
-        patch[start..].first_chunk::<W>().unwrap_or(&[0; W])
-    };
-    let u = |i: usize| i as i32 - R as i32;
-    let mut m_10 = 0i32;
-    let mut m_01 = 0i32;
-    for (i, &p) in row(0).iter().enumerate().take(2 * R + 1) {
-        m_10 += u(i) * i32::from(p);
-    }
-    for (v, &d) in umax.iter().enumerate().skip(1) {
-        let (plus, minus) = (row(v as isize), row(-(v as isize)));
-        let d = d as i32;
-        let mut v_sum = 0i32;
-        for i in 0..W {
-            let inside = i32::from(u(i).abs() <= d);
-            let (p, m) = (i32::from(plus[i]), i32::from(minus[i]));
-            v_sum += inside * (p - m);
-            m_10 += inside * u(i) * (p + m);
+        let row = patch[start..].first_chunk::<ROW>().unwrap_or(&[0; ROW]);
+        let mut out = [0i16; ROW];
+        for i in 0..ROW {
+            out[i] = i16::from(row[i] & mask[i]);
         }
-        m_01 += v as i32 * v_sum;
+        out
+    }
+    let mut sums = masked(patch, stride, 0, &circle.masks[0]);
+    let (mut running, mut weighted) = ([0i16; ROW], [0i16; ROW]);
+    for v in (1..=R).rev() {
+        let mask = &circle.masks[v];
+        let (plus, minus) =
+            (masked(patch, stride, v as isize, mask), masked(patch, stride, -(v as isize), mask));
+        for i in 0..ROW {
+            sums[i] += plus[i] + minus[i];
+            running[i] += plus[i] - minus[i];
+            weighted[i] += running[i];
+        }
+    }
+    let (mut m_10, mut m_01) = (0i32, 0i32);
+    for i in 0..ROW {
+        m_10 += (i as i32 - R as i32) * i32::from(sums[i]);
+        m_01 += i32::from(weighted[i]);
     }
     fast_atan2_deg(m_01 as f32, m_10 as f32)
 }
@@ -151,7 +197,10 @@ mod tests {
         // pixel-by-pixel fallback); the others read whole rows.
         for (x, y) in [(15, 15), (22, 20), (29, 24), (15, 24)] {
             let centre = y * w + x;
-            assert_eq!(ic_angle_deg(&data, w, centre, &umax), ic_angle_deg_scalar(&data, w, centre, &umax));
+            assert_eq!(
+                ic_angle_deg(&data, w, centre, &CirclePatch::new()),
+                ic_angle_deg_scalar(&data, w, centre, &umax)
+            );
         }
     }
 
@@ -159,7 +208,7 @@ mod tests {
     fn a_bright_right_half_points_right() {
         let (w, h) = (41, 41);
         let data: Vec<u8> = (0..w * h).map(|i| if i % w > 20 { 200 } else { 20 }).collect();
-        let angle = ic_angle_deg(&data, w, 20 * w + 20, &circle_half_widths());
+        let angle = ic_angle_deg(&data, w, 20 * w + 20, &CirclePatch::new());
         assert!(!(0.5..=359.5).contains(&angle), "{angle}");
     }
 }
