@@ -299,7 +299,8 @@ pub fn blur_level(level: &PaddedImage, out: &mut Vec<u8>, scratch: &mut BlurScra
     blur_bordered(level, out, scratch);
 }
 
-/// Descriptors of level keypoints from their blurred level (`width` pixels a row).
+/// Descriptors of level keypoints from their blurred level (`width` pixels a row), appended to
+/// `out`.
 pub fn compute_descriptors(
     blurred: &[u8],
     width: usize,
@@ -322,7 +323,6 @@ pub struct OrbExtractor {
     level_keys: Vec<LevelKeypoint>,
     blurred: Vec<u8>,
     blur: BlurScratch,
-    level_descriptors: Vec<Descriptor>,
 }
 
 impl OrbExtractor {
@@ -338,7 +338,6 @@ impl OrbExtractor {
             level_keys: Vec::new(),
             blurred: Vec::new(),
             blur: BlurScratch::default(),
-            level_descriptors: Vec::new(),
         })
     }
 
@@ -378,10 +377,8 @@ impl OrbExtractor {
             );
             compute_orientations(level, &mut self.level_keys);
             blur_level(level, &mut self.blurred, &mut self.blur);
-            self.level_descriptors.clear();
-            compute_descriptors(&self.blurred, level.width(), &self.level_keys, &mut self.level_descriptors);
+            compute_descriptors(&self.blurred, level.width(), &self.level_keys, &mut out.descriptors);
             scale_keypoints(&self.level_keys, level_index, self.scales[level_index], &mut out.keypoints);
-            out.descriptors.extend_from_slice(&self.level_descriptors);
         }
         Ok(())
     }
