@@ -61,7 +61,7 @@ pub fn taps(src: usize, dst: usize, clamp_fraction: bool, out: &mut Vec<Tap>) {
 pub struct ResizeScratch {
     x_taps: Vec<Tap>,
     y_taps: Vec<Tap>,
-    quads: Vec<Quad>,
+    octets: Vec<Octet>,
     rows: [Vec<i16>; 2],
     row_index: [usize; 2],
 }
@@ -74,7 +74,7 @@ pub fn resize_linear(src: ImageView<'_>, dst: &mut PaddedImage, scratch: &mut Re
     let (dw, dh) = (dst.width(), dst.height());
     taps(sw, dw, true, &mut scratch.x_taps);
     taps(sh, dh, false, &mut scratch.y_taps);
-    Quad::cover(&scratch.x_taps, sw, &mut scratch.quads);
+    Octet::cover(&scratch.x_taps, sw, &mut scratch.octets);
     for r in &mut scratch.rows {
         r.resize(dw, 0);
     }
@@ -89,7 +89,7 @@ pub fn resize_linear(src: ImageView<'_>, dst: &mut PaddedImage, scratch: &mut Re
         }
         for (k, &row) in sy.iter().enumerate() {
             if scratch.row_index[k] != row {
-                resize_row(src.row(row), &mut scratch.rows[k], &scratch.x_taps, &scratch.quads);
+                resize_row(src.row(row), &mut scratch.rows[k], &scratch.x_taps, &scratch.octets);
                 scratch.row_index[k] = row;
             }
         }
@@ -98,31 +98,33 @@ pub fn resize_linear(src: ImageView<'_>, dst: &mut PaddedImage, scratch: &mut Re
     }
 }
 
-/// Four consecutive outputs of the horizontal pass whose source pixels lie in the 16 bytes of
-/// the row from `base`: which bytes (as `i16` pairs `(a, b)`, 0x80 = zero byte) and their weights,
-/// so that one byte shuffle and one multiply-add of pairs give the four sums.
+/// Eight consecutive outputs of the horizontal pass whose source pixels lie in the 16 bytes of
+/// the row from `base`: which bytes (as `i16` pairs `(a, b)`, 0x80 = zero byte; the first four
+/// outputs' in the low 16 bytes, the last four's in the high 16) and their weights, so that one
+/// byte shuffle of the window (in both halves of an AVX2 register) and one multiply-add of pairs
+/// give the eight sums.
 #[derive(Clone, Copy, Debug, Default)]
-struct Quad {
+struct Octet {
     base: usize,
-    shuffle: [u64; 2],
-    weights: [u64; 2],
+    shuffle: [u64; 4],
+    weights: [u64; 4],
 }
 
-impl Quad {
-    /// The quads of the first outputs of a row of `src_width` pixels, up to the first four whose
-    /// pixels do not fit 16 bytes of the row (a large scale factor, or the row's end); the
+impl Octet {
+    /// The octets of the first outputs of a row of `src_width` pixels, up to the first eight
+    /// whose pixels do not fit 16 bytes of the row (a large scale factor, or the row's end); the
     /// outputs after them take the one-by-one path.
     fn cover(x_taps: &[Tap], src_width: usize, out: &mut Vec<Self>) {
         out.clear();
         let last = src_width.saturating_sub(1);
-        for four in x_taps.chunks_exact(4) {
-            let base = four[0].index;
+        for eight in x_taps.chunks_exact(8) {
+            let base = eight[0].index;
             let second = |t: &Tap| (t.index + 1).min(last);
-            if base + 16 > src_width || second(&four[3]) >= base + 16 {
+            if base + 16 > src_width || second(&eight[7]) >= base + 16 {
                 break;
             }
-            let (mut shuffle, mut weights) = ([0x80u8; 16], [0i16; 8]);
-            for (k, t) in four.iter().enumerate() {
+            let (mut shuffle, mut weights) = ([0x80u8; 32], [0i16; 16]);
+            for (k, t) in eight.iter().enumerate() {
                 shuffle[4 * k] = (t.index - base) as u8;
                 shuffle[4 * k + 2] = (second(t) - base) as u8;
                 weights[2 * k] = t.w0 as i16;
@@ -132,8 +134,8 @@ impl Quad {
             let lanes = |w: &[i16]| w.iter().rev().fold(0u64, |acc, &v| (acc << 16) | u64::from(v as u16));
             out.push(Self {
                 base,
-                shuffle: [bytes(&shuffle[..8]), bytes(&shuffle[8..])],
-                weights: [lanes(&weights[..4]), lanes(&weights[4..])],
+                shuffle: std::array::from_fn(|i| bytes(&shuffle[8 * i..8 * i + 8])),
+                weights: std::array::from_fn(|i| lanes(&weights[4 * i..4 * i + 4])),
             });
         }
     }
@@ -144,26 +146,32 @@ crate::simd::multiversion! {
 /// `>> 4` of OpenCV's vertical pass, done here so that the row fits `i16`: at most 255·2048 >> 4
 /// = 32640). Past the right end the second weight is 0 (`clamp_fraction`), so the clipped
 /// neighbour adds nothing: one branch-free form for every tap.
-fn resize_row(row: &[u8], out: &mut [i16], x_taps: &[Tap], quads: &[Quad]) {
-    let _ = quads;
+fn resize_row(row: &[u8], out: &mut [i16], x_taps: &[Tap], octets: &[Octet]) {
+    let _ = octets;
     resize_taps(row, out, x_taps);
 }
 avx2 {
-    // Four outputs per quad: shuffle their pixel pairs out of 16 bytes of the row, multiply-add
-    // each pair with its weights (exact: 255·2048·2 fits `i32`), shift, narrow.
-    use std::arch::x86_64::{_mm_cvtsi128_si64, _mm_madd_epi16, _mm_packs_epi32, _mm_set_epi64x, _mm_shuffle_epi8, _mm_srai_epi32};
+    // Eight outputs per octet: its 16 bytes of the row in both halves of a register, their pixel
+    // pairs shuffled out, each pair multiply-added with its weights (exact: 255·2048·2 fits
+    // `i32`), shifted, narrowed.
+    use std::arch::x86_64::{
+        _mm256_extract_epi64, _mm256_madd_epi16, _mm256_packs_epi32, _mm256_set_epi64x, _mm256_shuffle_epi8,
+        _mm256_srai_epi32,
+    };
     let word = |b: &[u8]| i64::from_le_bytes(b.try_into().unwrap_or([0; 8]));
+    let vector = |v: &[u64; 4]| _mm256_set_epi64x(v[3] as i64, v[2] as i64, v[1] as i64, v[0] as i64);
     let mut done = 0;
-    for (q, o) in quads.iter().zip(out.chunks_exact_mut(4)) {
+    for (q, o) in octets.iter().zip(out.chunks_exact_mut(8)) {
         let Some(window) = row.get(q.base..q.base + 16) else { break };
-        done += 4;
-        let pixels = _mm_set_epi64x(word(&window[8..]), word(&window[..8]));
-        let shuffle = _mm_set_epi64x(q.shuffle[1] as i64, q.shuffle[0] as i64);
-        let weights = _mm_set_epi64x(q.weights[1] as i64, q.weights[0] as i64);
-        let sums = _mm_srai_epi32(_mm_madd_epi16(_mm_shuffle_epi8(pixels, shuffle), weights), 4);
-        let four = _mm_cvtsi128_si64(_mm_packs_epi32(sums, sums)) as u64;
+        done += 8;
+        let (low, high) = (word(&window[..8]), word(&window[8..]));
+        let pixels = _mm256_set_epi64x(high, low, high, low);
+        let sums = _mm256_srai_epi32(_mm256_madd_epi16(_mm256_shuffle_epi8(pixels, vector(&q.shuffle)), vector(&q.weights)), 4);
+        // Per half: its four sums twice; the first copy of each.
+        let packed = _mm256_packs_epi32(sums, sums);
+        let eight = [_mm256_extract_epi64::<0>(packed) as u64, _mm256_extract_epi64::<2>(packed) as u64];
         for (k, o) in o.iter_mut().enumerate() {
-            *o = (four >> (16 * k)) as i16;
+            *o = (eight[k / 4] >> (16 * (k % 4))) as i16;
         }
     }
     resize_taps(row, &mut out[done..], &x_taps[done.min(x_taps.len())..]);
