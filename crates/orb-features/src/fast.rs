@@ -92,34 +92,32 @@ macro_rules! per_position {
     };
 }
 
+/// `op` lane by lane.
+#[inline(always)]
+fn per_lane(a: &Lanes, b: &Lanes, op: impl Fn(u8, u8) -> u8) -> Lanes {
+    let mut out = [0u8; LANES];
+    for j in 0..LANES {
+        out[j] = op(a[j], b[j]);
+    }
+    out
+}
+
 /// `min(a, b)` per lane.
 #[inline(always)]
 fn lanes_min(a: &Lanes, b: &Lanes) -> Lanes {
-    let mut out = [0u8; LANES];
-    for j in 0..LANES {
-        out[j] = a[j].min(b[j]);
-    }
-    out
+    per_lane(a, b, u8::min)
 }
 
 /// `max(a, b)` per lane.
 #[inline(always)]
 fn lanes_max(a: &Lanes, b: &Lanes) -> Lanes {
-    let mut out = [0u8; LANES];
-    for j in 0..LANES {
-        out[j] = a[j].max(b[j]);
-    }
-    out
+    per_lane(a, b, u8::max)
 }
 
 /// `a ⊖ b` per lane (saturating at 0).
 #[inline(always)]
 fn lanes_sub(a: &Lanes, b: &Lanes) -> Lanes {
-    let mut out = [0u8; LANES];
-    for j in 0..LANES {
-        out[j] = a[j].saturating_sub(b[j]);
-    }
-    out
+    per_lane(a, b, u8::saturating_sub)
 }
 
 /// Per lane, over the 16 arcs of 9 contiguous circle pixels (`p[k][j]`: circle position `k` of
@@ -435,21 +433,13 @@ fn lane_mask(first: usize, end: usize) -> Lanes {
     };
     // FROM[LANES − first + j] is set for j ≥ first; BEFORE[LANES − end + j] for j < end.
     let (from, before) = (window(&FROM, LANES - first.min(LANES)), window(&BEFORE, LANES - end.min(LANES)));
-    let mut mask = [0u8; LANES];
-    for j in 0..LANES {
-        mask[j] = from[j] & before[j];
-    }
-    mask
+    per_lane(&from, &before, |f, b| f & b)
 }
 
 /// `scores` under `mask` (0 where it is 0).
 #[inline(always)]
 fn masked(scores: &Lanes, mask: &Lanes) -> Lanes {
-    let mut out = [0u8; LANES];
-    for j in 0..LANES {
-        out[j] = scores[j] & mask[j];
-    }
-    out
+    per_lane(scores, mask, |s, m| s & m)
 }
 
 /// One map row around [`LANES`] columns, as the window sees it: the scores from `start` (one
