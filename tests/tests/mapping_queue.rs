@@ -8,10 +8,9 @@ use std::sync::atomic::AtomicUsize;
 use slam::geometry::{Pinhole, StereoRig};
 use slam::map::SharedMap;
 use slam::mapping::{LocalMapper, MapperCamera, MappingConfig};
-use slam::orb_features::{Features, ImageView, OrbExtractor, OrbParams};
+use slam::orb_features::{ImageView, OrbParams};
 use slam::synth::{Scene, SynthConfig, builtin_trajectory};
-use slam::tracking::frame::{CameraSetup, Frame};
-use slam::tracking::stereo::StereoView;
+use slam::tracking::frame::{CameraSetup, StereoExtractor};
 use slam::tracking::tracker::{Tracker, TrackerConfig};
 
 #[test]
@@ -29,36 +28,24 @@ fn a_waiting_keyframe_leaves_out_fusion_local_ba_and_culling() {
         size: (k.width as usize, k.height as usize),
     };
     let scene = Scene::new(config);
-    let params = OrbParams::default();
+    let mut extractor = StereoExtractor::new(OrbParams::default()).unwrap();
     let camera = MapperCamera {
         camera: setup.rig.camera,
         bf: setup.rig.bf(),
         close_depth_m: setup.close_depth_m,
-        scales: (0..params.n_levels).map(|l| params.scale_factor.powi(l as i32)).collect(),
+        scales: extractor.scales().to_vec(),
         size: setup.size,
         monocular: false,
     };
-    let (mut left, mut right) = (OrbExtractor::new(params).unwrap(), OrbExtractor::new(params).unwrap());
     let mut tracker = Tracker::new(TrackerConfig::default());
     let mut mapper = LocalMapper::new(camera.clone(), MappingConfig::default());
     let (w, h) = setup.size;
     let mut compared = 0;
     for index in 0..frames {
         let rendered = scene.render_frame(index, true);
-        let right_image = rendered.right.as_ref().unwrap();
-        let (mut lf, mut rf) = (Features::default(), Features::default());
-        left.extract(ImageView::packed(rendered.left.as_raw(), w, h).unwrap(), &mut lf).unwrap();
-        right.extract(ImageView::packed(right_image.as_raw(), w, h).unwrap(), &mut rf).unwrap();
-        let right_levels = right.pyramid().views();
-        let frame = Frame::stereo(
-            index,
-            index as f64 * 0.1,
-            lf,
-            &left.pyramid().views(),
-            StereoView { features: &rf, levels: &right_levels },
-            left.scales(),
-            setup,
-        );
+        let left = ImageView::packed(rendered.left.as_raw(), w, h).unwrap();
+        let right = ImageView::packed(rendered.right.as_ref().unwrap().as_raw(), w, h).unwrap();
+        let frame = extractor.frame(index, index as f64 * 0.1, left, right, setup).unwrap();
         let result = tracker.track(frame);
         let Some(keyframe) = result.new_keyframe.then(|| tracker.reference_keyframe()).flatten() else {
             continue;

@@ -8,10 +8,9 @@
 
 use slam::geometry::{Pinhole, StereoRig};
 use slam::mapping::{LocalMapper, MapperCamera, MappingConfig};
-use slam::orb_features::{Features, ImageView, OrbExtractor, OrbParams};
+use slam::orb_features::{ImageView, OrbParams};
 use slam::synth::{Scene, SynthConfig, builtin_trajectory};
-use slam::tracking::frame::{CameraSetup, Frame};
-use slam::tracking::stereo::StereoView;
+use slam::tracking::frame::{CameraSetup, StereoExtractor};
 use slam::tracking::tracker::{Tracker, TrackerConfig};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -30,9 +29,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let truth = config.trajectory.clone();
     let scene = Scene::new(config);
     let params = OrbParams::default();
-    let (mut left, mut right) = (OrbExtractor::new(params)?, OrbExtractor::new(params)?);
+    let mut extractor = StereoExtractor::new(params)?;
     let mut tracker = Tracker::new(TrackerConfig::default());
-    let scales: Vec<f32> = (0..params.n_levels).map(|l| params.scale_factor.powi(l as i32)).collect();
+    let scales = extractor.scales().to_vec();
     let mut mapper = LocalMapper::new(
         MapperCamera {
             camera: setup.rig.camera,
@@ -48,19 +47,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for (index, world_from_camera) in truth.iter().enumerate() {
         let rendered = scene.render_frame(index, true);
         let right_image = rendered.right.as_ref().ok_or("stereo rendering")?;
-        let (mut lf, mut rf) = (Features::default(), Features::default());
-        left.extract(ImageView::packed(rendered.left.as_raw(), w, h)?, &mut lf)?;
-        right.extract(ImageView::packed(right_image.as_raw(), w, h)?, &mut rf)?;
-        let right_levels = right.pyramid().views();
-        let frame = Frame::stereo(
-            index,
-            index as f64 * 0.1,
-            lf,
-            &left.pyramid().views(),
-            StereoView { features: &rf, levels: &right_levels },
-            left.scales(),
-            setup,
+        let (left, right) = (
+            ImageView::packed(rendered.left.as_raw(), w, h)?,
+            ImageView::packed(right_image.as_raw(), w, h)?,
         );
+        let frame = extractor.frame(index, index as f64 * 0.1, left, right, setup)?;
         let result = tracker.track(frame);
         if result.new_keyframe
             && let Some(keyframe) = tracker.reference_keyframe()

@@ -499,7 +499,8 @@ fn run(
     if let Some(status) = &mapping_status {
         tracker = tracker.with_mapping_status(status.clone());
     }
-    let scales: Vec<f32> = (0..setup.orb.n_levels).map(|l| setup.orb.scale_factor.powi(l as i32)).collect();
+    // The extractor's own scales (a running product, as ORB-SLAM2's), not powers.
+    let scales = setup.orb.scales();
     let rig = setup.camera.rig;
     let mapper_camera = MapperCamera {
         camera: rig.camera,

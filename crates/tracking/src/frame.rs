@@ -6,7 +6,7 @@ use geometry::nalgebra::{Point3, Vector2};
 use geometry::{Pinhole, Se3, StereoRig};
 use map::bow::{BowVector, FeatureVector};
 use orb_features::matching::FeatureGrid;
-use orb_features::{Features, ImageView};
+use orb_features::{ExtractError, Features, ImageView, OrbExtractor, OrbParams};
 
 use crate::stereo::{StereoMatch, StereoView, match_stereo};
 
@@ -20,6 +20,53 @@ pub struct CameraSetup {
     pub close_depth_m: f64,
     /// Image width and height, pixels.
     pub size: (usize, usize),
+}
+
+/// Two ORB extractors, left and right, that make a stereo [`Frame`] of a rectified pair of 8-bit
+/// images as ORB-SLAM2's stereo `Frame` constructor does: ORB on each image, then the stereo
+/// matching of the left keypoints along the right image's rows ([`Frame::stereo`]). For a loop
+/// of one's own around [`crate::tracker::Tracker`]; `slam` runs the same stages as a graph.
+#[derive(Clone, Debug)]
+pub struct StereoExtractor {
+    left: OrbExtractor,
+    right: OrbExtractor,
+}
+
+impl StereoExtractor {
+    /// Extractors for `params`.
+    pub fn new(params: OrbParams) -> Result<Self, ExtractError> {
+        Ok(Self { left: OrbExtractor::new(params)?, right: OrbExtractor::new(params)? })
+    }
+
+    /// The pyramid's scale per level (level 0 first).
+    pub fn scales(&self) -> &[f32] {
+        self.left.scales()
+    }
+
+    /// The stereo frame `index`, captured at `timestamp_s` (seconds), of the pair `left`,
+    /// `right` (the size of `setup`).
+    pub fn frame(
+        &mut self,
+        index: usize,
+        timestamp_s: f64,
+        left: ImageView<'_>,
+        right: ImageView<'_>,
+        setup: CameraSetup,
+    ) -> Result<Frame, ExtractError> {
+        let (mut left_features, mut right_features) = (Features::default(), Features::default());
+        self.left.extract(left, &mut left_features)?;
+        self.right.extract(right, &mut right_features)?;
+        let right_levels = self.right.pyramid().views();
+        Ok(Frame::stereo(
+            index,
+            timestamp_s,
+            left_features,
+            &self.left.pyramid().views(),
+            StereoView { features: &right_features, levels: &right_levels },
+            self.left.scales(),
+            setup,
+        ))
+    }
 }
 
 /// A frame with its features and, once tracked, its pose.

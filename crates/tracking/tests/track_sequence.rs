@@ -4,8 +4,9 @@
 
 use geometry::Trajectory;
 use metrics::{AlignMode, Delta, EvalOptions, evaluate};
-use orb_features::{OrbExtractor, OrbParams};
+use orb_features::OrbParams;
 use synth::{Scene, SynthConfig};
+use tracking::frame::StereoExtractor;
 use tracking::tracker::{Tracker, TrackerConfig, TrackingState};
 
 mod common;
@@ -18,12 +19,11 @@ fn tracks_a_synthetic_stereo_sequence() {
     let truth = Trajectory::from_poses(config.trajectory.clone());
     let scene = Scene::new(config);
     let mut tracker = Tracker::new(TrackerConfig::default());
-    let (mut left, mut right) =
-        (OrbExtractor::new(OrbParams::default()).unwrap(), OrbExtractor::new(OrbParams::default()).unwrap());
+    let mut extractor = StereoExtractor::new(OrbParams::default()).unwrap();
     let mut estimates = Vec::new();
     let mut keyframes = 0;
     for index in 0..frames {
-        let result = tracker.track(common::stereo_frame(&scene, index, setup, &mut left, &mut right));
+        let result = tracker.track(common::stereo_frame(&scene, index, setup, &mut extractor));
         assert_eq!(result.state, TrackingState::Ok, "frame {index} lost");
         keyframes += usize::from(result.new_keyframe);
         estimates.push(result.camera_from_world.unwrap().inverse());
@@ -61,13 +61,10 @@ fn a_busy_mapping_thread_holds_keyframes_back() {
         if let Some(status) = status {
             tracker = tracker.with_mapping_status(status);
         }
-        let (mut left, mut right) = (
-            OrbExtractor::new(OrbParams::default()).unwrap(),
-            OrbExtractor::new(OrbParams::default()).unwrap(),
-        );
+        let mut extractor = StereoExtractor::new(OrbParams::default()).unwrap();
         let (mut keyframes, mut tracked) = (Vec::new(), true);
         for index in 0..frames {
-            let result = tracker.track(common::stereo_frame(&scene, index, setup, &mut left, &mut right));
+            let result = tracker.track(common::stereo_frame(&scene, index, setup, &mut extractor));
             tracked &= result.state == TrackingState::Ok;
             if result.new_keyframe {
                 keyframes.push(index);

@@ -5,11 +5,12 @@
 use bundle_adjust::pose::{Observation, optimize_pose};
 use geometry::Se3;
 use geometry::nalgebra::{Translation3, UnitQuaternion};
+use orb_features::OrbParams;
 use orb_features::matching::TH_HIGH;
-use orb_features::{OrbExtractor, OrbParams};
 use synth::{Scene, SynthConfig};
 
 mod common;
+use tracking::frame::StereoExtractor;
 use tracking::search::{ProjectedPoint, SearchParams, search_by_projection};
 
 #[test]
@@ -19,10 +20,9 @@ fn stereo_points_track_into_a_later_frame() {
     let poses: Vec<Se3> = config.trajectory.iter().map(|p| p.inverse()).collect();
     let scene = Scene::new(config);
     let (a, b) = (30, 32);
-    let (mut left, mut right) =
-        (OrbExtractor::new(OrbParams::default()).unwrap(), OrbExtractor::new(OrbParams::default()).unwrap());
-    let first = common::stereo_frame(&scene, a, setup, &mut left, &mut right);
-    let second = common::stereo_frame(&scene, b, setup, &mut left, &mut right);
+    let mut extractor = StereoExtractor::new(OrbParams::default()).unwrap();
+    let first = common::stereo_frame(&scene, a, setup, &mut extractor);
+    let second = common::stereo_frame(&scene, b, setup, &mut extractor);
     // Map points from the first frame's close stereo keypoints, in the world frame.
     let points: Vec<ProjectedPoint> = (0..first.len())
         .filter(|&i| first.is_close(i))

@@ -1,10 +1,9 @@
 //! Shared by the tracking tests: the camera of a synthetic sequence and stereo frames of it.
 
 use geometry::{Pinhole, StereoRig};
-use orb_features::{Features, ImageView, OrbExtractor};
+use orb_features::ImageView;
 use synth::{Scene, SynthConfig};
-use tracking::frame::{CameraSetup, Frame};
-use tracking::stereo::StereoView;
+use tracking::frame::{CameraSetup, Frame, StereoExtractor};
 
 /// The camera setup of a synthetic configuration, with ORB-SLAM2's KITTI `ThDepth` of 35.
 pub(crate) fn setup_of(config: &SynthConfig) -> CameraSetup {
@@ -19,31 +18,17 @@ pub(crate) fn setup_of(config: &SynthConfig) -> CameraSetup {
     }
 }
 
-/// Renders frame `index` of `scene` and builds its stereo frame with the two extractors.
+/// Renders frame `index` of `scene` and builds its stereo frame.
 pub(crate) fn stereo_frame(
     scene: &Scene,
     index: usize,
     setup: CameraSetup,
-    left: &mut OrbExtractor,
-    right: &mut OrbExtractor,
+    extractor: &mut StereoExtractor,
 ) -> Frame {
     let rendered = scene.render_frame(index, true);
     let (w, h) = setup.size;
-    let (mut lf, mut rf) = (Features::default(), Features::default());
-    let right_image = rendered.right.as_ref().expect("stereo rendering");
-    left.extract(ImageView::packed(rendered.left.as_raw(), w, h).expect("left"), &mut lf)
-        .expect("left features");
-    right
-        .extract(ImageView::packed(right_image.as_raw(), w, h).expect("right"), &mut rf)
-        .expect("right features");
-    let right_levels = right.pyramid().views();
-    Frame::stereo(
-        index,
-        index as f64 * 0.1,
-        lf,
-        &left.pyramid().views(),
-        StereoView { features: &rf, levels: &right_levels },
-        left.scales(),
-        setup,
-    )
+    let left = ImageView::packed(rendered.left.as_raw(), w, h).expect("left image");
+    let right = rendered.right.as_ref().expect("stereo rendering");
+    let right = ImageView::packed(right.as_raw(), w, h).expect("right image");
+    extractor.frame(index, index as f64 * 0.1, left, right, setup).expect("stereo features")
 }
