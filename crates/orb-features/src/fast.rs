@@ -251,21 +251,6 @@ fn strength_at(data: &[u8], centre: usize, offsets: &[isize; 16]) -> u8 {
     strongest_arc(&diffs, true).max(strongest_arc(&diffs, false)).max(0) as u8
 }
 
-/// Pushes the indices of the nonzero entries of `scores`, in increasing order, eight at a time
-/// (most words are zero).
-fn push_nonzero(scores: &[u8], positions: &mut Vec<u16>) {
-    for (k, word) in scores.chunks(8).enumerate() {
-        let mut bytes = [0u8; 8];
-        bytes[..word.len()].copy_from_slice(word);
-        let mut word = u64::from_le_bytes(bytes);
-        while word != 0 {
-            let byte = word.trailing_zeros() as usize / 8;
-            word &= !(0xFF << (8 * byte));
-            positions.push((8 * k + byte) as u16);
-        }
-    }
-}
-
 /// Detects FAST-9 corners of `image` at `threshold`, appending them to `out` (non-max suppressed
 /// over 3×3, as OpenCV). Corners are searched in `[3, w−3) × [3, h−3)`.
 pub fn detect(image: ImageView<'_>, threshold: u8, out: &mut Vec<Corner>, scratch: &mut FastScratch) {
@@ -291,8 +276,8 @@ pub fn detect(image: ImageView<'_>, threshold: u8, out: &mut Vec<Corner>, scratc
             // A corner's score is at least its threshold; one of score 0 (threshold 0) is never
             // a maximum, as in OpenCV, so the nonzero scores are the corners that count.
             score_centres(data, i * stride + 3, &offsets, threshold, &mut scores[slot][3..w - 3]);
-            push_nonzero(&scores[slot][3..w - 3], &mut positions[slot]);
-            positions[slot].iter_mut().for_each(|j| *j += 3);
+            let corners = scores[slot].iter().enumerate().filter(|&(_, &s)| s != 0);
+            positions[slot].extend(corners.map(|(j, _)| j as u16));
         }
         if i == 3 {
             continue;

@@ -82,11 +82,6 @@ impl CirclePatch {
         });
         Self { half_widths, masks }
     }
-
-    /// Half-width of the patch at each row offset `v = 0..=15`, pixels.
-    pub fn half_widths(&self) -> &[usize; HALF_PATCH_SIZE + 1] {
-        &self.half_widths
-    }
 }
 
 /// The intensity-centroid angle, degrees, of the patch centred at `centre` (an index into `data`
