@@ -1,7 +1,7 @@
 //! The whole extraction, stage by stage, as ORB-SLAM2's `ORBextractor::operator()`.
 
 use crate::blur::{BlurScratch, blur_bordered};
-use crate::descriptor::{Descriptor, compute_all};
+use crate::descriptor::{Descriptor, compute_all, round_even};
 use crate::fast::{Corner, score_map_in, window_corners};
 use crate::image::{ImageError, ImageView, PaddedImage};
 use crate::orientation::{CirclePatch, HALF_PATCH_SIZE, ic_angle_deg};
@@ -285,7 +285,7 @@ pub fn compute_orientations(level: &PaddedImage, keypoints: &mut [LevelKeypoint]
     let stride = level.stride();
     debug_assert!(level.border() + 1 >= HALF_PATCH_SIZE.saturating_sub(3));
     for kp in keypoints {
-        let (x, y) = (kp.x.round_ties_even() as usize, kp.y.round_ties_even() as usize);
+        let (x, y) = (round_even(kp.x) as usize, round_even(kp.y) as usize);
         let centre = level.origin() + y * stride + x;
         kp.angle_deg = ic_angle_deg(level.raw(), stride, centre, &circle);
     }
@@ -307,8 +307,7 @@ pub fn compute_descriptors(
     keypoints: &[LevelKeypoint],
     out: &mut Vec<Descriptor>,
 ) {
-    let at =
-        |kp: &LevelKeypoint| (kp.x.round_ties_even() as usize, kp.y.round_ties_even() as usize, kp.angle_deg);
+    let at = |kp: &LevelKeypoint| (round_even(kp.x) as usize, round_even(kp.y) as usize, kp.angle_deg);
     compute_all(blurred, width, keypoints.iter().map(at), out);
 }
 

@@ -21,9 +21,10 @@ pub struct Tap {
     pub w1: i32,
 }
 
-/// OpenCV's `saturate_cast<short>(float)`: round half to even.
+/// OpenCV's `saturate_cast<short>(float)`: round half to even (weights are within `[0, 2048]`;
+/// by the float adder, not a `rintf` call, on the baseline target).
 fn round_i32(v: f32) -> i32 {
-    v.round_ties_even() as i32
+    crate::descriptor::round_even(v)
 }
 
 /// The taps of one axis of [`resize_linear`] from `src` to `dst` pixels: `fx = (float)((d + 0.5) ·
@@ -34,7 +35,9 @@ pub fn taps(src: usize, dst: usize, clamp_fraction: bool, out: &mut Vec<Tap>) {
     let scale = 1.0 / (dst as f64 / src as f64);
     for d in 0..dst {
         let f = ((d as f64 + 0.5) * scale - 0.5) as f32;
-        let mut s = f.floor() as i64;
+        // `floor` without a libm call on the baseline target (exact for |f| < 2²³).
+        let truncated = f as i64;
+        let mut s = if (truncated as f32) > f { truncated - 1 } else { truncated };
         let mut frac = f - s as f32;
         if s < 0 {
             s = 0;

@@ -120,8 +120,9 @@ impl NodeList {
     /// The four children of node `id`, its range partitioned among them in place (stable).
     fn divide(&mut self, id: usize) -> [Node; 4] {
         let node = self.nodes[id];
-        let half_x = ((node.ur.0 - node.ul.0) as f32 / 2.0).ceil() as i32;
-        let half_y = ((node.br.1 - node.ul.1) as f32 / 2.0).ceil() as i32;
+        // ORB-SLAM2's `ceil(width / 2.0f)`, in integers (exact: `(a + 1) >> 1` is `⌈a / 2⌉`).
+        let half_x = (node.ur.0 - node.ul.0 + 1) >> 1;
+        let half_y = (node.br.1 - node.ul.1 + 1) >> 1;
         let mut n = [Node::default(); 4];
         n[0].ul = node.ul;
         n[0].ur = (node.ul.0 + half_x, node.ul.1);
