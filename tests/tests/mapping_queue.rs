@@ -5,7 +5,6 @@
 use std::sync::Arc;
 use std::sync::atomic::AtomicUsize;
 
-use slam::geometry::{Pinhole, StereoRig};
 use slam::map::SharedMap;
 use slam::mapping::{LocalMapper, MapperCamera, MappingConfig};
 use slam::orb_features::{ImageView, OrbParams};
@@ -18,15 +17,8 @@ fn a_waiting_keyframe_leaves_out_fusion_local_ba_and_culling() {
     let frames = 80;
     let mut config = SynthConfig::kitti_like(0, 1);
     config.trajectory = builtin_trajectory(frames);
-    let k = config.intrinsics;
-    let setup = CameraSetup {
-        rig: StereoRig {
-            camera: Pinhole { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy },
-            baseline_m: config.baseline_m,
-        },
-        close_depth_m: 40.0 * config.baseline_m,
-        size: (k.width as usize, k.height as usize),
-    };
+    let setup =
+        CameraSetup { rig: config.rig(), close_depth_m: 40.0 * config.baseline_m, size: config.size() };
     let scene = Scene::new(config);
     let mut extractor = StereoExtractor::new(OrbParams::default()).unwrap();
     let camera = MapperCamera {

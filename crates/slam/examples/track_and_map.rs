@@ -6,7 +6,6 @@
 //! `cargo run --release -p slam --example track_and_map -- [FRAMES]`
 #![allow(clippy::print_stdout)] // an example prints what it does
 
-use slam::geometry::{Pinhole, StereoRig};
 use slam::mapping::{LocalMapper, MapperCamera, MappingConfig};
 use slam::orb_features::{ImageView, OrbParams};
 use slam::synth::{Scene, SynthConfig, builtin_trajectory};
@@ -17,15 +16,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let frames: usize = std::env::args().nth(1).map_or(Ok(120), |a| a.parse())?;
     let mut config = SynthConfig::kitti_like(0, 1);
     config.trajectory = builtin_trajectory(frames);
-    let k = config.intrinsics;
-    let setup = CameraSetup {
-        rig: StereoRig {
-            camera: Pinhole { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy },
-            baseline_m: config.baseline_m,
-        },
-        close_depth_m: 40.0 * config.baseline_m,
-        size: (k.width as usize, k.height as usize),
-    };
+    let setup =
+        CameraSetup { rig: config.rig(), close_depth_m: 40.0 * config.baseline_m, size: config.size() };
     let truth = config.trajectory.clone();
     let scene = Scene::new(config);
     let params = OrbParams::default();

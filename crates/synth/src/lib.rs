@@ -27,8 +27,8 @@ pub use sensor::SensorModel;
 pub use world::{CAMERA_HEIGHT_M, World};
 
 use dataset_io::GrayImage;
-use geometry::Se3;
 use geometry::nalgebra::Translation3;
+use geometry::{Pinhole, Se3, StereoRig};
 
 /// Everything that defines a synthetic sequence.
 #[derive(Clone, Debug, PartialEq)]
@@ -59,6 +59,18 @@ impl SynthConfig {
             rate_hz: 10.0,
             sensor: SensorModel::default(),
         }
+    }
+
+    /// The rectified stereo rig the sequence is rendered with (left camera's intrinsics, the
+    /// baseline in metres).
+    pub fn rig(&self) -> StereoRig {
+        let k = self.intrinsics;
+        StereoRig { camera: Pinhole { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy }, baseline_m: self.baseline_m }
+    }
+
+    /// Image width and height, pixels.
+    pub fn size(&self) -> (usize, usize) {
+        (self.intrinsics.width as usize, self.intrinsics.height as usize)
     }
 }
 

@@ -1,21 +1,12 @@
 //! Shared by the tracking tests: the camera of a synthetic sequence and stereo frames of it.
 
-use geometry::{Pinhole, StereoRig};
 use orb_features::ImageView;
 use synth::{Scene, SynthConfig};
 use tracking::frame::{CameraSetup, Frame, StereoExtractor};
 
 /// The camera setup of a synthetic configuration, with ORB-SLAM2's KITTI `ThDepth` of 35.
 pub(crate) fn setup_of(config: &SynthConfig) -> CameraSetup {
-    let k = config.intrinsics;
-    CameraSetup {
-        rig: StereoRig {
-            camera: Pinhole { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy },
-            baseline_m: config.baseline_m,
-        },
-        close_depth_m: 35.0 * config.baseline_m,
-        size: (k.width as usize, k.height as usize),
-    }
+    CameraSetup { rig: config.rig(), close_depth_m: 35.0 * config.baseline_m, size: config.size() }
 }
 
 /// Renders frame `index` of `scene` and builds its stereo frame.
