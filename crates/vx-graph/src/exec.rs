@@ -2,12 +2,14 @@
 //! ready nodes on a worker pool and batches consecutive GPU nodes on the GPU queue.
 
 use std::any::Any;
-use std::collections::VecDeque;
+use std::collections::{BinaryHeap, VecDeque};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 
 use crossbeam_channel::{Receiver, Sender};
-use parking_lot::{MappedRwLockReadGuard, MappedRwLockWriteGuard, RwLock, RwLockReadGuard, RwLockWriteGuard};
+use parking_lot::{
+    Condvar, MappedRwLockReadGuard, MappedRwLockWriteGuard, Mutex, RwLock, RwLockReadGuard, RwLockWriteGuard,
+};
 
 use crate::GraphError;
 use crate::builder::{DataDecl, DataId, GraphBuilder, Port, Target};
@@ -238,6 +240,8 @@ struct Run {
     graph: Arc<Graph>,
     instance: Arc<Instance>,
     frame: u64,
+    /// Submission order on its executor: the oldest run's nodes go first.
+    order: u64,
     pending_dependencies: Vec<AtomicUsize>,
     remaining: AtomicUsize,
     failed: AtomicBool,
@@ -249,36 +253,142 @@ struct Task {
     node: usize,
 }
 
+impl Task {
+    /// Smaller runs first: the oldest submission, then the node declared first.
+    fn rank(&self) -> (u64, usize) {
+        (self.run.order, self.node)
+    }
+}
+
+impl PartialEq for Task {
+    fn eq(&self, other: &Self) -> bool {
+        self.rank() == other.rank()
+    }
+}
+
+impl Eq for Task {}
+
+impl PartialOrd for Task {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl Ord for Task {
+    /// Reversed, so that [`BinaryHeap`] pops the smallest rank.
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        other.rank().cmp(&self.rank())
+    }
+}
+
+/// The CPU nodes ready to run, shared by the workers, best first.
+///
+/// A worker that finishes a node pushes the successors it made ready and takes the best task in
+/// one lock, so a chain of nodes over the same data (`fast → cells → quadtree` of one level)
+/// usually stays on one core with its data in that core's cache, and goes on without a wake-up;
+/// an idle worker is woken only when a task is left over for it. Among the ready nodes the
+/// oldest run's go first (a later frame in flight fills the gaps of an earlier one instead of
+/// competing with it for the caches), and within a run the node declared first.
+#[derive(Default)]
+struct ReadyQueue {
+    state: Mutex<ReadyState>,
+    wake: Condvar,
+}
+
+#[derive(Default)]
+struct ReadyState {
+    tasks: BinaryHeap<Task>,
+    /// Workers waiting on `wake`.
+    idle: usize,
+    closed: bool,
+}
+
+impl ReadyQueue {
+    fn push(&self, task: Task) {
+        let mut state = self.state.lock();
+        state.tasks.push(task);
+        if state.idle > 0 {
+            self.wake.notify_one();
+        }
+    }
+
+    /// Pushes `ready` (drained) and takes the best task, waking an idle worker if one is left.
+    fn push_and_take(&self, ready: &mut Vec<Task>) -> Option<Task> {
+        let mut state = self.state.lock();
+        state.tasks.extend(ready.drain(..));
+        let best = state.tasks.pop();
+        if !state.tasks.is_empty() && state.idle > 0 {
+            self.wake.notify_one();
+        }
+        best
+    }
+
+    /// The best task, waiting for one; `None` once the queue is closed.
+    fn take_waiting(&self) -> Option<Task> {
+        let mut state = self.state.lock();
+        loop {
+            if let Some(best) = state.tasks.pop() {
+                if !state.tasks.is_empty() && state.idle > 0 {
+                    self.wake.notify_one();
+                }
+                return Some(best);
+            }
+            if state.closed {
+                return None;
+            }
+            state.idle += 1;
+            self.wake.wait(&mut state);
+            state.idle -= 1;
+        }
+    }
+
+    fn close(&self) {
+        self.state.lock().closed = true;
+        self.wake.notify_all();
+    }
+}
+
 /// Runs graph instances: a pool of CPU worker threads and, when asked for, one GPU queue thread.
+///
+/// Ready CPU nodes run in order of submission (the oldest run first), then of declaration, and a
+/// worker usually goes on with a node its last one made ready, that data still in its cache:
+/// declare a graph's heavy chains first to start them first.
 pub struct Executor {
-    cpu: Sender<Task>,
+    cpu: Arc<ReadyQueue>,
     gpu: Option<Sender<Task>>,
-    stop: Vec<Sender<()>>,
+    /// Stops the GPU queue thread.
+    stop_gpu: Option<Sender<()>>,
     threads: Vec<std::thread::JoinHandle<()>>,
     profiler: Arc<Profiler>,
     /// Runs submitted and not finished: dropping the executor waits for them.
     active: Arc<AtomicUsize>,
+    submitted: AtomicU64,
 }
 
-fn dispatch(task: Task, cpu: &Sender<Task>, gpu: &Option<Sender<Task>>, local_gpu: Option<&mut Vec<Task>>) {
+/// Where a node made ready goes: CPU nodes to `ready` (the caller queues them), GPU nodes to the
+/// GPU thread's current batch when there is one, else to the GPU queue.
+fn dispatch(
+    task: Task,
+    ready: &mut Vec<Task>,
+    gpu: &Option<Sender<Task>>,
+    local_gpu: Option<&mut Vec<Task>>,
+) {
     let target = task.run.graph.nodes[task.node].target;
     match (target, gpu, local_gpu) {
         (Target::Gpu, _, Some(batch)) => batch.push(task),
         (Target::Gpu, Some(gpu), None) => {
             let _ = gpu.send(task);
         }
-        _ => {
-            let _ = cpu.send(task);
-        }
+        _ => ready.push(task),
     }
 }
 
-/// Runs one node and hands its successors on; returns nothing, reports through the run.
+/// Runs one node and hands its successors on (CPU ones into `ready`); reports through the run.
 fn execute(
     task: Task,
     track: usize,
     profiler: &Profiler,
-    cpu: &Sender<Task>,
+    ready: &mut Vec<Task>,
     gpu: &Option<Sender<Task>>,
     mut local_gpu: Option<&mut Vec<Task>>,
     batch: Option<u64>,
@@ -315,7 +425,7 @@ fn execute(
     }
     for &s in &node.successors {
         if run.pending_dependencies[s].fetch_sub(1, Ordering::AcqRel) == 1 {
-            dispatch(Task { run: Arc::clone(run), node: s }, cpu, gpu, local_gpu.as_deref_mut());
+            dispatch(Task { run: Arc::clone(run), node: s }, ready, gpu, local_gpu.as_deref_mut());
         }
     }
     if run.remaining.fetch_sub(1, Ordering::AcqRel) == 1 {
@@ -330,7 +440,7 @@ impl Executor {
     /// An executor with `workers` CPU threads (at least one) and, with `gpu_queue`, a thread that
     /// runs GPU nodes in batches.
     pub fn new(workers: usize, gpu_queue: bool, profiler: Arc<Profiler>) -> Result<Self, GraphError> {
-        let (cpu_tx, cpu_rx) = crossbeam_channel::unbounded::<Task>();
+        let cpu = Arc::new(ReadyQueue::default());
         let (gpu_tx, gpu_rx) = if gpu_queue {
             let (tx, rx) = crossbeam_channel::unbounded::<Task>();
             (Some(tx), Some(rx))
@@ -338,44 +448,39 @@ impl Executor {
             (None, None)
         };
         let mut threads = Vec::new();
-        let mut stop = Vec::new();
         let spawn_error = |e: std::io::Error| GraphError::Thread(e.to_string());
-        // Workers hold senders of the task queue themselves (to hand on successors), so the queue
-        // never disconnects: each thread also listens on a stop channel of its own.
         for track in 0..workers.max(1) {
-            let (rx, cpu, gpu, profiler) =
-                (cpu_rx.clone(), cpu_tx.clone(), gpu_tx.clone(), Arc::clone(&profiler));
-            let (stop_tx, stop_rx) = crossbeam_channel::bounded::<()>(1);
-            stop.push(stop_tx);
+            let (queue, gpu, profiler) = (Arc::clone(&cpu), gpu_tx.clone(), Arc::clone(&profiler));
             profiler.name_track(track, &format!("cpu worker {track}"));
             threads.push(
                 std::thread::Builder::new()
                     .name(format!("vx-cpu-{track}"))
                     .spawn(move || {
-                        loop {
-                            crossbeam_channel::select! {
-                                recv(rx) -> task => match task {
-                                    Ok(task) => execute(task, track, &profiler, &cpu, &gpu, None, None),
-                                    Err(_) => return,
-                                },
-                                recv(stop_rx) -> _ => return,
-                            }
+                        let mut ready = Vec::new();
+                        let mut next = queue.take_waiting();
+                        while let Some(task) = next {
+                            execute(task, track, &profiler, &mut ready, &gpu, None, None);
+                            next = queue.push_and_take(&mut ready).or_else(|| queue.take_waiting());
                         }
                     })
                     .map_err(spawn_error)?,
             );
         }
+        let mut stop_gpu = None;
         if let Some(rx) = gpu_rx {
             let track = workers.max(1);
             profiler.name_track(track, "gpu queue");
-            let (cpu, gpu, profiler) = (cpu_tx.clone(), gpu_tx.clone(), Arc::clone(&profiler));
+            let (queue, gpu, profiler) = (Arc::clone(&cpu), gpu_tx.clone(), Arc::clone(&profiler));
+            // The GPU thread holds a sender of its own queue (to hand on GPU successors), so that
+            // queue never disconnects: the thread also listens on a stop channel.
             let (stop_tx, stop_rx) = crossbeam_channel::bounded::<()>(1);
-            stop.push(stop_tx);
+            stop_gpu = Some(stop_tx);
             threads.push(
                 std::thread::Builder::new()
                     .name("vx-gpu".into())
                     .spawn(move || {
                         let mut batch_id = 0u64;
+                        let mut ready = Vec::new();
                         loop {
                             let first = crossbeam_channel::select! {
                                 recv(rx) -> task => match task { Ok(t) => t, Err(_) => return },
@@ -384,7 +489,18 @@ impl Executor {
                             // GPU nodes that become ready while a batch runs join it.
                             let mut batch = vec![first];
                             while let Some(task) = batch.pop() {
-                                execute(task, track, &profiler, &cpu, &gpu, Some(&mut batch), Some(batch_id));
+                                execute(
+                                    task,
+                                    track,
+                                    &profiler,
+                                    &mut ready,
+                                    &gpu,
+                                    Some(&mut batch),
+                                    Some(batch_id),
+                                );
+                                for task in ready.drain(..) {
+                                    queue.push(task);
+                                }
                             }
                             batch_id += 1;
                         }
@@ -392,7 +508,15 @@ impl Executor {
                     .map_err(spawn_error)?,
             );
         }
-        Ok(Self { cpu: cpu_tx, gpu: gpu_tx, stop, threads, profiler, active: Arc::new(AtomicUsize::new(0)) })
+        Ok(Self {
+            cpu,
+            gpu: gpu_tx,
+            stop_gpu,
+            threads,
+            profiler,
+            active: Arc::new(AtomicUsize::new(0)),
+            submitted: AtomicU64::new(0),
+        })
     }
 
     /// The profiler this executor records into.
@@ -418,15 +542,20 @@ impl Executor {
             graph: Arc::clone(graph),
             instance: Arc::clone(instance),
             frame,
+            order: self.submitted.fetch_add(1, Ordering::Relaxed),
             pending_dependencies: graph.nodes.iter().map(|n| AtomicUsize::new(n.dependencies)).collect(),
             remaining: AtomicUsize::new(graph.nodes.len()),
             failed: AtomicBool::new(false),
             done,
         });
+        let mut ready = Vec::new();
         for (n, node) in graph.nodes.iter().enumerate() {
             if node.dependencies == 0 {
-                dispatch(Task { run: Arc::clone(&run), node: n }, &self.cpu, &self.gpu, None);
+                dispatch(Task { run: Arc::clone(&run), node: n }, &mut ready, &self.gpu, None);
             }
+        }
+        for task in ready {
+            self.cpu.push(task);
         }
         result
     }
@@ -445,8 +574,9 @@ impl Drop for Executor {
         while self.active.load(Ordering::Acquire) > 0 {
             std::thread::sleep(std::time::Duration::from_micros(200));
         }
-        for s in &self.stop {
-            let _ = s.send(());
+        self.cpu.close();
+        if let Some(stop) = &self.stop_gpu {
+            let _ = stop.send(());
         }
         for t in self.threads.drain(..) {
             let _ = t.join();

@@ -6,8 +6,9 @@
 //!   input, no cycle, types and shapes agree — and chooses an implementation per node, with errors
 //!   that name the node.
 //! - A [`Graph`] is immutable; an [`Instance`] holds the data objects of one frame, allocated once.
-//! - An [`Executor`] runs ready nodes on a pool of CPU threads; GPU nodes go to one GPU queue
-//!   thread, where nodes of a frame that become ready while a batch runs join that batch.
+//! - An [`Executor`] runs ready nodes on a pool of CPU threads, the oldest run's first and within
+//!   a run the node declared first; GPU nodes go to one GPU queue thread, where nodes of a frame
+//!   that become ready while a batch runs join that batch.
 //! - A [`Pipeline`] keeps several instances in flight: frame k+1 runs while frame k is consumed;
 //!   outputs come back in input order; a real-time source drops the older waiting frame.
 //! - A [`Profiler`] records every node's start and end per worker track, as CSV or as a Chrome /

@@ -425,3 +425,50 @@ fn a_bounded_profiler_keeps_the_first_frames_and_counts_the_rest() {
     assert!(events.iter().all(|e| e.frame < 3), "{events:?}");
     assert_eq!(profiler.dropped_events(), 2 * 3 + 1);
 }
+
+#[test]
+fn ready_nodes_run_oldest_run_first_then_in_declaration_order() {
+    // root → four independent leaves; with one worker the order of the ready leaves is the
+    // executor's choice alone.
+    let mut g = GraphBuilder::new();
+    let x = g.input("x", || 0i64);
+    let r = g.data("r", || 0i64);
+    g.node("root")
+        .reads(x)
+        .writes(r)
+        .kernel(Target::Cpu, move |ctx| {
+            std::thread::sleep(Duration::from_millis(5));
+            *ctx.write(r)? = *ctx.read(x)?;
+            Ok(())
+        })
+        .add();
+    for leaf in 0..4 {
+        let out = g.data(&format!("out/{leaf}"), || 0i64);
+        g.node(&format!("leaf/{leaf}"))
+            .reads(r)
+            .writes(out)
+            .kernel(Target::Cpu, move |ctx| {
+                *ctx.write(out)? = *ctx.read(r)? + leaf;
+                Ok(())
+            })
+            .add();
+    }
+    let graph = Arc::new(g.build(Target::Cpu).unwrap());
+    let profiler = Arc::new(Profiler::new(true));
+    let executor = Executor::new(1, false, Arc::clone(&profiler)).unwrap();
+    let (first, second) = (Arc::new(graph.instance()), Arc::new(graph.instance()));
+    // The second run is submitted while the first one's root still runs: a FIFO queue would run
+    // its root before the first run's leaves.
+    let done = [executor.submit(&graph, &first, 1), executor.submit(&graph, &second, 2)];
+    for d in done {
+        d.recv().unwrap().unwrap();
+    }
+    let mut events = profiler.events();
+    events.sort_by_key(|e| e.start_ns);
+    let order: Vec<String> = events.iter().map(|e| format!("{}:{}", e.frame, e.name)).collect();
+    let expected: Vec<String> = [1, 2]
+        .iter()
+        .flat_map(|f| ["root", "leaf/0", "leaf/1", "leaf/2", "leaf/3"].map(|n| format!("{f}:{n}")))
+        .collect();
+    assert_eq!(order, expected);
+}
