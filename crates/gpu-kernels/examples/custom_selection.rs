@@ -9,6 +9,7 @@
 use gpu_kernels::{GpuContext, GpuError, GpuOrbExtractor, LevelSelection};
 use orb_features::descriptor::rotation;
 use orb_features::orientation::fast_atan2_deg;
+use orb_features::quadtree::Quadtree;
 use orb_features::{Features, ImageView, LevelKeypoint, OrbParams};
 
 /// Mean distance from each keypoint to its nearest neighbour, level-0 pixels: larger is better
@@ -48,13 +49,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let plans = gpu.plans();
 
     // ORB-SLAM2's rule.
-    let mut kept = Vec::new();
+    let mut tree = Quadtree::default();
     let quadtree: Vec<LevelSelection> = found
         .iter()
         .zip(&plans)
         .map(|(f, plan)| {
             let mut s = LevelSelection::default();
-            plan.select(f, &mut kept, &mut s);
+            plan.select(f, &mut tree, &mut s);
             s
         })
         .collect();

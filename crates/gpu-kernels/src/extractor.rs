@@ -7,7 +7,7 @@ use std::ops::Range;
 use orb_features::descriptor::{PAIRS, rotation};
 use orb_features::orientation::{circle_half_widths, fast_atan2_deg};
 use orb_features::pyramid::{Tap, level_size, taps};
-use orb_features::quadtree::Candidate;
+use orb_features::quadtree::{Candidate, Quadtree};
 use orb_features::{
     CellGrid, ExtractError, Features, ImageView, LevelKeypoint, MIN_IMAGE_SIDE, OrbParams, blur,
     scale_keypoints,
@@ -97,12 +97,12 @@ impl LevelPlan {
     /// The CPU stage between the two GPU submissions: the quadtree keeps `wanted` of the
     /// candidates, each gets its intensity-centroid angle (`fastAtan2` of its moments) and the
     /// rotation of its pattern — the float steps whose rounding the GPU does not promise.
-    pub fn select(&self, found: &LevelCandidates, kept: &mut Vec<usize>, out: &mut LevelSelection) {
+    pub fn select(&self, found: &LevelCandidates, tree: &mut Quadtree, out: &mut LevelSelection) {
         out.keypoints.clear();
         out.rotations.clear();
         let Some(grid) = self.grid else { return };
-        grid.distribute(&found.candidates, self.wanted, kept, &mut out.keypoints);
-        for (kp, &k) in out.keypoints.iter_mut().zip(kept.iter()) {
+        grid.distribute(&found.candidates, self.wanted, tree, &mut out.keypoints);
+        for (kp, &k) in out.keypoints.iter_mut().zip(tree.kept()) {
             let (m_10, m_01) = found.moments[k];
             kp.angle_deg = fast_atan2_deg(m_01 as f32, m_10 as f32);
             out.rotations.push(rotation(kp.angle_deg));

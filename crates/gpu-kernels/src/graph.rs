@@ -11,6 +11,7 @@
 
 use std::sync::{Arc, Mutex};
 
+use orb_features::quadtree::Quadtree;
 use orb_features::{Features, GrayFrame, ImageView, OrbParams};
 use vx_graph::{DataId, GraphBuilder, Profiler, Target};
 
@@ -124,14 +125,17 @@ pub fn gpu_orb_graph(
         for (level, plan) in plans.iter().copied().enumerate() {
             let li = image * n_levels + level;
             let selection = g.data(&format!("selection/{image}/{level}"), LevelSelection::default);
+            // The quadtree's working memory, one per node and frame in flight (written, never read).
+            let tree = g.data(&format!("tree/{image}/{level}"), Quadtree::default);
             g.node(&format!("select/{image}/{level}"))
                 .reads(found)
                 .writes(selection)
+                .writes(tree)
                 .kernel(Target::Cpu, move |c| {
                     let found = c.read(found)?;
                     let level = found.get(li).ok_or("no candidates for the level")?;
                     let mut out = c.write(selection)?;
-                    plan.select(level, &mut Vec::new(), &mut out);
+                    plan.select(level, &mut *c.write(tree)?, &mut out);
                     Ok(())
                 })
                 .add();

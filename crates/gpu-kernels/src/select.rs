@@ -11,19 +11,22 @@ use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use orb_features::quadtree::Quadtree;
+
 use crate::context::GpuError;
 use crate::extractor::{LevelCandidates, LevelPlan, LevelSelection};
 
 /// One group's levels, moved to a worker and back: `(level index, plan, corners, selection)`.
 struct Job {
     levels: Vec<(usize, LevelPlan, LevelCandidates, LevelSelection)>,
-    kept: Vec<usize>,
+    /// Boxed to keep the job small in the channels; reused with the job.
+    tree: Box<Quadtree>,
 }
 
 impl Job {
     fn run(&mut self) {
         for (_, plan, found, out) in &mut self.levels {
-            plan.select(found, &mut self.kept, out);
+            plan.select(found, &mut self.tree, out);
         }
     }
 }
@@ -81,7 +84,7 @@ pub(crate) struct SelectPool {
     groups: Vec<Vec<usize>>,
     workers: Vec<Worker>,
     done: Receiver<(Job, bool)>,
-    kept: Vec<usize>,
+    tree: Quadtree,
     spare: Vec<Job>,
 }
 
@@ -120,7 +123,7 @@ impl SelectPool {
                 Worker { jobs: handle.is_some().then_some(tx), handle }
             })
             .collect();
-        Self { groups, workers, done, kept: Vec::new(), spare: Vec::new() }
+        Self { groups, workers, done, tree: Quadtree::default(), spare: Vec::new() }
     }
 
     /// Tells the workers that a job follows soon (the detection was just submitted).
@@ -142,7 +145,7 @@ impl SelectPool {
         let n_plans = plans.len().max(1);
         let mut sent = 0;
         for g in 1..self.groups.len() {
-            let mut job = self.spare.pop().unwrap_or(Job { levels: Vec::new(), kept: Vec::new() });
+            let mut job = self.spare.pop().unwrap_or(Job { levels: Vec::new(), tree: Box::default() });
             job.levels.clear();
             for &li in &self.groups[g] {
                 job.levels.push((
@@ -170,7 +173,7 @@ impl SelectPool {
         }
         if let Some(group) = self.groups.first() {
             for &li in group {
-                plans[li % n_plans].select(&found[li], &mut self.kept, &mut selections[li]);
+                plans[li % n_plans].select(&found[li], &mut self.tree, &mut selections[li]);
             }
         }
         for _ in 0..sent {

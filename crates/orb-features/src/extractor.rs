@@ -7,7 +7,7 @@ use crate::image::{ImageError, ImageView, PaddedImage};
 use crate::orientation::{CirclePatch, HALF_PATCH_SIZE, ic_angle_deg};
 use crate::params::{OrbParams, ParamsError};
 use crate::pyramid::{EDGE_THRESHOLD, Pyramid};
-use crate::quadtree::{Candidate, distribute};
+use crate::quadtree::{Candidate, Quadtree};
 
 /// Side of the square cells FAST runs in, pixels.
 pub const CELL_SIZE: f32 = 30.0;
@@ -84,6 +84,7 @@ pub struct DetectScratch {
     cell: Vec<Corner>,
     candidates: Vec<Candidate>,
     kept: Vec<LevelKeypoint>,
+    tree: Quadtree,
 }
 
 /// The 30-pixel cell grid FAST runs on in one level, as ORB-SLAM2's `ComputeKeyPointsOctTree`
@@ -168,16 +169,17 @@ impl CellGrid {
     }
 
     /// The quadtree keeps `wanted` well-spread `candidates`, returned in level coordinates without
-    /// orientation; `kept` receives the index of each one's candidate.
+    /// orientation; `tree.kept()` then holds the index of each one's candidate.
     pub fn distribute(
         &self,
         candidates: &[Candidate],
         wanted: usize,
-        kept: &mut Vec<usize>,
+        tree: &mut Quadtree,
         out: &mut Vec<LevelKeypoint>,
     ) {
         out.clear();
-        *kept = distribute(candidates, self.max_x - self.min_border, self.max_y - self.min_border, wanted);
+        let kept =
+            tree.distribute(candidates, self.max_x - self.min_border, self.max_y - self.min_border, wanted);
         out.extend(kept.iter().map(|&k| {
             let c = candidates[k];
             LevelKeypoint {
@@ -236,12 +238,12 @@ pub fn distribute_candidates(
     level: &PaddedImage,
     candidates: &[Candidate],
     wanted: usize,
+    tree: &mut Quadtree,
     out: &mut Vec<LevelKeypoint>,
 ) {
     out.clear();
     if let Some(grid) = CellGrid::new(level.width(), level.height()) {
-        let mut kept = Vec::new();
-        grid.distribute(candidates, wanted, &mut kept, out);
+        grid.distribute(candidates, wanted, tree, out);
     }
 }
 
@@ -260,7 +262,7 @@ pub fn detect_level(
     let mut kept = std::mem::take(&mut scratch.kept);
     fast_scores(level, min_th, &mut map);
     cell_candidates(level, &map, ini_th, min_th, scratch, &mut candidates);
-    distribute_candidates(level, &candidates, wanted, &mut kept);
+    distribute_candidates(level, &candidates, wanted, &mut scratch.tree, &mut kept);
     out.extend_from_slice(&kept);
     (scratch.map, scratch.candidates, scratch.kept) = (map, candidates, kept);
 }

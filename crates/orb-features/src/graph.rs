@@ -18,7 +18,7 @@ use crate::extractor::{
 use crate::image::{ImageView, PaddedImage};
 use crate::params::OrbParams;
 use crate::pyramid::{EDGE_THRESHOLD, ResizeScratch, resize_linear};
-use crate::quadtree::Candidate;
+use crate::quadtree::{Candidate, Quadtree};
 
 /// An owned 8-bit gray image, the graph's input.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -52,6 +52,14 @@ pub struct CellCorners {
     /// Candidates in cell-grid coordinates.
     pub candidates: Vec<Candidate>,
     scratch: DetectScratch,
+}
+
+/// The keypoints the quadtree kept in a level, before orientation.
+#[derive(Default)]
+pub struct KeptKeypoints {
+    /// Level coordinates, angle 0.
+    pub keypoints: Vec<LevelKeypoint>,
+    tree: Quadtree,
 }
 
 /// The blurred copy of a level.
@@ -142,7 +150,7 @@ impl OrbGraph {
             levels.push(level);
             let scores = g.data(&format!("{prefix}scores/{l}"), ScoreMap::default);
             let cells = g.data(&format!("{prefix}cells/{l}"), CellCorners::default);
-            let keys = g.data(&format!("{prefix}keys/{l}"), Vec::<LevelKeypoint>::new);
+            let keys = g.data(&format!("{prefix}keys/{l}"), KeptKeypoints::default);
             let oriented = g.data(&format!("{prefix}oriented/{l}"), Vec::<LevelKeypoint>::new);
             let blurred = g.data(&format!("{prefix}blurred/{l}"), Blurred::default);
             let descriptors = g.data(&format!("{prefix}descriptors/{l}"), Vec::<Descriptor>::new);
@@ -211,7 +219,8 @@ impl OrbGraph {
                 .kernel(Target::Cpu, move |ctx| {
                     let (level, cells) = (ctx.read(level)?, ctx.read(cells)?);
                     let mut out = ctx.write(keys)?;
-                    distribute_candidates(&level.image, &cells.candidates, wanted, &mut out);
+                    let KeptKeypoints { keypoints, tree } = &mut *out;
+                    distribute_candidates(&level.image, &cells.candidates, wanted, tree, keypoints);
                     Ok(())
                 })
                 .add();
@@ -223,7 +232,7 @@ impl OrbGraph {
                     let (level, keys) = (ctx.read(level)?, ctx.read(keys)?);
                     let mut out = ctx.write(oriented)?;
                     out.clear();
-                    out.extend_from_slice(&keys);
+                    out.extend_from_slice(&keys.keypoints);
                     compute_orientations(&level.image, &mut out);
                     Ok(())
                 })

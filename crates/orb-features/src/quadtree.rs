@@ -47,7 +47,7 @@ struct Key {
 }
 
 /// A doubly linked list in an arena, with `std::list` semantics for push_front and erase.
-#[derive(Default)]
+#[derive(Clone, Debug, Default)]
 struct NodeList {
     nodes: Vec<Node>,
     /// The points of every node, each node's in one range.
@@ -61,8 +61,11 @@ struct NodeList {
 }
 
 impl NodeList {
-    fn new() -> Self {
-        Self { head: NIL, tail: NIL, ..Default::default() }
+    /// Empties the list, keeping its buffers.
+    fn reset(&mut self) {
+        self.nodes.clear();
+        self.keys.clear();
+        (self.head, self.tail, self.len, self.counter) = (NIL, NIL, 0, 0);
     }
 
     fn push(&mut self, mut node: Node, front: bool) -> usize {
@@ -171,125 +174,146 @@ impl NodeList {
     }
 }
 
-/// Distributes `points` inside `[0, width) × [0, height)` into at least `wanted` nodes (when there
-/// are enough points) and returns the index of the strongest point of each node, in ORB-SLAM2's
-/// order.
-pub fn distribute(points: &[Candidate], width: i32, height: i32, wanted: usize) -> Vec<usize> {
-    if points.is_empty() || width <= 0 || height <= 0 {
-        return Vec::new();
-    }
-    let n_initial = ((width as f32 / height as f32).round() as i32).max(1);
-    let h_x = width as f32 / n_initial as f32;
-    let mut list = NodeList::new();
-    // The initial node of each point (ORB-SLAM2 divides, then truncates), computed once.
-    let which: Vec<u32> = points.iter().map(|p| ((p.x / h_x) as u32).min(n_initial as u32 - 1)).collect();
-    // Each initial node's keys, in the points' order: one pass per node (few; see `divide`).
-    list.keys.reserve(points.len());
-    for i in 0..n_initial {
-        let start = list.keys.len() as u32;
-        let mine = points.iter().zip(&which).enumerate().filter(|&(_, (_, &w))| w == i as u32);
-        list.keys.extend(mine.map(|(k, (p, _))| Key {
-            x: p.x,
-            y: p.y,
-            response: p.response,
-            index: k as u32,
-        }));
-        let (x0, x1) = ((h_x * i as f32) as i32, (h_x * (i + 1) as f32) as i32);
-        let node = Node {
-            ul: (x0, 0),
-            ur: (x1, 0),
-            bl: (x0, height),
-            br: (x1, height),
-            start,
-            len: list.keys.len() as u32 - start,
-            ..Default::default()
-        };
-        list.push(node, false);
-    }
-    let mut it = list.head;
-    while it != NIL {
-        let size = list.nodes[it].len;
-        if size == 1 {
-            list.nodes[it].no_more = true;
-            it = list.nodes[it].next;
-        } else if size == 0 {
-            it = list.erase(it);
-        } else {
-            it = list.nodes[it].next;
-        }
+/// The quadtree's working memory, kept from call to call so that distributing allocates nothing
+/// once its buffers have grown to a level's size; after [`Quadtree::distribute`] it holds the
+/// indices it kept.
+#[derive(Clone, Debug, Default)]
+pub struct Quadtree {
+    list: NodeList,
+    which: Vec<u32>,
+    expandable: Vec<(usize, usize)>,
+    previous: Vec<(usize, usize)>,
+    kept: Vec<usize>,
+}
+
+impl Quadtree {
+    /// The indices the last [`Quadtree::distribute`] kept, in ORB-SLAM2's order.
+    pub fn kept(&self) -> &[usize] {
+        &self.kept
     }
 
-    let mut finish = false;
-    let mut expandable: Vec<(usize, usize)> = Vec::new();
-    while !finish {
-        let previous_len = list.len;
-        let mut it = list.head;
-        let mut to_expand = 0;
-        expandable.clear();
-        while it != NIL {
-            if list.nodes[it].no_more {
-                it = list.nodes[it].next;
-                continue;
-            }
-            let children = list.divide(it);
-            for child in children {
-                let size = child.len as usize;
-                if size > 0 {
-                    let id = list.push(child, true);
-                    if size > 1 {
-                        to_expand += 1;
-                        expandable.push((size, id));
-                    }
-                }
-            }
-            it = list.erase(it);
+    /// Distributes `points` inside `[0, width) × [0, height)` (pixels) into at least `wanted`
+    /// nodes (when there are enough points) and keeps the index of the strongest point of each
+    /// node, in ORB-SLAM2's order; returns them (also [`Quadtree::kept`]).
+    pub fn distribute(&mut self, points: &[Candidate], width: i32, height: i32, wanted: usize) -> &[usize] {
+        let Self { list, which, expandable, previous, kept } = self;
+        kept.clear();
+        if points.is_empty() || width <= 0 || height <= 0 {
+            return kept;
         }
-        if list.len >= wanted || list.len == previous_len {
-            finish = true;
-        } else if list.len + to_expand * 3 > wanted {
-            while !finish {
-                let previous_len = list.len;
-                let mut previous = std::mem::take(&mut expandable);
-                // ORB-SLAM2 sorts (size, address) pairs ascending and walks them from the back.
-                previous.sort_by_key(|&(size, id)| (size, list.nodes[id].created));
-                for &(_, id) in previous.iter().rev() {
-                    let children = list.divide(id);
-                    for child in children {
-                        let size = child.len as usize;
-                        if size > 0 {
-                            let child_id = list.push(child, true);
-                            if size > 1 {
-                                expandable.push((size, child_id));
-                            }
+        list.reset();
+        let n_initial = ((width as f32 / height as f32).round() as i32).max(1);
+        let h_x = width as f32 / n_initial as f32;
+        // The initial node of each point (ORB-SLAM2 divides, then truncates), computed once.
+        which.clear();
+        which.extend(points.iter().map(|p| ((p.x / h_x) as u32).min(n_initial as u32 - 1)));
+        // Each initial node's keys, in the points' order: one pass per node (few; see `divide`).
+        list.keys.reserve(points.len());
+        for i in 0..n_initial {
+            let start = list.keys.len() as u32;
+            let mine = points.iter().zip(which.iter()).enumerate().filter(|&(_, (_, &w))| w == i as u32);
+            list.keys.extend(mine.map(|(k, (p, _))| Key {
+                x: p.x,
+                y: p.y,
+                response: p.response,
+                index: k as u32,
+            }));
+            let (x0, x1) = ((h_x * i as f32) as i32, (h_x * (i + 1) as f32) as i32);
+            let node = Node {
+                ul: (x0, 0),
+                ur: (x1, 0),
+                bl: (x0, height),
+                br: (x1, height),
+                start,
+                len: list.keys.len() as u32 - start,
+                ..Default::default()
+            };
+            list.push(node, false);
+        }
+        let mut it = list.head;
+        while it != NIL {
+            let size = list.nodes[it].len;
+            if size == 1 {
+                list.nodes[it].no_more = true;
+                it = list.nodes[it].next;
+            } else if size == 0 {
+                it = list.erase(it);
+            } else {
+                it = list.nodes[it].next;
+            }
+        }
+
+        let mut finish = false;
+        while !finish {
+            let previous_len = list.len;
+            let mut it = list.head;
+            let mut to_expand = 0;
+            expandable.clear();
+            while it != NIL {
+                if list.nodes[it].no_more {
+                    it = list.nodes[it].next;
+                    continue;
+                }
+                let children = list.divide(it);
+                for child in children {
+                    let size = child.len as usize;
+                    if size > 0 {
+                        let id = list.push(child, true);
+                        if size > 1 {
+                            to_expand += 1;
+                            expandable.push((size, id));
                         }
                     }
-                    list.erase(id);
-                    if list.len >= wanted {
-                        break;
+                }
+                it = list.erase(it);
+            }
+            if list.len >= wanted || list.len == previous_len {
+                finish = true;
+            } else if list.len + to_expand * 3 > wanted {
+                while !finish {
+                    let previous_len = list.len;
+                    std::mem::swap(previous, expandable);
+                    expandable.clear();
+                    // ORB-SLAM2 sorts (size, address) pairs ascending and walks them from the back.
+                    previous.sort_by_key(|&(size, id)| (size, list.nodes[id].created));
+                    for &(_, id) in previous.iter().rev() {
+                        let children = list.divide(id);
+                        for child in children {
+                            let size = child.len as usize;
+                            if size > 0 {
+                                let child_id = list.push(child, true);
+                                if size > 1 {
+                                    expandable.push((size, child_id));
+                                }
+                            }
+                        }
+                        list.erase(id);
+                        if list.len >= wanted {
+                            break;
+                        }
+                    }
+                    if list.len >= wanted || list.len == previous_len {
+                        finish = true;
                     }
                 }
-                if list.len >= wanted || list.len == previous_len {
-                    finish = true;
+            }
+        }
+
+        let mut it = list.head;
+        while it != NIL {
+            let node = &list.nodes[it];
+            let keys = list.keys(node);
+            let mut best = &keys[0];
+            for k in &keys[1..] {
+                if k.response > best.response {
+                    best = k;
                 }
             }
+            kept.push(best.index as usize);
+            it = node.next;
         }
+        kept
     }
-
-    let mut result = Vec::with_capacity(list.len);
-    let mut it = list.head;
-    while it != NIL {
-        let node = &list.nodes[it];
-        let keys = list.keys(node);
-        let mut best = &keys[0];
-        for k in &keys[1..] {
-            if k.response > best.response {
-                best = k;
-            }
-        }
-        result.push(best.index as usize);
-        it = node.next;
-    }
-    result
 }
 
 #[cfg(test)]
@@ -305,13 +329,18 @@ mod tests {
             Candidate { x: 190.0, y: 90.0, response: 7.0 },
             Candidate { x: 191.0, y: 91.0, response: 3.0 },
         ];
-        let mut kept = distribute(&points, 200, 100, 2);
+        // One tree for every call: what a call keeps does not depend on the calls before.
+        let mut tree = Quadtree::default();
+        let mut kept = tree.distribute(&points, 200, 100, 2).to_vec();
         kept.sort_unstable();
         assert_eq!(kept, vec![1, 2]);
         // Asking for more than there are splits until every point is alone or splitting stops
         // helping: the two pairs here are a pixel apart and stay together, as in ORB-SLAM2.
-        assert!(distribute(&points, 200, 100, 10).len() >= 2);
-        assert!(distribute(&[], 200, 100, 10).is_empty());
+        assert!(tree.distribute(&points, 200, 100, 10).len() >= 2);
+        assert!(tree.distribute(&[], 200, 100, 10).is_empty());
+        let mut again = tree.distribute(&points, 200, 100, 2).to_vec();
+        again.sort_unstable();
+        assert_eq!(again, kept);
     }
 
     #[test]
@@ -324,7 +353,8 @@ mod tests {
                 response: ((i * 37) % 101) as f32,
             })
             .collect();
-        let kept = distribute(&points, 400, 100, 100);
+        let mut tree = Quadtree::default();
+        let kept = tree.distribute(&points, 400, 100, 100);
         assert!(kept.len() >= 100 && kept.len() < 140, "{}", kept.len());
         let left = kept.iter().filter(|&&k| points[k].x < 200.0).count();
         assert!((left as f64 / kept.len() as f64 - 0.5).abs() < 0.1);
