@@ -1,12 +1,13 @@
-//! Stereo extraction throughput: the plain extractor on one thread, the graph one frame at a time
-//! on two workers, and the graph pipelined (four frames in flight) on two workers.
+//! Stereo extraction throughput: the plain extractor on one thread; the one-image graph on two
+//! workers, one image at a time and pipelined (four in flight); the system's stereo graph (both
+//! images in one run) on two workers, one pair at a time and two pairs in flight.
 #![allow(missing_docs)] // criterion_group! generates undocumented items
 
 use std::sync::Arc;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use orb_features::{Features, GrayFrame, ImageView, OrbExtractor, OrbGraph, OrbParams};
-use vx_graph::{Executor, Pipeline, Profiler, Target};
+use vx_graph::{Executor, GraphBuilder, Pipeline, Profiler, Target};
 
 const PAIRS: usize = 4;
 
@@ -55,6 +56,36 @@ fn pipeline(depth: usize, workers: usize, w: usize, h: usize) -> Pipeline<GrayFr
     )
 }
 
+/// The system's stereo graph: both images' extractions declared into one graph (`left/…`,
+/// `right/…`), one run a pair.
+fn stereo_pipeline(
+    depth: usize,
+    workers: usize,
+    w: usize,
+    h: usize,
+) -> Pipeline<(GrayFrame, GrayFrame), usize> {
+    let mut g = GraphBuilder::new();
+    let left = OrbGraph::declare(&mut g, "left/", OrbParams::default(), w, h).unwrap();
+    let right = OrbGraph::declare(&mut g, "right/", OrbParams::default(), w, h).unwrap();
+    let graph = Arc::new(g.build(Target::Cpu).unwrap());
+    let executor = Executor::new(workers, false, Arc::new(Profiler::new(false))).unwrap();
+    Pipeline::new(
+        graph,
+        executor,
+        depth,
+        move |i, (l, r): (GrayFrame, GrayFrame)| {
+            *i.write(left.input).ok_or("input")? = l;
+            *i.write(right.input).ok_or("input")? = r;
+            Ok(())
+        },
+        move |i| {
+            let l = i.read(left.output).ok_or("output")?.keypoints.len();
+            let r = i.read(right.output).ok_or("output")?.keypoints.len();
+            Ok(l + r)
+        },
+    )
+}
+
 fn benches(c: &mut Criterion) {
     let frames = stereo_frames();
     let (w, h) = (frames[0].width, frames[0].height);
@@ -77,6 +108,23 @@ fn benches(c: &mut Criterion) {
             b.iter(|| {
                 for f in &frames {
                     p.enqueue(f.clone());
+                }
+                let mut n = 0;
+                while let Some(out) = p.dequeue() {
+                    n += out.unwrap();
+                }
+                n
+            })
+        });
+    }
+    for (name, depth) in
+        [("stereo_graph_two_workers_no_pipelining", 1), ("stereo_graph_two_workers_pipelined_2", 2)]
+    {
+        let mut p = stereo_pipeline(depth, 2, w, h);
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                for pair in frames.chunks_exact(2) {
+                    p.enqueue((pair[0].clone(), pair[1].clone()));
                 }
                 let mut n = 0;
                 while let Some(out) = p.dequeue() {
