@@ -101,6 +101,9 @@ const VERSIONS: [Version; 4] = [
     Version { name: "gpu-pipe", backend: Backend::Gpu, pipeline: true },
 ];
 
+/// Marks a GPU version's cell whose runs had no GPU and extracted on the CPU.
+const FALLBACK_MARK: &str = " (no GPU)";
+
 /// One sequence of the benchmark.
 struct Bench {
     name: String,
@@ -252,6 +255,7 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
     // Table I's medians, one group per column, for the bar chart.
     let mut fps_groups: Vec<(String, Vec<f64>)> = Vec::new();
     let mut plots = Vec::new();
+    let mut any_fallback = false;
     for &((mode, mode_name), b) in &columns {
         let sequence = Arc::new(
             Sequence::open(&b.dir, DatasetFormat::Kitti)
@@ -313,11 +317,17 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
             let ate: Vec<f64> = paced.iter().filter_map(|m| m.ate_m).collect();
             let rpe: Vec<f64> = paced.iter().filter_map(|m| m.rpe_100m).collect();
             let coverage: Vec<f64> = paced.iter().map(|m| 100.0 * m.coverage).collect();
-            let _ = write!(rows1[row], " {:.1} |", median(&fps));
+            // A GPU version without a GPU extracts on the CPU: its cells say so.
+            let fell_back = v.backend == Backend::Gpu
+                && speed.iter().chain(&paced).any(|m| !m.backend.starts_with("gpu"));
+            let mark = if fell_back { FALLBACK_MARK } else { "" };
+            any_fallback |= fell_back;
+            let _ = write!(rows1[row], " {:.1}{mark} |", median(&fps));
             let cell = |values: &[f64]| {
                 if values.is_empty() { "—".to_string() } else { format!("{:.3}", median(values)) }
             };
-            let _ = write!(rows2[row], " {} | {} | {:.2} % |", cell(&ate), cell(&rpe), median(&coverage));
+            let _ =
+                write!(rows2[row], " {}{mark} | {} | {:.2} % |", cell(&ate), cell(&rpe), median(&coverage));
             results.push(json!({
                 "sequence": b.name, "mode": mode_name, "dir": b.dir.display().to_string(), "version": v.name,
                 "backend": speed.first().or(paced.first()).map(|m| m.backend.clone()),
@@ -370,9 +380,18 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
     let layout = if args.mapping_thread { "mapping thread" } else { "lock-step mapping" };
     let machine =
         format!("{cores} cores; {layout}; median of {} runs; vocabulary {vocabulary_name}", args.runs);
-    let table1 = format!("# Table I: frames per second, every frame processed ({machine})\n\n{table1}\n");
+    let footnote = if any_fallback {
+        format!(
+            "\n{}: no GPU extraction on this machine, so that version extracted on the CPU\n",
+            FALLBACK_MARK.trim()
+        )
+    } else {
+        String::new()
+    };
+    let table1 =
+        format!("# Table I: frames per second, every frame processed ({machine})\n\n{table1}\n{footnote}");
     let table2 = format!(
-        "# Table II: accuracy with frames at {} Hz, late frames dropped ({machine})\n\n{table2}\n",
+        "# Table II: accuracy with frames at {} Hz, late frames dropped ({machine})\n\n{table2}\n{footnote}",
         args.realtime_rate
     );
     let mut written = Vec::new();

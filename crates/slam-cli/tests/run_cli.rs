@@ -51,6 +51,17 @@ fn gpu_backend_without_a_gpu_falls_back_to_the_cpu() {
         trajectories.push(std::fs::read(out.join("trajectory_kitti.txt")).unwrap());
     }
     assert_eq!(trajectories[0], trajectories[1]);
+    // `slam bench paper` says so in its tables rather than passing CPU figures off as the GPU's.
+    let out = dir.path().join("paper");
+    let args =
+        ["bench", "paper", "--sequences", seq, "--runs", "1", "--versions", "cpu,gpu", "--tables", "1"];
+    let (ok, _, stderr) = slam(&[&args[..], &["--out", out.to_str().unwrap()]].concat(), &no_driver);
+    assert!(ok, "{stderr}");
+    let table1 = std::fs::read_to_string(out.join("table1.md")).unwrap();
+    let rows: Vec<&str> =
+        table1.lines().filter(|l| l.starts_with("| cpu |") || l.starts_with("| gpu |")).collect();
+    assert!(rows.len() == 2 && !rows[0].contains("(no GPU)") && rows[1].contains("(no GPU)"), "{table1}");
+    assert!(table1.contains("(no GPU): no GPU extraction on this machine"), "{table1}");
 }
 
 /// `slam run` records the extraction graph's nodes, tracking and keyframe work of the first
