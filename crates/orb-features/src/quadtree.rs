@@ -172,6 +172,20 @@ impl NodeList {
         self.keys[range].copy_from_slice(&self.scratch);
         n
     }
+
+    /// Divides node `id` and pushes its non-empty children to the front, noting `(size, id)` of
+    /// those with more than one point in `expandable`; the caller erases `id`.
+    fn split(&mut self, id: usize, expandable: &mut Vec<(usize, usize)>) {
+        for child in self.divide(id) {
+            let size = child.len as usize;
+            if size > 0 {
+                let child_id = self.push(child, true);
+                if size > 1 {
+                    expandable.push((size, child_id));
+                }
+            }
+        }
+    }
 }
 
 /// The quadtree's working memory, kept from call to call so that distributing allocates nothing
@@ -247,29 +261,18 @@ impl Quadtree {
         while !finish {
             let previous_len = list.len;
             let mut it = list.head;
-            let mut to_expand = 0;
             expandable.clear();
             while it != NIL {
                 if list.nodes[it].no_more {
                     it = list.nodes[it].next;
                     continue;
                 }
-                let children = list.divide(it);
-                for child in children {
-                    let size = child.len as usize;
-                    if size > 0 {
-                        let id = list.push(child, true);
-                        if size > 1 {
-                            to_expand += 1;
-                            expandable.push((size, id));
-                        }
-                    }
-                }
+                list.split(it, expandable);
                 it = list.erase(it);
             }
             if list.len >= wanted || list.len == previous_len {
                 finish = true;
-            } else if list.len + to_expand * 3 > wanted {
+            } else if list.len + expandable.len() * 3 > wanted {
                 while !finish {
                     let previous_len = list.len;
                     std::mem::swap(previous, expandable);
@@ -277,16 +280,7 @@ impl Quadtree {
                     // ORB-SLAM2 sorts (size, address) pairs ascending and walks them from the back.
                     previous.sort_by_key(|&(size, id)| (size, list.nodes[id].created));
                     for &(_, id) in previous.iter().rev() {
-                        let children = list.divide(id);
-                        for child in children {
-                            let size = child.len as usize;
-                            if size > 0 {
-                                let child_id = list.push(child, true);
-                                if size > 1 {
-                                    expandable.push((size, child_id));
-                                }
-                            }
-                        }
+                        list.split(id, expandable);
                         list.erase(id);
                         if list.len >= wanted {
                             break;
