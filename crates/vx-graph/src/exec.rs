@@ -304,28 +304,23 @@ struct ReadyState {
 }
 
 impl ReadyQueue {
-    fn push(&self, task: Task) {
+    /// Queues `ready` (drained) for the workers, waking as many idle ones.
+    fn push(&self, ready: &mut Vec<Task>) {
+        if ready.is_empty() {
+            return;
+        }
         let mut state = self.state.lock();
-        state.tasks.push(task);
-        if state.idle > 0 {
+        for _ in 0..ready.len().min(state.idle) {
             self.wake.notify_one();
         }
+        state.tasks.extend(ready.drain(..));
     }
 
-    /// Pushes `ready` (drained) and takes the best task, waking an idle worker if one is left.
+    /// Queues `ready` (drained) and takes the best task, waiting while there is none and waking an
+    /// idle worker for any task left over; `None` once the queue is closed and empty.
     fn push_and_take(&self, ready: &mut Vec<Task>) -> Option<Task> {
         let mut state = self.state.lock();
         state.tasks.extend(ready.drain(..));
-        let best = state.tasks.pop();
-        if !state.tasks.is_empty() && state.idle > 0 {
-            self.wake.notify_one();
-        }
-        best
-    }
-
-    /// The best task, waiting for one; `None` once the queue is closed.
-    fn take_waiting(&self) -> Option<Task> {
-        let mut state = self.state.lock();
         loop {
             if let Some(best) = state.tasks.pop() {
                 if !state.tasks.is_empty() && state.idle > 0 {
@@ -457,10 +452,8 @@ impl Executor {
                     .name(format!("vx-cpu-{track}"))
                     .spawn(move || {
                         let mut ready = Vec::new();
-                        let mut next = queue.take_waiting();
-                        while let Some(task) = next {
+                        while let Some(task) = queue.push_and_take(&mut ready) {
                             execute(task, track, &profiler, &mut ready, &gpu, None, None);
-                            next = queue.push_and_take(&mut ready).or_else(|| queue.take_waiting());
                         }
                     })
                     .map_err(spawn_error)?,
@@ -498,9 +491,7 @@ impl Executor {
                                     Some(&mut batch),
                                     Some(batch_id),
                                 );
-                                for task in ready.drain(..) {
-                                    queue.push(task);
-                                }
+                                queue.push(&mut ready);
                             }
                             batch_id += 1;
                         }
@@ -554,9 +545,7 @@ impl Executor {
                 dispatch(Task { run: Arc::clone(&run), node: n }, &mut ready, &self.gpu, None);
             }
         }
-        for task in ready {
-            self.cpu.push(task);
-        }
+        self.cpu.push(&mut ready);
         result
     }
 
