@@ -2,7 +2,8 @@
 # The paper's Tables I and II on the synthetic replays of KITTI 03–06, with the CPU restricted to
 # a few cores (the paper's Jetson TX2 has 6), as docs/RESULTS.md reports them.
 #
-#   benches/paper_tables.sh [STEP...]      steps: t1lock t1thread t2thread t1mono t2mono (default t1lock)
+#   benches/paper_tables.sh [STEP...]      steps: t1lock t1thread t2thread t1mono t1monothread t2mono
+#                                          (default t1lock)
 #
 # Environment: SLAM (the binary; default target/release/slam, else `slam` on PATH), POSES (KITTI
 # poses/NN.txt; default ../shared/data/kitti/poses), SEQS (default "03 04 05 06"), CORES (a
@@ -14,6 +15,7 @@
 #   t1thread  Table I, local mapping on its own thread (ORB-SLAM2's layout)
 #   t2thread  Table II at 10 Hz, mapping thread (takes each sequence's length in real time)
 #   t1mono    Table I, monocular, lock-step
+#   t1monothread  Table I, monocular, mapping thread
 #   t2mono    Table II, monocular, mapping thread
 set -eu
 SLAM=${SLAM:-$( [ -x target/release/slam ] && echo target/release/slam || command -v slam || true )}
@@ -44,8 +46,9 @@ for step in "${@:-t1lock}"; do
     t1thread) args=(--tables 1 --mapping-thread) ;;
     t2thread) args=(--tables 2 --mapping-thread) ;;
     t1mono) args=(--modes mono --tables 1) ;;
+    t1monothread) args=(--modes mono --tables 1 --mapping-thread) ;;
     t2mono) args=(--modes mono --tables 2 --mapping-thread) ;;
-    *) echo "unknown step $step (t1lock t1thread t2thread t1mono t2mono)" >&2; exit 1 ;;
+    *) echo "unknown step $step (t1lock t1thread t2thread t1mono t1monothread t2mono)" >&2; exit 1 ;;
   esac
   start=$(date +%s)
   mkdir -p "$OUT/$step"

@@ -4,7 +4,7 @@
 //! matches.
 #![allow(missing_docs)] // criterion_group! generates undocumented items
 
-use bundle_adjust::ba::{BaObservation, Problem, solve};
+use bundle_adjust::ba::{BaObservation, Problem, solve_rejecting_outliers};
 use bundle_adjust::pose::{Measurement, Observation, optimize_pose};
 use criterion::{Criterion, criterion_group, criterion_main};
 use geometry::nalgebra::{Point3, Translation3, UnitQuaternion, Vector2, Vector6};
@@ -72,19 +72,18 @@ fn local_window(poses: usize, fixed: usize, points: usize) -> Problem {
     }
 }
 
-/// ORB-SLAM2's local BA schedule on a copy of `window`: 5 robust iterations, outliers out, 10 more.
+/// ORB-SLAM2's local BA schedule on a copy of `window`: 5 robust iterations, outliers out, 10
+/// more, on one thread and on two (the same result).
 fn bench_window(c: &mut Criterion, name: &str, window: &Problem) {
     let cam = camera();
-    c.bench_function(name, |b| {
-        b.iter(|| {
-            let mut problem = window.clone();
-            solve(&mut problem, &cam, BF, 5, true);
-            for i in 0..problem.observations.len() {
-                problem.active[i] = problem.is_inlier(&cam, BF, i);
-            }
-            solve(&mut problem, &cam, BF, 10, false)
+    for threads in [1, 2] {
+        c.bench_function(&format!("{name}/{threads}_threads"), |b| {
+            b.iter(|| {
+                let mut problem = window.clone();
+                solve_rejecting_outliers(&mut problem, &cam, BF, (5, 10), threads, &|| false)
+            });
         });
-    });
+    }
 }
 
 fn benches(c: &mut Criterion) {

@@ -6,11 +6,10 @@
 //! point: dense for a small local window, banded for the long windows after a loop closure and
 //! for global BA. Its pattern and symbolic factorization are made once per solve.
 
-use geometry::nalgebra::{Matrix3, Matrix3x6, Matrix6, Matrix6x3, Point3, Vector2, Vector3, Vector6};
-use geometry::{Pinhole, Se3, se3_exp, skew};
+use geometry::nalgebra::{Matrix3, Matrix3x6, Point3, Vector2, Vector3};
+use geometry::{Pinhole, Se3, skew};
 
 use crate::pose::{CHI2_MONO, CHI2_STEREO, Measurement};
-use crate::sparse::BlockPattern;
 
 /// One measurement of point `point` from pose `pose`.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -68,17 +67,28 @@ pub(crate) fn linearize(
     point_in_world: &Point3<f64>,
     measurement: &Measurement,
 ) -> Option<Linearized> {
-    let p = camera_from_world * point_in_world;
+    let rotation = camera_from_world.rotation.to_rotation_matrix().into_inner();
+    linearize_seen(camera, bf, &(camera_from_world * point_in_world), &rotation, measurement)
+}
+
+/// [`linearize`] of the point `p` in the camera frame, seen by a camera of rotation
+/// `rotation` (`camera_from_world`'s).
+pub(crate) fn linearize_seen(
+    camera: &Pinhole,
+    bf: f64,
+    p: &Point3<f64>,
+    rotation: &Matrix3<f64>,
+    measurement: &Measurement,
+) -> Option<Linearized> {
     if p.z <= 1e-6 {
         return None;
     }
-    let uv = camera.project(&p)?;
-    let j_proj = camera.projection_jacobian(&p);
+    let uv = camera.project(p)?;
+    let j_proj = camera.projection_jacobian(p);
     // ∂p/∂δ for p = exp(δ)·T·X: [−[p]ₓ | I]; ∂p/∂X = R.
     let mut dp = Matrix3x6::zeros();
     dp.fixed_view_mut::<3, 3>(0, 0).copy_from(&(-skew(&p.coords)));
     dp.fixed_view_mut::<3, 3>(0, 3).copy_from(&Matrix3::identity());
-    let rotation = camera_from_world.rotation.to_rotation_matrix().into_inner();
     // Rows of ∂(prediction)/∂p: u, v and, for stereo, u_r = u − bf / z.
     let mut d_pred = Matrix3::zeros();
     d_pred.fixed_view_mut::<2, 3>(0, 0).copy_from(&j_proj);
@@ -104,11 +114,20 @@ pub(crate) fn residual(
     point_in_world: &Point3<f64>,
     measurement: &Measurement,
 ) -> Option<Vector3<f64>> {
-    let p = camera_from_world * point_in_world;
+    residual_seen(camera, bf, &(camera_from_world * point_in_world), measurement)
+}
+
+/// [`residual`] of the point `p` in the camera frame.
+pub(crate) fn residual_seen(
+    camera: &Pinhole,
+    bf: f64,
+    p: &Point3<f64>,
+    measurement: &Measurement,
+) -> Option<Vector3<f64>> {
     if p.z <= 1e-6 {
         return None;
     }
-    let uv = camera.project(&p)?;
+    let uv = camera.project(p)?;
     Some(match *measurement {
         Measurement::Mono(obs) => Vector3::new(obs.x - uv.x, obs.y - uv.y, 0.0),
         Measurement::Stereo { uv: obs, u_right } => {
@@ -160,21 +179,11 @@ impl Problem {
         self.chi2(camera, bf, i) <= threshold(&self.observations[i].measurement)
     }
 
-    fn cost(&self, camera: &Pinhole, bf: f64, robust: bool) -> f64 {
-        self.cost_at(&self.poses, &self.points, camera, bf, robust)
-    }
-
-    /// The robust cost with `poses` and `points` in place of the problem's own.
-    fn cost_at(&self, poses: &[Se3], points: &[Point3<f64>], camera: &Pinhole, bf: f64, robust: bool) -> f64 {
-        self.observations
-            .iter()
-            .zip(&self.active)
-            .filter(|(_, active)| **active)
-            .map(|(o, _)| {
-                let e2 = residual(camera, bf, &poses[o.pose], &points[o.point], &o.measurement)
-                    .map_or(f64::INFINITY, |r| o.information * r.norm_squared());
-                huber(e2, threshold(&o.measurement), robust).0
-            })
+    /// The robust cost of the active observations, Σ ρ(information · |r|²).
+    pub(crate) fn cost(&self, camera: &Pinhole, bf: f64, robust: bool) -> f64 {
+        (0..self.observations.len())
+            .filter(|&i| self.active[i])
+            .map(|i| huber(self.chi2(camera, bf, i), threshold(&self.observations[i].measurement), robust).0)
             .sum()
     }
 }
@@ -194,36 +203,44 @@ impl BaObservation {
 /// ORB-SLAM2's local BA schedule: `iterations.0` Huber-robust iterations, the observations
 /// then outside their χ² threshold switched off, `iterations.1` plain iterations; both rounds
 /// end early once `stop` returns true (ORB-SLAM2's abort flag). Returns, per observation,
-/// whether it ends within its threshold (the caller drops the others).
+/// whether it ends within its threshold (the caller drops the others). `threads` as
+/// [`solve_until`]'s.
 pub fn solve_rejecting_outliers(
     problem: &mut Problem,
     camera: &Pinhole,
     bf: f64,
     iterations: (usize, usize),
+    threads: usize,
     stop: &dyn Fn() -> bool,
 ) -> Vec<bool> {
-    solve_until(problem, camera, bf, iterations.0, true, stop);
+    solve_until(problem, camera, bf, iterations.0, true, threads, stop);
     for i in 0..problem.observations.len() {
         problem.active[i] = problem.is_inlier(camera, bf, i);
     }
-    solve_until(problem, camera, bf, iterations.1, false, stop);
+    solve_until(problem, camera, bf, iterations.1, false, threads, stop);
     (0..problem.observations.len()).map(|i| problem.is_inlier(camera, bf, i)).collect()
 }
 
 /// Runs up to `iterations` Levenberg–Marquardt iterations on `problem` (Huber-robust when
-/// `robust`), moving its free poses and its points.
+/// `robust`), moving its free poses and its points, on the calling thread.
 pub fn solve(problem: &mut Problem, camera: &Pinhole, bf: f64, iterations: usize, robust: bool) -> Summary {
-    solve_until(problem, camera, bf, iterations, robust, &|| false)
+    solve_until(problem, camera, bf, iterations, robust, 1, &|| false)
 }
 
-/// [`solve`] that also ends, keeping the last accepted step, as soon as `stop` returns true; it
-/// is asked before each iteration (a global BA abandoned for a newer loop asks an atomic flag).
+/// [`solve`] on up to `threads` threads that also ends, keeping the last accepted step, as soon
+/// as `stop` returns true; it is asked before each iteration (a global BA abandoned for a newer
+/// loop asks an atomic flag).
+///
+/// The passes over the points (linearization, Schur complement, back-substitution, cost) are
+/// split into chunks of points by the problem alone and their sums added in chunk order, so the
+/// result is the same to the last bit for any `threads`.
 pub fn solve_until(
     problem: &mut Problem,
     camera: &Pinhole,
     bf: f64,
     iterations: usize,
     robust: bool,
+    threads: usize,
     stop: &dyn Fn() -> bool,
 ) -> Summary {
     if problem.active.len() != problem.observations.len() {
@@ -232,245 +249,14 @@ pub fn solve_until(
     if problem.fixed.len() != problem.poses.len() {
         problem.fixed.resize(problem.poses.len(), false);
     }
-    let initial_cost = problem.cost(camera, bf, robust);
-    let Some(system) = ReducedSystem::new(problem) else {
-        return Summary { initial_cost, final_cost: initial_cost, accepted: 0 };
-    };
-    let free = system.free;
-    let mut current = initial_cost;
-    let mut lambda: Option<f64> = None;
-    let mut nu = 2.0;
-    let mut accepted = 0;
-    let (mut candidate_poses, mut candidate_points) = (Vec::new(), Vec::new());
-    let mut b_blocks: Vec<Matrix6x3<f64>> = vec![Matrix6x3::zeros(); problem.observations.len()];
-    for _ in 0..iterations {
-        if stop() {
-            break;
-        }
-        let before = current;
-        // Normal equations: pose blocks A_i, point blocks C_j, couplings B_ij, gradients.
-        let mut a = vec![Matrix6::<f64>::zeros(); free];
-        let mut gp = vec![0.0; 6 * free];
-        let mut c = vec![Matrix3::<f64>::zeros(); problem.points.len()];
-        let mut gl = vec![Vector3::<f64>::zeros(); problem.points.len()];
-        for (i, o) in problem.observations.iter().enumerate() {
-            b_blocks[i] = Matrix6x3::zeros();
-            if !problem.active[i] {
-                continue;
-            }
-            let Some(l) =
-                linearize(camera, bf, &problem.poses[o.pose], &problem.points[o.point], &o.measurement)
-            else {
-                continue;
-            };
-            // A monocular measurement's third row is zero in the residual and both Jacobians, so
-            // the fixed-size 3-row products serve both kinds.
-            let e2 = o.information * l.residual.norm_squared();
-            let (_, w) = huber(e2, threshold(&o.measurement), robust);
-            let weight = o.information * w;
-            let (jp, jl, r) = (&l.d_pose, &l.d_point, &l.residual);
-            c[o.point] += weight * jl.transpose() * jl;
-            gl[o.point] += weight * jl.transpose() * r;
-            if let Some(bi) = system.block[o.pose] {
-                a[bi] += weight * jp.transpose() * jp;
-                let g = weight * jp.transpose() * r;
-                for k in 0..6 {
-                    gp[6 * bi + k] += g[k];
-                }
-                b_blocks[i] = weight * jp.transpose() * jl;
-            }
-        }
-        let lambda_now = *lambda.get_or_insert_with(|| {
-            let max_a = a.iter().flat_map(|m| (0..6).map(move |k| m[(k, k)])).fold(0.0, f64::max);
-            let max_c = c.iter().flat_map(|m| [m[(0, 0)], m[(1, 1)], m[(2, 2)]]).fold(0.0, f64::max);
-            1e-5 * max_a.max(max_c).max(1e-12)
-        });
-        let mut lam = lambda_now;
-        let mut improved = false;
-        for _ in 0..10 {
-            let Some((dp, dl)) = system.step(&a, &gp, &c, &gl, &b_blocks, lam) else {
-                lam *= nu;
-                nu *= 2.0;
-                continue;
-            };
-            candidate_poses.clone_from(&problem.poses);
-            candidate_points.clone_from(&problem.points);
-            for (pose, b) in candidate_poses.iter_mut().zip(&system.block) {
-                if let Some(b) = b {
-                    let twist = Vector6::from_column_slice(&dp[6 * b..6 * b + 6]);
-                    *pose = se3_exp(&twist) * *pose;
-                    pose.rotation.renormalize();
-                }
-            }
-            for (point, d) in candidate_points.iter_mut().zip(&dl) {
-                *point += d;
-            }
-            let new_cost = problem.cost_at(&candidate_poses, &candidate_points, camera, bf, robust);
-            if new_cost < current {
-                std::mem::swap(&mut problem.poses, &mut candidate_poses);
-                std::mem::swap(&mut problem.points, &mut candidate_points);
-                current = new_cost;
-                lam = (lam / 3.0).max(1e-12);
-                nu = 2.0;
-                improved = true;
-                accepted += 1;
-                break;
-            }
-            lam *= nu;
-            nu *= 2.0;
-        }
-        lambda = Some(lam);
-        // Converged: the last step changed the cost by less than a millionth.
-        if !improved || before - current < 1e-6 * before {
-            break;
-        }
-    }
-    Summary { initial_cost, final_cost: current, accepted }
-}
-
-/// `target −= a bᵀ` for 6×3 `a` and `b`, written out so that it inlines and vectorizes (the
-/// innermost work of the Schur complement).
-#[inline]
-fn subtract_product(target: &mut Matrix6<f64>, a: &Matrix6x3<f64>, b: &Matrix6x3<f64>) {
-    for c in 0..6 {
-        let (b0, b1, b2) = (b[(c, 0)], b[(c, 1)], b[(c, 2)]);
-        for r in 0..6 {
-            target[(r, c)] -= a[(r, 0)] * b0 + a[(r, 1)] * b1 + a[(r, 2)] * b2;
-        }
-    }
-}
-
-/// The structure of the reduced camera system of one problem, fixed while it is solved: which
-/// pose blocks are free, which observations each point has from free poses, and for each pair
-/// of those the block of the system it adds to.
-struct ReducedSystem {
-    free: usize,
-    /// Block of each pose, `None` when fixed.
-    block: Vec<Option<usize>>,
-    /// Per point: its active observations, `point_at[j]..point_at[j + 1]` of `observations`.
-    point_at: Vec<usize>,
-    /// `(observation, free block or usize::MAX)`, grouped by point.
-    observations: Vec<(usize, usize)>,
-    /// Per point: the stored block of each pair `(x, k ≥ x)` of its free observations, in order,
-    /// from `pair_at[j]`.
-    pair_at: Vec<usize>,
-    pairs: Vec<usize>,
-    pattern: BlockPattern<6>,
-}
-
-impl ReducedSystem {
-    /// `None` when a pattern cannot be made (no free pose is fine: an empty system).
-    fn new(problem: &Problem) -> Option<Self> {
-        // Free poses get consecutive blocks.
-        let mut block = vec![None; problem.poses.len()];
-        let mut free = 0;
-        for (b, fixed) in block.iter_mut().zip(&problem.fixed) {
-            if !fixed {
-                *b = Some(free);
-                free += 1;
-            }
-        }
-        let mut by_point: Vec<Vec<(usize, usize)>> = vec![Vec::new(); problem.points.len()];
-        for (i, o) in problem.observations.iter().enumerate() {
-            if problem.active[i] {
-                by_point[o.point].push((i, block[o.pose].unwrap_or(usize::MAX)));
-            }
-        }
-        let mut point_at = Vec::with_capacity(by_point.len() + 1);
-        let mut observations = Vec::new();
-        let mut pair_keys = Vec::new();
-        let mut pair_at = Vec::with_capacity(by_point.len() + 1);
-        for list in &by_point {
-            point_at.push(observations.len());
-            pair_at.push(pair_keys.len());
-            observations.extend_from_slice(list);
-            let free_blocks: Vec<usize> = list.iter().map(|&(_, b)| b).filter(|&b| b != usize::MAX).collect();
-            for (x, &bi) in free_blocks.iter().enumerate() {
-                for &bk in &free_blocks[x..] {
-                    pair_keys.push((bi, bk));
-                }
-            }
-        }
-        point_at.push(observations.len());
-        pair_at.push(pair_keys.len());
-        let pattern = BlockPattern::new(free, pair_keys.iter().copied()).ok()?;
-        let pairs = pair_keys.iter().map(|&(a, b)| pattern.block(a, b).unwrap_or(usize::MAX)).collect();
-        Some(Self { free, block, point_at, observations, pair_at, pairs, pattern })
-    }
-
-    /// Solves the damped normal equations by the Schur complement; returns the pose step (6 per
-    /// free pose) and the point steps.
-    fn step(
-        &self,
-        a: &[Matrix6<f64>],
-        gp: &[f64],
-        c: &[Matrix3<f64>],
-        gl: &[Vector3<f64>],
-        b_blocks: &[Matrix6x3<f64>],
-        lambda: f64,
-    ) -> Option<(Vec<f64>, Vec<Vector3<f64>>)> {
-        // S = A − Σ_j B_j C_j⁻¹ B_jᵀ by stored (lower) blocks; rhs = −g_p + Σ_j B_j C_j⁻¹ g_l.
-        let mut values = vec![Matrix6::<f64>::zeros(); self.pattern.len()];
-        values[..self.free].copy_from_slice(a);
-        let mut rhs: Vec<f64> = gp.iter().map(|g| -g).collect();
-        let mut c_inv = vec![Matrix3::<f64>::zeros(); c.len()];
-        // Per free observation of the point: its block, B_i C⁻¹ and the observation.
-        let mut bc: Vec<(usize, Matrix6x3<f64>, usize)> = Vec::new();
-        for (j, cj) in c.iter().enumerate() {
-            let damped = cj + Matrix3::identity() * lambda;
-            let Some(inv) = damped.try_inverse() else { continue };
-            c_inv[j] = inv;
-            bc.clear();
-            for &(i, b) in &self.observations[self.point_at[j]..self.point_at[j + 1]] {
-                if b != usize::MAX {
-                    bc.push((b, b_blocks[i] * inv, i));
-                }
-            }
-            let mut pair = self.pair_at[j];
-            for (x, &(bi, ref bci, _)) in bc.iter().enumerate() {
-                let r = bci * gl[j];
-                for k in 0..6 {
-                    rhs[6 * bi + k] += r[k];
-                }
-                for (y, &(bk, _, k_obs)) in bc.iter().enumerate().skip(x) {
-                    // The (bi, bk) block of B C⁻¹ Bᵀ, B_i C⁻¹ B_kᵀ; stored blocks are the lower
-                    // ones, so above the diagonal its transpose B_k (B_i C⁻¹)ᵀ goes in.
-                    let target = &mut values[self.pairs[pair]];
-                    pair += 1;
-                    let bk_mat = &b_blocks[k_obs];
-                    if bi > bk || (bi == bk && x == y) {
-                        subtract_product(target, bci, bk_mat);
-                    } else if bi < bk {
-                        subtract_product(target, bk_mat, bci);
-                    } else {
-                        subtract_product(target, bci, bk_mat);
-                        subtract_product(target, bk_mat, bci);
-                    }
-                }
-            }
-        }
-        let dp =
-            if self.free > 0 { self.pattern.solve(&values, |v| v + lambda, &rhs).ok()? } else { Vec::new() };
-        // Back-substitution: δl_j = C⁻¹ (−g_l − Σ B_iᵀ δp_i).
-        let dl = (0..c.len())
-            .map(|j| {
-                let mut v = -gl[j];
-                for &(i, b) in &self.observations[self.point_at[j]..self.point_at[j + 1]] {
-                    if b != usize::MAX {
-                        v -= b_blocks[i].transpose() * Vector6::from_column_slice(&dp[6 * b..6 * b + 6]);
-                    }
-                }
-                c_inv[j] * v
-            })
-            .collect();
-        Some((dp, dl))
-    }
+    crate::schur::solve(problem, camera, bf, iterations, robust, threads, stop)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use geometry::nalgebra::{Translation3, UnitQuaternion, Vector2};
+    use geometry::nalgebra::{Translation3, UnitQuaternion, Vector2, Vector6};
+    use geometry::se3_exp;
 
     fn camera() -> Pinhole {
         Pinhole { fx: 718.856, fy: 718.856, cx: 607.19, cy: 185.22 }
@@ -585,6 +371,30 @@ mod tests {
         let worst = seen.iter().map(|&j| (problem.points[j] - truth_points[j]).norm()).fold(0.0, f64::max);
         assert!(seen.len() > 200);
         assert!(worst < 1e-3, "worst point error {worst} m");
+    }
+
+    #[test]
+    fn threads_do_not_change_the_result() {
+        // Enough observations for several chunks, each summed apart and added in order.
+        let (mut start, ..) = scene(1.0);
+        for (k, pose) in start.poses.iter_mut().enumerate().skip(1) {
+            *pose = se3_exp(&Vector6::new(0.004, 0.0, -0.003, 0.05, 0.02, 0.01 * k as f64)) * *pose;
+        }
+        assert!(crate::schur::chunk_count(&start) >= 2);
+        let cam = camera();
+        let run = |threads: usize| {
+            let mut problem = start.clone();
+            let inliers = solve_rejecting_outliers(&mut problem, &cam, 386.1, (5, 10), threads, &|| false);
+            (problem, inliers)
+        };
+        let (one, one_inliers) = run(1);
+        assert!(one.poses.iter().zip(&start.poses).any(|(a, b)| a != b), "the solve moved nothing");
+        for threads in [2, 3, 7] {
+            let (many, many_inliers) = run(threads);
+            assert_eq!(many.poses, one.poses, "{threads} threads");
+            assert_eq!(many.points, one.points, "{threads} threads");
+            assert_eq!(many_inliers, one_inliers);
+        }
     }
 
     #[test]

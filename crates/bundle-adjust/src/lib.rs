@@ -14,4 +14,5 @@
 pub mod ba;
 pub mod pose;
 pub mod pose_graph;
+mod schur;
 mod sparse;

@@ -6,6 +6,7 @@
 //! factorization is made once and every Levenberg–Marquardt try only refactors the values.
 
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 
 use faer::Side;
 use faer::linalg::solvers::Solve as _;
@@ -21,9 +22,37 @@ pub(crate) struct BlockPattern<const D: usize> {
     llt: SymbolicLlt<usize>,
     /// `(row block, column block)` of each stored block, row ≥ column; block `b < n` is `(b, b)`.
     blocks: Vec<(usize, usize)>,
-    index: HashMap<(usize, usize), usize>,
+    index: HashMap<(usize, usize), usize, BuildHasherDefault<PairHasher>>,
     /// For stored block `b` and its column `c`, the value index of the block's first row.
     starts: Vec<[usize; D]>,
+}
+
+/// A multiply-rotate hash of block indices (as rustc's `FxHasher`): the pattern is looked up
+/// once per pair of observations of a point, tens of thousands of times a solve, where the
+/// standard SipHash would take a good part of the setup.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct PairHasher(u64);
+
+impl PairHasher {
+    fn add(&mut self, x: u64) {
+        self.0 = (self.0.rotate_left(5) ^ x).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+}
+
+impl Hasher for PairHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.add(u64::from(b));
+        }
+    }
+
+    fn write_usize(&mut self, n: usize) {
+        self.add(n as u64);
+    }
+
+    fn finish(&self) -> u64 {
+        self.0
+    }
 }
 
 /// Why a system could not be set up or solved.
@@ -37,7 +66,7 @@ impl<const D: usize> BlockPattern<D> {
         n: usize,
         pairs: impl IntoIterator<Item = (usize, usize)>,
     ) -> Result<Self, NotPositiveDefinite> {
-        let mut index: HashMap<(usize, usize), usize> = (0..n).map(|b| ((b, b), b)).collect();
+        let mut index: HashMap<_, _, BuildHasherDefault<PairHasher>> = (0..n).map(|b| ((b, b), b)).collect();
         let mut blocks: Vec<(usize, usize)> = (0..n).map(|b| (b, b)).collect();
         for (a, b) in pairs {
             if a == b {

@@ -88,7 +88,8 @@ impl GlobalBa {
                     problem.active[i] = problem.chi2(&camera, bf, i).is_finite();
                 }
                 let stop = || flag.load(Ordering::Relaxed);
-                let summary = solve_until(&mut problem, &camera, bf, GLOBAL_BA_ITERATIONS, false, &stop);
+                // One thread, as ORB-SLAM2's: it runs beside tracking and local mapping.
+                let summary = solve_until(&mut problem, &camera, bf, GLOBAL_BA_ITERATIONS, false, 1, &stop);
                 window.poses = problem.poses;
                 window.positions = problem.points;
                 (window, (summary.initial_cost, summary.final_cost), start.elapsed().as_secs_f64() * 1e3)

@@ -479,16 +479,18 @@ impl Map {
     /// spanning-tree parent.
     pub fn update_connections(&mut self, keyframe: KeyFrameId) -> Result<(), MapError> {
         let kf = self.keyframes.get(&keyframe).ok_or(MapError::UnknownKeyFrame(keyframe))?;
-        let mut counts: BTreeMap<KeyFrameId, usize> = BTreeMap::new();
+        // Every other keyframe seeing one of its points, once per point; sorted, each run of one
+        // id is its count (cheaper than a map entry per observation, and the map is built in
+        // one sorted pass).
+        let mut seen: Vec<KeyFrameId> = Vec::new();
         for (_, p) in kf.points() {
             if let Some(mp) = self.points.get(&p) {
-                for &other in mp.observations.keys() {
-                    if other != keyframe {
-                        *counts.entry(other).or_default() += 1;
-                    }
-                }
+                seen.extend(mp.observations.keys().filter(|&&other| other != keyframe));
             }
         }
+        seen.sort_unstable();
+        let counts: BTreeMap<KeyFrameId, usize> =
+            seen.chunk_by(|a, b| a == b).map(|run| (run[0], run.len())).collect();
         if counts.is_empty() {
             return Ok(());
         }

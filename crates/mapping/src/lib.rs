@@ -68,6 +68,9 @@ pub struct MappingConfig {
     pub redundancy: f64,
     /// Run local BA (off only to measure what it brings).
     pub local_ba: bool,
+    /// Threads of local BA (the mapping thread's own among them); the result does not depend
+    /// on it. Default: as many as the process may use.
+    pub ba_threads: usize,
 }
 
 impl Default for MappingConfig {
@@ -80,6 +83,7 @@ impl Default for MappingConfig {
             ba_iterations: (5, 10),
             redundancy: 0.9,
             local_ba: true,
+            ba_threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
         }
     }
 }
@@ -630,7 +634,14 @@ impl LocalMapper {
         );
         let abort = || self.aborts.iter().any(|f| f.load(Ordering::Relaxed));
         let (camera, bf) = (&self.camera.camera, self.camera.bf);
-        let inliers = solve_rejecting_outliers(&mut problem, camera, bf, self.config.ba_iterations, &abort);
+        let inliers = solve_rejecting_outliers(
+            &mut problem,
+            camera,
+            bf,
+            self.config.ba_iterations,
+            self.config.ba_threads,
+            &abort,
+        );
         window.poses = problem.poses;
         window.positions = problem.points;
         inliers
@@ -664,6 +675,8 @@ impl LocalMapper {
                 if mp.observations().len() <= 3 {
                     continue;
                 }
+                // Three other keyframes that see it at the same or a finer scale are enough
+                // (ORB-SLAM2 stops counting there too).
                 let others = mp
                     .observations()
                     .iter()
@@ -674,6 +687,7 @@ impl LocalMapper {
                                 .and_then(|o| o.features.get(j))
                                 .is_some_and(|g| g.octave <= f.octave + 1)
                     })
+                    .take(3)
                     .count();
                 if others >= 3 {
                     redundant += 1;

@@ -73,6 +73,10 @@ pub(crate) struct RunArgs {
     /// Same trajectory to the last bit on every run (local mapping in lock-step; the default).
     #[arg(long)]
     deterministic: bool,
+    /// Threads of local bundle adjustment (default: as many as the process may use); the
+    /// trajectory does not depend on it.
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
+    ba_threads: Option<u16>,
     /// Where ORB extraction runs: `gpu` uses a Vulkan GPU (same features, same trajectory) and
     /// falls back to the CPU, with a warning, when there is none or it fails.
     #[arg(long, value_enum, default_value = "cpu")]
@@ -334,7 +338,10 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
             BackendArg::Gpu => Backend::Gpu,
         },
         tracker: TrackerConfig { localization_only: args.localize, ..TrackerConfig::default() },
-        mapping: (!args.no_mapping).then(MappingConfig::default),
+        mapping: (!args.no_mapping).then(|| {
+            let defaults = MappingConfig::default();
+            MappingConfig { ba_threads: args.ba_threads.map_or(defaults.ba_threads, usize::from), ..defaults }
+        }),
         pipeline: !args.no_pipeline,
         realtime_rate_hz: args.realtime.then_some(rate),
         max_frames: args.frames,
@@ -571,6 +578,7 @@ fn summary_json(
         "backend": report.backend,
         "pipeline": config.pipeline,
         "mapping_thread": config.mapping_thread,
+        "ba_threads": config.mapping.map(|m| m.ba_threads),
         "realtime_rate_hz": config.realtime_rate_hz,
         "frames": report.frames.len(),
         "processed": report.processed(),
