@@ -232,13 +232,14 @@ impl Chunk {
         let first = system.point_at[self.points.start];
         self.c.iter_mut().for_each(|m| *m = Matrix3::zeros());
         self.gl.iter_mut().for_each(|v| *v = Vector3::zeros());
-        self.b.iter_mut().for_each(|m| *m = Matrix6x3::zeros());
         for (local, j) in self.points.clone().enumerate() {
             let (slot, edges) = system.point_edges(j, first);
             for (slot, e) in (slot..).zip(edges) {
                 let (rotation, translation) = &poses[e.pose];
                 let p = Point3::from(rotation * self.current[local].coords + translation);
+                // Every slot of `b` is written once a pass (a zero where the edge adds nothing).
                 let Some(l) = linearize_seen(model.camera, model.bf, &p, rotation, &e.measurement) else {
+                    self.b[slot] = Matrix6x3::zeros();
                     continue;
                 };
                 // A monocular measurement's third row is zero in the residual and both
@@ -259,6 +260,8 @@ impl Chunk {
                         gp[6 * bi + k] += g[k];
                     }
                     self.b[slot] = wjp_t * jl;
+                } else {
+                    self.b[slot] = Matrix6x3::zeros();
                 }
             }
         }
