@@ -19,7 +19,7 @@ use std::time::Duration;
 use geometry::nalgebra::{Matrix3, Matrix6, Matrix6x3, Point3, Vector2, Vector3, Vector6};
 use geometry::{Pinhole, Se3, se3_exp};
 
-use crate::ba::{Problem, Summary, huber, linearize_seen, residual_seen, threshold};
+use crate::ba::{Linearized, Problem, Summary, huber, linearize_seen, residual_seen, threshold};
 use crate::pose::Measurement;
 use crate::sparse::BlockPattern;
 
@@ -242,27 +242,17 @@ impl Chunk {
                     self.b[slot] = Matrix6x3::zeros();
                     continue;
                 };
-                // A monocular measurement's third row is zero in the residual and both
-                // Jacobians, so the fixed-size 3-row products serve both kinds.
                 let e2 = e.information * l.residual.norm_squared();
                 let (_, w) = huber(e2, threshold(&e.measurement), model.robust);
                 let weight = e.information * w;
-                let (jp, jl, r) = (&l.d_pose, &l.d_point, &l.residual);
-                let wjl = weight * jl;
-                self.c[local] += wjl.transpose() * jl;
-                self.gl[local] += wjl.transpose() * r;
-                if e.block != usize::MAX {
-                    let bi = e.block;
-                    let wjp_t = (weight * jp).transpose();
-                    a[bi] += wjp_t * jp;
-                    let g = wjp_t * r;
-                    for k in 0..6 {
-                        gp[6 * bi + k] += g[k];
-                    }
-                    self.b[slot] = wjp_t * jl;
-                } else {
-                    self.b[slot] = Matrix6x3::zeros();
-                }
+                let pose =
+                    (e.block != usize::MAX).then(|| (&mut a[e.block], &mut gp[6 * e.block..6 * e.block + 6]));
+                let (c, gl) = (&mut self.c[local], &mut self.gl[local]);
+                // A monocular measurement's third row is zero: its products take two rows.
+                self.b[slot] = match e.measurement {
+                    Measurement::Mono(_) => add_edge::<2>(&l, weight, c, gl, pose),
+                    Measurement::Stereo { .. } => add_edge::<3>(&l, weight, c, gl, pose),
+                };
             }
         }
         let max_c = self.c.iter().flat_map(|m| [m[(0, 0)], m[(1, 1)], m[(2, 2)]]).fold(0.0, f64::max);
@@ -332,6 +322,32 @@ impl Chunk {
             self.candidate[local] = self.current[local] + self.c_inv[local] * v;
         }
     }
+}
+
+/// Adds one edge's terms (its first `R` rows) to its point's block `c` and gradient `gl`, and,
+/// for a free pose, to the pose's block and gradient; returns its coupling `B = Jₚᵀ W Jₗ` (zero
+/// for a fixed pose).
+fn add_edge<const R: usize>(
+    l: &Linearized,
+    weight: f64,
+    c: &mut Matrix3<f64>,
+    gl: &mut Vector3<f64>,
+    pose: Option<(&mut Matrix6<f64>, &mut [f64])>,
+) -> Matrix6x3<f64> {
+    let jp = l.d_pose.fixed_rows::<R>(0);
+    let jl = l.d_point.fixed_rows::<R>(0);
+    let r = l.residual.fixed_rows::<R>(0);
+    let wjl_t = (weight * jl).transpose();
+    *c += wjl_t * jl;
+    *gl += wjl_t * r;
+    let Some((a, gp)) = pose else { return Matrix6x3::zeros() };
+    let wjp_t = (weight * jp).transpose();
+    *a += wjp_t * jp;
+    let g = wjp_t * r;
+    for (sum, x) in gp.iter_mut().zip(g.iter()) {
+        *sum += x;
+    }
+    wjp_t * jl
 }
 
 /// `target −= a bᵀ` for 6×3 `a` and `b`, written out so that it inlines and vectorizes (the
