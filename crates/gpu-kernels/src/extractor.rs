@@ -2,6 +2,7 @@
 //!
 //! [`OrbExtractor`]: orb_features::OrbExtractor
 
+use std::borrow::Borrow;
 use std::ops::Range;
 
 use orb_features::descriptor::{PAIRS, rotation};
@@ -1011,9 +1012,9 @@ impl GpuOrbExtractor {
     /// [`Features`] per image, keypoints in level-0 pixels, in ORB-SLAM2's order). With
     /// [`with_pyramid_readback`](Self::with_pyramid_readback), the pyramid is mapped afterwards
     /// for [`levels`](Self::levels).
-    pub fn describe(
+    pub fn describe<S: Borrow<LevelSelection>>(
         &mut self,
-        selections: &[LevelSelection],
+        selections: &[S],
         out: &mut Vec<Features>,
     ) -> Result<(), GpuError> {
         let n_levels = self.params.n_levels;
@@ -1032,7 +1033,7 @@ impl GpuOrbExtractor {
             features.descriptors.clear();
             for level in 0..n_levels {
                 let li = image * n_levels + level;
-                let selection = &selections[li];
+                let selection = selections[li].borrow();
                 for (kp, &(cos, sin)) in selection.keypoints.iter().zip(&selection.rotations) {
                     let xy = kp.x as u32 | (kp.y as u32) << 16;
                     for word in [li as u32, xy, cos.to_bits(), sin.to_bits()] {

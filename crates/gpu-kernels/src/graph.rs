@@ -151,8 +151,8 @@ pub fn gpu_orb_graph(
         .writes(output)
         .kernel(Target::Gpu, move |c| {
             let slot = c.read(gpu)?;
-            let chosen: Vec<LevelSelection> =
-                selections.iter().map(|&s| c.read(s).map(|s| s.clone())).collect::<Result<_, _>>()?;
+            let guards: Vec<_> = selections.iter().map(|&s| c.read(s)).collect::<Result<_, _>>()?;
+            let chosen: Vec<&LevelSelection> = guards.iter().map(|g| &**g).collect();
             let mut out = c.write(output)?;
             slot.with(|e, detect_end_ns| {
                 e.describe(&chosen, &mut out)?;
