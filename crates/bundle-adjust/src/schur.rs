@@ -204,9 +204,7 @@ impl Chunk {
             }
         }
     }
-}
 
-impl Chunk {
     /// The robust cost of the chunk's edges at `poses` and its current (or candidate) points.
     fn cost(&self, system: &ReducedSystem, model: &Model<'_>, poses: &[Rigid], candidate: bool) -> f64 {
         let points = if candidate { &self.candidate } else { &self.current };
