@@ -479,9 +479,9 @@ impl Map {
     /// spanning-tree parent.
     pub fn update_connections(&mut self, keyframe: KeyFrameId) -> Result<(), MapError> {
         let kf = self.keyframes.get(&keyframe).ok_or(MapError::UnknownKeyFrame(keyframe))?;
-        // Every other keyframe seeing one of its points, once per point; sorted, each run of one
-        // id is its count (cheaper than a map entry per observation, and the map is built in
-        // one sorted pass).
+        // Every other keyframe seeing one of its points, once per point; once sorted, the length
+        // of each run of one id is its count (cheaper than a map entry per observation, and the
+        // map is built in one sorted pass).
         let mut seen: Vec<KeyFrameId> = Vec::new();
         for (_, p) in kf.points() {
             if let Some(mp) = self.points.get(&p) {
