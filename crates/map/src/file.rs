@@ -10,17 +10,17 @@
 //! consistency (both sides of every observation, the spanning tree, ids below the counters), so
 //! a truncated, bit-flipped or foreign file is an error, never a panic or a broken map.
 //!
-//! The encoding is canonical — maps are `BTreeMap`s, floats are written bit for bit — so saving
+//! The encoding is canonical — keyframes, points and every list in id order, floats bit for bit — so saving
 //! a loaded map gives the same bytes. Writing the bytes to disk (atomically) is the caller's.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeSet;
 
 use geometry::Se3;
 use geometry::nalgebra::{Point3, Quaternion, Translation3, UnitQuaternion};
 
 use crate::bow::{BowVector, FeatureVector};
 use crate::checksum::Checksum;
-use crate::{Feature, KeyFrame, KeyFrameId, Map, MapPoint};
+use crate::{Feature, KeyFrame, KeyFrameId, Map, MapPoint, Observations};
 
 /// First bytes of a map file.
 pub const MAGIC: &[u8; 8] = b"DFSLAMAP";
@@ -172,7 +172,8 @@ impl Map {
         w.u64(self.next_keyframe);
         w.u64(self.next_point);
         w.len(self.keyframes.len());
-        for (&id, kf) in &self.keyframes {
+        for id in self.keyframe_ids() {
+            let kf = &self.keyframes[&id];
             w.u64(id);
             w.u64(kf.frame_index as u64);
             w.f64(kf.timestamp_s);
@@ -222,7 +223,8 @@ impl Map {
             }
         }
         w.len(self.points.len());
-        for (&id, mp) in &self.points {
+        for id in self.point_ids() {
+            let mp = &self.points[&id];
             w.u64(id);
             for v in [mp.position.x, mp.position.y, mp.position.z] {
                 w.f64(v);
@@ -378,6 +380,7 @@ fn read_map(r: &mut Reader<'_>) -> Result<Map> {
         if map.keyframes.insert(id, kf).is_some() {
             return Err(MapFileError::Inconsistent(format!("keyframe {id} twice")));
         }
+        map.first = Some(map.first.map_or(id, |f| f.min(id)));
     }
     for _ in 0..r.len(76, "map points")? {
         let id = r.u64("a map point")?;
@@ -385,9 +388,11 @@ fn read_map(r: &mut Reader<'_>) -> Result<Map> {
         let position = Point3::new(r.f64(what)?, r.f64(what)?, r.f64(what)?);
         let descriptor = r.array::<32>(what)?;
         let (reference, visible, found) = (r.u64(what)?, r.u32(what)?, r.u32(what)?);
-        let mut observations = BTreeMap::new();
+        let mut observations = Observations::default();
         for _ in 0..r.len(16, "observations")? {
-            observations.insert(r.u64(what)?, r.u64(what)? as usize);
+            if observations.insert(r.u64(what)?, r.u64(what)? as usize).is_some() {
+                return Err(MapFileError::Inconsistent(format!("map point {id} seen twice by one keyframe")));
+            }
         }
         let point = MapPoint { position, descriptor, reference, visible, found, observations };
         if map.points.insert(id, point).is_some() {

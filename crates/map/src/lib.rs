@@ -12,9 +12,13 @@
 pub mod bow;
 pub mod checksum;
 pub mod file;
+pub mod ids;
+mod observations;
 pub mod window;
 
 pub use file::{MapFileError, MapFileInfo};
+pub use ids::{IdMap, IdSet};
+pub use observations::Observations;
 pub use window::{Applied, Window, WindowObservation};
 
 use std::collections::{BTreeMap, BTreeSet};
@@ -121,6 +125,7 @@ impl KeyFrame {
     }
 
     /// The map point observed by keypoint `index`.
+    #[inline]
     pub fn point(&self, index: usize) -> Option<MapPointId> {
         self.points.get(index).copied().flatten()
     }
@@ -159,12 +164,12 @@ pub struct MapPoint {
     pub visible: u32,
     /// Frames that matched it (ORB-SLAM2's `mnFound`).
     pub found: u32,
-    observations: BTreeMap<KeyFrameId, usize>,
+    observations: Observations,
 }
 
 impl MapPoint {
     /// The keyframes that observe it, with the keypoint index in each.
-    pub fn observations(&self) -> &BTreeMap<KeyFrameId, usize> {
+    pub fn observations(&self) -> &Observations {
         &self.observations
     }
 }
@@ -225,8 +230,10 @@ pub enum MapError {
 /// The map.
 #[derive(Clone, Debug, Default)]
 pub struct Map {
-    keyframes: BTreeMap<KeyFrameId, KeyFrame>,
-    points: BTreeMap<MapPointId, MapPoint>,
+    keyframes: IdMap<KeyFrame>,
+    points: IdMap<MapPoint>,
+    /// The first keyframe, which anchors the world and is never erased.
+    first: Option<KeyFrameId>,
     next_keyframe: KeyFrameId,
     next_point: MapPointId,
     /// The inverted file: for each word, the keyframes whose bag of words has it, oldest first.
@@ -255,6 +262,7 @@ impl Map {
         self.next_keyframe += 1;
         self.index_words(id, &keyframe.bow);
         self.keyframes.insert(id, keyframe);
+        self.first.get_or_insert(id);
         id
     }
 
@@ -305,7 +313,14 @@ impl Map {
         self.next_point += 1;
         self.points.insert(
             id,
-            MapPoint { position, descriptor, reference, visible: 1, found: 1, observations: BTreeMap::new() },
+            MapPoint {
+                position,
+                descriptor,
+                reference,
+                visible: 1,
+                found: 1,
+                observations: Observations::default(),
+            },
         );
         Ok(id)
     }
@@ -528,7 +543,7 @@ impl Map {
     }
 
     fn first_keyframe(&self) -> Option<KeyFrameId> {
-        self.keyframes.keys().next().copied()
+        self.first
     }
 
     /// The `n` best covisible keyframes of `keyframe`, by decreasing shared points.
@@ -577,6 +592,7 @@ impl Map {
     }
 
     /// A keyframe.
+    #[inline]
     pub fn keyframe(&self, id: KeyFrameId) -> Option<&KeyFrame> {
         self.keyframes.get(&id)
     }
@@ -603,6 +619,7 @@ impl Map {
     }
 
     /// A map point.
+    #[inline]
     pub fn point(&self, id: MapPointId) -> Option<&MapPoint> {
         self.points.get(&id)
     }
@@ -624,13 +641,13 @@ impl Map {
     }
 
     /// Every map point id, in creation order.
-    pub fn point_ids(&self) -> impl Iterator<Item = MapPointId> + '_ {
-        self.points.keys().copied()
+    pub fn point_ids(&self) -> impl Iterator<Item = MapPointId> + use<> {
+        ids::sorted_keys(&self.points).into_iter()
     }
 
     /// Every keyframe id, in creation order.
-    pub fn keyframe_ids(&self) -> impl Iterator<Item = KeyFrameId> + '_ {
-        self.keyframes.keys().copied()
+    pub fn keyframe_ids(&self) -> impl Iterator<Item = KeyFrameId> + use<> {
+        ids::sorted_keys(&self.keyframes).into_iter()
     }
 
     /// Keyframes that look like the place a lost frame sees (ORB-SLAM2's
@@ -659,7 +676,7 @@ impl Map {
     ) -> Vec<KeyFrameId> {
         // Words shared with each keyframe, in the order keyframes are met (ties follow it).
         let mut order: Vec<KeyFrameId> = Vec::new();
-        let mut common: BTreeMap<KeyFrameId, usize> = BTreeMap::new();
+        let mut common: IdMap<usize> = IdMap::default();
         for (word, _) in bow.entries() {
             for &k in self.inverted.get(word).map_or(&[][..], Vec::as_slice) {
                 if exclude.contains(&k) {
@@ -676,7 +693,7 @@ impl Map {
         let min_common = 0.8 * max_common as f64;
         // Scores of every keyframe with enough shared words; those under `min_score` still
         // count towards their neighbours' groups, as in ORB-SLAM2.
-        let mut scores: BTreeMap<KeyFrameId, f64> = BTreeMap::new();
+        let mut scores: IdMap<f64> = IdMap::default();
         let mut scored: Vec<(f64, KeyFrameId)> = Vec::new();
         for &k in &order {
             if common[&k] as f64 > min_common {
@@ -711,6 +728,35 @@ impl Map {
 
 /// The map shared between threads.
 pub type SharedMap = Arc<parking_lot::RwLock<Map>>;
+
+/// Write access for an edit made of many steps, each of which leaves the map consistent: a map
+/// the editor has to itself, or a [`SharedMap`]'s write guard, whose [`MapEdit::pause`] hands
+/// the lock to a thread waiting for it (tracking, beside local mapping) and takes it back. So a
+/// waiting thread waits for one step, not for the whole edit, much as ORB-SLAM2's tracking runs
+/// beside local mapping's edits under per-object locks.
+pub trait MapEdit {
+    /// The map, for the current step.
+    fn map(&mut self) -> &mut Map;
+
+    /// Between two steps: lets a waiting thread have the map (nothing without one).
+    fn pause(&mut self) {}
+}
+
+impl MapEdit for Map {
+    fn map(&mut self) -> &mut Map {
+        self
+    }
+}
+
+impl MapEdit for parking_lot::RwLockWriteGuard<'_, Map> {
+    fn map(&mut self) -> &mut Map {
+        self
+    }
+
+    fn pause(&mut self) {
+        parking_lot::RwLockWriteGuard::bump(self);
+    }
+}
 
 #[cfg(test)]
 mod tests {

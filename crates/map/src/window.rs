@@ -6,12 +6,10 @@
 //! map nor its lock meanwhile, and [`Window::apply`] writes the optimized poses and positions
 //! back, skipping what was erased in between.
 
-use std::collections::{BTreeMap, BTreeSet};
-
 use geometry::Se3;
 use geometry::nalgebra::{Point3, Vector2};
 
-use crate::{KeyFrameId, Map, MapPointId};
+use crate::{IdMap, IdSet, KeyFrameId, Map, MapPointId};
 
 /// One keypoint measurement of a window point from a window pose.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -64,9 +62,9 @@ impl Window {
     pub fn local(map: &Map, keyframe: KeyFrameId, scales: &[f32]) -> Option<Self> {
         let mut local: Vec<KeyFrameId> = vec![keyframe];
         local.extend(map.covisible(keyframe, usize::MAX));
-        let free: BTreeSet<KeyFrameId> = local.iter().copied().collect();
+        let free: IdSet = local.iter().copied().collect();
         let mut point_ids: Vec<MapPointId> = Vec::new();
-        let mut seen = BTreeSet::new();
+        let mut seen = IdSet::default();
         for &k in &local {
             if let Some(kf) = map.keyframe(k) {
                 for (_, p) in kf.points() {
@@ -95,7 +93,7 @@ impl Window {
         scales: &[f32],
     ) -> Option<Self> {
         let mut window = Self::default();
-        let mut pose_index: BTreeMap<KeyFrameId, usize> = BTreeMap::new();
+        let mut pose_index: IdMap<usize> = IdMap::default();
         let first = map.keyframe_ids().next();
         for &p in point_ids {
             let Some(mp) = map.point(p) else { continue };

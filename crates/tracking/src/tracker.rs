@@ -27,7 +27,6 @@
 //! measurement; on the first 150 frames of the built-in route (two turns) the ATE is 0.28 % of
 //! the path (`tests/track_sequence.rs`).
 
-use std::collections::BTreeSet;
 use std::sync::Arc;
 
 use bundle_adjust::ba::{BaObservation, Problem};
@@ -37,7 +36,7 @@ use geometry::pnp::{Correspondence, PnpRansac, RansacParams};
 use geometry::two_view::TwoViewConfig;
 use geometry::{Se3, se3_exp, se3_log};
 use map::bow::BowEncoder;
-use map::{Feature, KeyFrame, KeyFrameId, Map, MapPointId, SharedMap, Window};
+use map::{Feature, IdMap, IdSet, KeyFrame, KeyFrameId, Map, MapPointId, SharedMap, Window};
 use orb_features::matching::TH_HIGH;
 use parking_lot::{RwLockReadGuard, RwLockWriteGuard};
 
@@ -398,7 +397,7 @@ impl Tracker {
     ) -> Vec<(usize, MapPointId)> {
         let mut taken = vec![false; frame.len()];
         let mut pairs: Vec<(usize, MapPointId)> = already.to_vec();
-        let known: BTreeSet<MapPointId> = already.iter().map(|&(_, p)| p).collect();
+        let known: IdSet = already.iter().map(|&(_, p)| p).collect();
         for &(i, _) in already {
             taken[i] = true;
         }
@@ -515,7 +514,7 @@ impl Tracker {
         //    its best covisible keyframe not in yet, one child and its parent in the spanning tree.
         let local = self.local_keyframes(&inliers);
         let mut sources = Vec::new();
-        let mut seen: BTreeSet<MapPointId> = inliers.iter().map(|&(_, p)| p).collect();
+        let mut seen: IdSet = inliers.iter().map(|&(_, p)| p).collect();
         for &k in &local {
             if let Some(kf) = self.map.keyframe(k) {
                 for (i, p) in kf.points() {
@@ -555,11 +554,14 @@ impl Tracker {
             .map(|(last_frame, _)| (velocity, frame.index as f64 - last_frame.index as f64));
 
         // 4. Keyframe decision (ORB-SLAM2's stereo criteria; local mapping is always idle here).
-        let tracked: BTreeSet<usize> = inliers.iter().map(|&(i, _)| i).collect();
+        let mut tracked = vec![false; frame.len()];
+        for &(i, _) in &inliers {
+            tracked[i] = true;
+        }
         let (mut tracked_close, mut untracked_close) = (0, 0);
-        for i in 0..frame.len() {
+        for (i, &tracked) in tracked.iter().enumerate() {
             if frame.is_close(i) {
-                if tracked.contains(&i) { tracked_close += 1 } else { untracked_close += 1 }
+                if tracked { tracked_close += 1 } else { untracked_close += 1 }
             }
         }
         let need_close = tracked_close < 100 && untracked_close > 70;
@@ -728,7 +730,7 @@ impl Tracker {
         local: &[MapPointId],
         inliers: &[(usize, MapPointId)],
     ) {
-        let found: BTreeSet<MapPointId> = inliers.iter().map(|&(_, p)| p).collect();
+        let found: IdSet = inliers.iter().map(|&(_, p)| p).collect();
         let (w, h) = (frame.setup.size.0 as f64, frame.setup.size.1 as f64);
         for &p in local {
             if found.contains(&p) {
@@ -753,7 +755,7 @@ impl Tracker {
         let mut direct: Vec<(KeyFrameId, usize)> = self.shared_points(inliers).into_iter().collect();
         direct.sort_by_key(|&(k, c)| (std::cmp::Reverse(c), k));
         let mut local: Vec<KeyFrameId> = direct.iter().map(|&(k, _)| k).collect();
-        let mut included: BTreeSet<KeyFrameId> = local.iter().copied().collect();
+        let mut included: IdSet = local.iter().copied().collect();
         for &(k, _) in &direct {
             if local.len() > 80 {
                 break;
@@ -772,11 +774,8 @@ impl Tracker {
     }
 
     /// For each keyframe that observes a matched point, how many of the matched points it observes.
-    fn shared_points(
-        &self,
-        inliers: &[(usize, MapPointId)],
-    ) -> std::collections::BTreeMap<KeyFrameId, usize> {
-        let mut counts: std::collections::BTreeMap<KeyFrameId, usize> = std::collections::BTreeMap::new();
+    fn shared_points(&self, inliers: &[(usize, MapPointId)]) -> IdMap<usize> {
+        let mut counts: IdMap<usize> = IdMap::default();
         for &(_, p) in inliers {
             if let Some(mp) = self.map.point(p) {
                 for &k in mp.observations().keys() {
@@ -923,7 +922,7 @@ impl Tracker {
         max_distance: u32,
     ) -> (Se3, Vec<(usize, MapPointId)>) {
         let Some(kf) = self.map.keyframe(k) else { return (pose, already.to_vec()) };
-        let known: BTreeSet<MapPointId> = already.iter().map(|&(_, p)| p).collect();
+        let known: IdSet = already.iter().map(|&(_, p)| p).collect();
         let (points, ids) = self.projected(
             kf.points()
                 .filter(|(_, p)| !known.contains(p))
