@@ -59,7 +59,9 @@ pub(crate) struct Linearized {
     pub(crate) d_point: Matrix3<f64>,
 }
 
-/// Linearizes one measurement of `point_in_world` seen from `camera_from_world`.
+/// Linearizes one measurement of `point_in_world` seen from `camera_from_world` (the reference
+/// the solvers' specialized linearizations are tested against).
+#[cfg(test)]
 pub(crate) fn linearize(
     camera: &Pinhole,
     bf: f64,
@@ -147,7 +149,9 @@ pub(crate) fn threshold(measurement: &Measurement) -> f64 {
 /// Huber-robust cost of a squared weighted error `e2` with threshold `delta2`, and its weight.
 pub(crate) fn huber(e2: f64, delta2: f64, robust: bool) -> (f64, f64) {
     if robust && e2 > delta2 {
-        (2.0 * (delta2 * e2).sqrt() - delta2, (delta2 / e2).sqrt())
+        // One root for both: 2·√(δ²e²) = 2e²·√(δ²/e²).
+        let weight = (delta2 / e2).sqrt();
+        (2.0 * e2 * weight - delta2, weight)
     } else {
         (e2, 1.0)
     }

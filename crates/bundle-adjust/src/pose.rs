@@ -3,7 +3,7 @@
 //! each from the initial pose, Huber-robust until the third round, and after each round the
 //! observations whose χ² exceeds the 95 % threshold (5.991 for 2 dof, 7.815 for 3) set aside.
 
-use geometry::nalgebra::{Matrix6, Point3, Vector2, Vector6};
+use geometry::nalgebra::{Matrix3, Matrix6, Point3, Vector2, Vector3, Vector6};
 use geometry::{Pinhole, Se3, se3_exp};
 
 use crate::ba;
@@ -51,9 +51,33 @@ pub struct PoseEstimate {
     pub inlier_count: usize,
 }
 
-fn chi2(camera: &Pinhole, bf: f64, pose: &Se3, o: &Observation) -> f64 {
-    ba::residual(camera, bf, pose, &o.point_in_world, &o.measurement)
-        .map_or(f64::INFINITY, |r| o.information * r.norm_squared())
+/// A pose as a rotation matrix and a translation: the form that maps many points cheaply.
+struct RigidMatrix {
+    rotation: Matrix3<f64>,
+    translation: Vector3<f64>,
+}
+
+impl RigidMatrix {
+    fn of(pose: &Se3) -> Self {
+        Self {
+            rotation: pose.rotation.to_rotation_matrix().into_inner(),
+            translation: pose.translation.vector,
+        }
+    }
+
+    fn apply(&self, point: &Point3<f64>) -> Point3<f64> {
+        Point3::from(self.rotation * point.coords + self.translation)
+    }
+}
+
+/// The observation's residual (`measurement − prediction`; zero third row for a monocular one)
+/// at `pose`; `None` behind the camera.
+fn residual(camera: &Pinhole, bf: f64, pose: &RigidMatrix, o: &Observation) -> Option<Vector3<f64>> {
+    ba::residual_seen(camera, bf, &pose.apply(&o.point_in_world), &o.measurement)
+}
+
+fn chi2(camera: &Pinhole, bf: f64, pose: &RigidMatrix, o: &Observation) -> f64 {
+    residual(camera, bf, pose, o).map_or(f64::INFINITY, |r| o.information * r.norm_squared())
 }
 
 fn threshold(o: &Observation) -> f64 {
@@ -62,11 +86,74 @@ fn threshold(o: &Observation) -> f64 {
 
 /// Total robust cost of the active observations at `pose`.
 fn cost(camera: &Pinhole, bf: f64, pose: &Se3, obs: &[Observation], active: &[bool], robust: bool) -> f64 {
+    let pose = RigidMatrix::of(pose);
     obs.iter()
         .zip(active)
         .filter(|(_, a)| **a)
-        .map(|(o, _)| ba::huber(chi2(camera, bf, pose, o), threshold(o), robust).0)
+        .map(|(o, _)| ba::huber(chi2(camera, bf, &pose, o), threshold(o), robust).0)
         .sum()
+}
+
+/// The residual rows of `o` at `pose` and their Jacobians with respect to a left perturbation
+/// `exp(δ)·pose`, `δ = (ω, v)`; `None` behind the camera (as `ba::linearize`, without the
+/// point's Jacobian). A row of the prediction `a·p` has `∂/∂δ = (p × a, a)`, negated for the
+/// residual.
+fn pose_rows(
+    camera: &Pinhole,
+    bf: f64,
+    pose: &RigidMatrix,
+    o: &Observation,
+) -> Option<(Vector3<f64>, [Vector6<f64>; 3], usize)> {
+    let p = pose.apply(&o.point_in_world);
+    if p.z <= 1e-6 {
+        return None;
+    }
+    let r = ba::residual_seen(camera, bf, &p, &o.measurement)?;
+    let inv_z = 1.0 / p.z;
+    let inv_z2 = inv_z * inv_z;
+    let du = Vector3::new(camera.fx * inv_z, 0.0, -camera.fx * p.x * inv_z2);
+    let dv = Vector3::new(0.0, camera.fy * inv_z, -camera.fy * p.y * inv_z2);
+    let row = |a: Vector3<f64>| {
+        let w = a.cross(&p.coords);
+        Vector6::new(w.x, w.y, w.z, -a.x, -a.y, -a.z)
+    };
+    Some(match o.measurement {
+        Measurement::Mono(_) => (r, [row(du), row(dv), Vector6::zeros()], 2),
+        Measurement::Stereo { .. } => {
+            (r, [row(du), row(dv), row(du + Vector3::new(0.0, 0.0, bf * inv_z2))], 3)
+        }
+    })
+}
+
+/// Gauss–Newton normal equations `(JᵀWJ, JᵀWr)` of the active observations at `pose`.
+fn normal_equations(
+    camera: &Pinhole,
+    bf: f64,
+    pose: &Se3,
+    obs: &[Observation],
+    active: &[bool],
+    robust: bool,
+) -> (Matrix6<f64>, Vector6<f64>) {
+    let pose = RigidMatrix::of(pose);
+    let mut h = Matrix6::<f64>::zeros();
+    let mut g = Vector6::<f64>::zeros();
+    for (o, _) in obs.iter().zip(active).filter(|(_, a)| **a) {
+        let Some((r, rows, n)) = pose_rows(camera, bf, &pose, o) else { continue };
+        let e2 = o.information * r.norm_squared();
+        let weight = o.information * ba::huber(e2, threshold(o), robust).1;
+        for (j, &ri) in rows.iter().zip(r.iter()).take(n) {
+            let wj = weight * j;
+            g += wj * ri;
+            // The lower triangle; the upper one is its mirror.
+            for a in 0..6 {
+                for b in 0..=a {
+                    h[(a, b)] += wj[a] * j[b];
+                }
+            }
+        }
+    }
+    h.fill_upper_triangle_with_lower_triangle();
+    (h, g)
 }
 
 /// Levenberg–Marquardt on the 6-dof pose over the active observations.
@@ -82,26 +169,16 @@ fn levenberg_marquardt(
     // cost): it would make every step look no better and freeze the round. It sits the round out,
     // and its χ² afterwards marks it an outlier (g2o, projecting through z < 0, gives it a huge
     // error and the same fate).
+    let start = RigidMatrix::of(&initial);
     let usable: Vec<bool> =
-        obs.iter().zip(active).map(|(o, &a)| a && chi2(camera, bf, &initial, o).is_finite()).collect();
+        obs.iter().zip(active).map(|(o, &a)| a && chi2(camera, bf, &start, o).is_finite()).collect();
     let active = &usable[..];
     let mut pose = initial;
     let mut current = cost(camera, bf, &pose, obs, active, robust);
     let mut lambda: Option<f64> = None;
     let mut nu = 2.0;
     for _ in 0..ITERATIONS {
-        let mut h = Matrix6::<f64>::zeros();
-        let mut g = Vector6::<f64>::zeros();
-        for (o, _) in obs.iter().zip(active).filter(|(_, a)| **a) {
-            // The full BA's linearization; its point Jacobian goes unused here.
-            let Some(l) = ba::linearize(camera, bf, &pose, &o.point_in_world, &o.measurement) else {
-                continue;
-            };
-            let e2 = o.information * l.residual.norm_squared();
-            let weight = o.information * ba::huber(e2, threshold(o), robust).1;
-            h += weight * l.d_pose.transpose() * l.d_pose;
-            g += weight * l.d_pose.transpose() * l.residual;
-        }
+        let (h, g) = normal_equations(camera, bf, &pose, obs, active, robust);
         let lambda_now =
             *lambda.get_or_insert_with(|| 1e-5 * (0..6).map(|i| h[(i, i)]).fold(0.0, f64::max).max(1e-12));
         // Solve (H + λI) δ = −g, growing λ until the step lowers the cost.
@@ -148,8 +225,9 @@ pub fn optimize_pose(camera: &Pinhole, bf: f64, initial: Se3, observations: &[Ob
     for round in 0..ROUNDS {
         // Every round restarts from the initial pose with the current inlier set.
         pose = levenberg_marquardt(camera, bf, initial, observations, &active, round < 2);
+        let at = RigidMatrix::of(&pose);
         for (o, a) in observations.iter().zip(active.iter_mut()) {
-            *a = chi2(camera, bf, &pose, o) <= threshold(o);
+            *a = chi2(camera, bf, &at, o) <= threshold(o);
         }
         if active.iter().filter(|a| **a).count() < 10 {
             break;
@@ -157,4 +235,36 @@ pub fn optimize_pose(camera: &Pinhole, bf: f64, initial: Se3, observations: &[Ob
     }
     let inlier_count = active.iter().filter(|a| **a).count();
     PoseEstimate { camera_from_world: pose, inliers: active, inlier_count }
+}
+
+#[cfg(test)]
+mod tests {
+    use geometry::nalgebra::{Translation3, UnitQuaternion};
+
+    use super::*;
+
+    #[test]
+    fn pose_rows_are_the_full_linearization_without_the_point() {
+        let camera = Pinhole { fx: 718.9, fy: 715.2, cx: 607.2, cy: 185.2 };
+        let bf = 386.1;
+        let pose = Se3::from_parts(
+            Translation3::new(0.3, -0.2, 1.5),
+            UnitQuaternion::from_euler_angles(0.1, -0.3, 0.05),
+        );
+        let point_in_world = Point3::new(1.0, 0.5, 9.0);
+        for measurement in [
+            Measurement::Mono(Vector2::new(650.0, 190.0)),
+            Measurement::Stereo { uv: Vector2::new(650.0, 190.0), u_right: 610.0 },
+        ] {
+            let o = Observation { point_in_world, measurement, information: 1.0 };
+            let full = ba::linearize(&camera, bf, &pose, &point_in_world, &measurement).expect("in front");
+            let (r, rows, n) = pose_rows(&camera, bf, &RigidMatrix::of(&pose), &o).expect("in front");
+            assert!((r - full.residual).norm() < 1e-9, "{r} vs {}", full.residual);
+            for (i, row) in rows.iter().enumerate() {
+                let expected = full.d_pose.row(i).transpose();
+                let tolerance = 1e-9 * expected.norm().max(1.0);
+                assert!((row - expected).norm() < tolerance, "row {i} of {n}: {row} vs {expected}");
+            }
+        }
+    }
 }
