@@ -18,17 +18,20 @@ pub struct Pinhole {
 
 impl Pinhole {
     /// The pixel of `point_in_camera`, or `None` behind the camera (`z ≤ 0`).
+    #[inline]
     pub fn project(&self, point_in_camera: &Point3<f64>) -> Option<Vector2<f64>> {
         let p = point_in_camera;
         (p.z > 0.0).then(|| Vector2::new(self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy))
     }
 
     /// The point at depth `z` (metres along the optical axis) seen at pixel `(u, v)`.
+    #[inline]
     pub fn unproject(&self, u: f64, v: f64, z: f64) -> Point3<f64> {
         Point3::new((u - self.cx) / self.fx * z, (v - self.cy) / self.fy * z, z)
     }
 
     /// `∂(u, v) / ∂point_in_camera` at a point in front of the camera.
+    #[inline]
     pub fn projection_jacobian(&self, p: &Point3<f64>) -> Matrix2x3<f64> {
         let inv_z = 1.0 / p.z;
         let inv_z2 = inv_z * inv_z;
@@ -55,6 +58,7 @@ pub struct StereoRig {
 
 impl StereoRig {
     /// Baseline times focal length (ORB-SLAM2's `bf`), pixel·metres.
+    #[inline]
     pub fn bf(&self) -> f64 {
         self.baseline_m * self.camera.fx
     }
@@ -65,6 +69,7 @@ impl StereoRig {
     }
 
     /// The right image's column of a left-camera point (`u_r = u_l − bf / z`).
+    #[inline]
     pub fn project_right_u(&self, point_in_left: &Point3<f64>) -> Option<f64> {
         self.camera.project(point_in_left).map(|uv| uv.x - self.bf() / point_in_left.z)
     }

@@ -53,26 +53,31 @@ impl<'a> ImageView<'a> {
     }
 
     /// Width in pixels.
+    #[inline]
     pub fn width(&self) -> usize {
         self.width
     }
 
     /// Height in pixels.
+    #[inline]
     pub fn height(&self) -> usize {
         self.height
     }
 
     /// Bytes between rows.
+    #[inline]
     pub fn stride(&self) -> usize {
         self.stride
     }
 
     /// Row `y`.
+    #[inline]
     pub fn row(&self, y: usize) -> &'a [u8] {
         &self.data[y * self.stride..y * self.stride + self.width]
     }
 
     /// The whole buffer (rows `stride` apart).
+    #[inline]
     pub fn data(&self) -> &'a [u8] {
         self.data
     }
@@ -99,11 +104,13 @@ impl PaddedImage {
     }
 
     /// Interior width.
+    #[inline]
     pub fn width(&self) -> usize {
         self.width
     }
 
     /// Interior height.
+    #[inline]
     pub fn height(&self) -> usize {
         self.height
     }
@@ -114,16 +121,19 @@ impl PaddedImage {
     }
 
     /// Bytes between rows (interior width plus both borders).
+    #[inline]
     pub fn stride(&self) -> usize {
         self.width + 2 * self.border
     }
 
     /// Offset in [`PaddedImage::raw`] of interior pixel `(0, 0)`.
+    #[inline]
     pub fn origin(&self) -> usize {
         self.border * self.stride() + self.border
     }
 
     /// The whole buffer, borders included.
+    #[inline]
     pub fn raw(&self) -> &[u8] {
         &self.data
     }

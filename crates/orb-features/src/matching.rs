@@ -4,6 +4,7 @@
 
 use crate::descriptor::{Descriptor, distance};
 use crate::extractor::Keypoint;
+use crate::image::ImageView;
 
 /// ORB-SLAM2's strict distance threshold (`TH_LOW`).
 pub const TH_LOW: u32 = 50;
@@ -287,4 +288,86 @@ mod tests {
             [Some(3), None, None]
         );
     }
+}
+
+/// Half-width of ORB-SLAM2's stereo refinement window (an 11 × 11 window).
+pub const SAD_WINDOW: usize = 5;
+/// Offsets the stereo refinement tries: the descriptor match's column `−5..=5`.
+pub const SAD_OFFSETS: usize = 11;
+
+/// Lanes of the SAD kernel: the offsets, rounded up to a vector of 16-bit sums.
+const SAD_LANES: usize = 16;
+
+/// The sums of absolute differences of ORB-SLAM2's stereo refinement (`ComputeStereoMatches`):
+/// the 11 × 11 window of `left` centred at `left_centre` (column, row) against the 11 × 11
+/// windows of `right` on the same row centred at columns `right_first + k`, `k` in `0..11`, every
+/// window taken relative to its own centre pixel. `None` unless every window lies inside its
+/// image (the two images may differ in width).
+///
+/// ORB-SLAM2 sums in `f32`; every term is an integer and every partial sum below 2²⁴, so those
+/// sums are exact and equal these integer ones (at most 121 · 510, within 16 bits). The offsets
+/// are the lanes of the vector code (16, the last five computed and dropped).
+pub fn stereo_sads(
+    left: &ImageView<'_>,
+    right: &ImageView<'_>,
+    left_centre: (usize, usize),
+    right_first: usize,
+) -> Option<[u16; SAD_OFFSETS]> {
+    let (x, y) = left_centre;
+    let w = SAD_WINDOW;
+    let fits = x >= w
+        && y >= w
+        && x + w < left.width()
+        && y + w < left.height().min(right.height())
+        && right_first >= w
+        && right_first + SAD_OFFSETS - 1 + w < right.width();
+    // The kernel returns all its lanes: computed, they cost nothing, and left for the compiler to
+    // drop they would break its vector code into pieces.
+    fits.then(|| {
+        let lanes = sads_kernel(left, right, x, y, right_first);
+        std::array::from_fn(|k| lanes[k])
+    })
+}
+
+crate::simd::multiversion! {
+#[allow(clippy::needless_range_loop)] // lanes of three arrays at the same index
+fn sads_kernel(left: &ImageView<'_>, right: &ImageView<'_>, x: usize, y: usize, right_first: usize) -> [u16; SAD_LANES] {
+    const LANES: usize = SAD_LANES;
+    const SPAN: usize = LANES + 2 * SAD_WINDOW;
+    let w = SAD_WINDOW;
+    let start = right_first - w;
+    // The right row's pixels from the first window's left edge: lane `k` of the window row
+    // shifted by `dx` is at `k + dx`. Read in place; a row too short for the dropped lanes is
+    // copied out with zeros after its end.
+    #[inline(always)]
+    fn span<'a>(row: &'a [u8], start: usize, padded: &'a mut [u8; SPAN]) -> &'a [u8] {
+        match row.get(start..start + SPAN) {
+            Some(pixels) => pixels,
+            None => {
+                *padded = [0; SPAN];
+                let n = row.len().saturating_sub(start).min(SPAN);
+                padded[..n].copy_from_slice(&row[start..start + n]);
+                &padded[..]
+            }
+        }
+    }
+    let mut padded = [0u8; SPAN];
+    let centre_l = i16::from(left.row(y)[x]);
+    let centre_row = span(right.row(y), start, &mut padded);
+    let centres_r: [i16; LANES] = std::array::from_fn(|k| i16::from(centre_row[k + w]));
+    let mut sums = [0u16; LANES];
+    for v in y - w..=y + w {
+        let lrow = &left.row(v)[x - w..=x + w];
+        let r = span(right.row(v), start, &mut padded);
+        for (dx, &l) in lrow.iter().enumerate() {
+            // left − its centre − (right − its centre), as one difference per lane.
+            let a = i16::from(l) - centre_l;
+            let shifted = &r[dx..dx + LANES];
+            for k in 0..LANES {
+                sums[k] = sums[k].wrapping_add((a + centres_r[k]).abs_diff(i16::from(shifted[k])));
+            }
+        }
+    }
+    sums
+}
 }

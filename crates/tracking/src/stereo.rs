@@ -3,7 +3,7 @@
 //! refined by SAD over an 11×11 window at the keypoint's level, a parabola fit for the sub-pixel,
 //! and a final rejection of matches whose SAD is far above the median.
 
-use orb_features::matching::{TH_HIGH, TH_LOW};
+use orb_features::matching::{SAD_OFFSETS, SAD_WINDOW, TH_HIGH, TH_LOW, stereo_sads};
 use orb_features::{Features, ImageView, distance};
 
 /// A left keypoint's match in the right image.
@@ -25,52 +25,9 @@ pub struct StereoView<'a> {
     pub levels: &'a [ImageView<'a>],
 }
 
-const WINDOW: isize = 5;
-const SEARCH: isize = 5;
-
-/// Offsets searched around the descriptor match, `−SEARCH..=SEARCH`.
-const OFFSETS: usize = (2 * SEARCH + 1) as usize;
-
-/// SADs of the `(2w+1)²` left window at `(ul, vl)` against the right windows at `ur0 + inc` for
-/// every `inc` in `−SEARCH..=SEARCH`, each window made relative to its centre pixel. ORB-SLAM2
-/// computes them in `f32` (through OpenCV's `norm(NORM_L1)`); every term and partial sum is an
-/// integer below 2²⁴, so those sums are exact and equal these integer ones, which run as vector
-/// code across the offsets (16 lanes, the last five computed and dropped). The windows must lie
-/// inside both images.
-#[allow(clippy::needless_range_loop)] // lanes of three arrays at the same index
-fn window_sads(
-    left: &ImageView<'_>,
-    right: &ImageView<'_>,
-    (ul, vl): (isize, isize),
-    ur0: isize,
-) -> [f32; OFFSETS] {
-    const LANES: usize = 16;
-    // Sixteen pixels of a row from `start` (zeros past its end).
-    let lanes = |row: &[u8], start: usize| -> [i16; LANES] {
-        let mut out = [0i16; LANES];
-        match row.get(start..start + LANES) {
-            Some(pixels) => out.iter_mut().zip(pixels).for_each(|(o, &p)| *o = i16::from(p)),
-            None => out.iter_mut().zip(row.get(start..).unwrap_or(&[])).for_each(|(o, &p)| *o = i16::from(p)),
-        }
-        out
-    };
-    let first = (ur0 - SEARCH) as usize;
-    let centre_l = i16::from(left.row(vl as usize)[ul as usize]);
-    let centres_r = lanes(right.row(vl as usize), first);
-    // Terms are at most 510 and there are 121: the sums fit 16 bits.
-    let mut sums = [0u16; LANES];
-    for dy in -WINDOW..=WINDOW {
-        let (lrow, rrow) = (left.row((vl + dy) as usize), right.row((vl + dy) as usize));
-        for dx in -WINDOW..=WINDOW {
-            let a = i16::from(lrow[(ul + dx) as usize]) - centre_l;
-            let r = lanes(rrow, (first as isize + dx) as usize);
-            for i in 0..LANES {
-                sums[i] += (a - (r[i] - centres_r[i])).unsigned_abs();
-            }
-        }
-    }
-    std::array::from_fn(|i| f32::from(sums[i]))
-}
+const WINDOW: isize = SAD_WINDOW as isize;
+/// Offsets searched around the descriptor match: `−SEARCH..=SEARCH`.
+const SEARCH: isize = (SAD_OFFSETS / 2) as isize;
 
 /// Matches every left keypoint to the right image. `scales` are the pyramid's level scales, `bf`
 /// the baseline times fx (pixel·metres), `baseline_m` the baseline (the closest depth searched).
@@ -85,13 +42,29 @@ pub fn match_stereo(
     let mut out = vec![None; lk.len()];
     let Some(level0) = left.levels.first() else { return out };
     let rows = level0.height();
-    // Right keypoints by the rows their band covers (±2 · scale).
-    let mut by_row: Vec<Vec<u32>> = vec![Vec::new(); rows];
-    for (i, kp) in rk.iter().enumerate() {
+    // Right keypoints by the rows their band covers (±2 · scale), in keypoint order, as one
+    // array of (column, level, index) cut into rows: a row's candidates are read in sequence.
+    let band = |kp: &orb_features::Keypoint| {
         let r = 2.0 * scales[kp.octave as usize];
-        let (lo, hi) = ((kp.y - r).floor().max(0.0) as usize, ((kp.y + r).ceil() as usize).min(rows - 1));
-        for row in &mut by_row[lo..=hi] {
-            row.push(i as u32);
+        ((kp.y - r).floor().max(0.0) as usize, ((kp.y + r).ceil() as usize).min(rows - 1))
+    };
+    let mut row_start = vec![0usize; rows + 1];
+    for kp in rk {
+        let (lo, hi) = band(kp);
+        for count in &mut row_start[lo + 1..=hi + 1] {
+            *count += 1;
+        }
+    }
+    for r in 0..rows {
+        row_start[r + 1] += row_start[r];
+    }
+    let mut fill = row_start.clone();
+    let mut candidates_by_row = vec![(0.0f32, 0i32, 0u32); row_start[rows]];
+    for (i, kp) in rk.iter().enumerate() {
+        let (lo, hi) = band(kp);
+        for next in &mut fill[lo..=hi] {
+            candidates_by_row[*next] = (kp.x, i32::from(kp.octave), i as u32);
+            *next += 1;
         }
     }
     let (min_z, min_d) = (baseline_m, 0.0f32);
@@ -99,23 +72,22 @@ pub fn match_stereo(
     let th_orb = (TH_HIGH + TH_LOW) / 2;
     let mut accepted: Vec<(i32, usize)> = Vec::new();
     for (il, kp) in lk.iter().enumerate() {
-        let Some(candidates) = by_row.get(kp.y as usize) else { continue };
+        let row = kp.y as usize;
+        let Some(candidates) = row_start.get(row..row + 2).map(|r| &candidates_by_row[r[0]..r[1]]) else {
+            continue;
+        };
         let (min_u, max_u) = (kp.x - max_d, kp.x - min_d);
         if candidates.is_empty() || max_u < 0.0 {
             continue;
         }
         let level = i32::from(kp.octave);
+        let descriptor = &left.features.descriptors[il];
         let (mut best, mut best_idx) = (TH_HIGH, None);
-        for &ir in candidates {
-            let kr = &rk[ir as usize];
-            if i32::from(kr.octave) < level - 1
-                || i32::from(kr.octave) > level + 1
-                || kr.x < min_u
-                || kr.x > max_u
-            {
+        for &(x, octave, ir) in candidates {
+            if octave < level - 1 || octave > level + 1 || x < min_u || x > max_u {
                 continue;
             }
-            let d = distance(&left.features.descriptors[il], &right.features.descriptors[ir as usize]);
+            let d = distance(descriptor, &right.features.descriptors[ir as usize]);
             if d < best {
                 best = d;
                 best_idx = Some(ir as usize);
@@ -147,7 +119,11 @@ pub fn match_stereo(
             continue;
         }
         let (mut best_sad, mut best_inc) = (i32::MAX, 0isize);
-        let sads = window_sads(l_img, r_img, (ul, vl), ur0);
+        let Some(sads) = stereo_sads(l_img, r_img, (ul as usize, vl as usize), (ur0 - SEARCH) as usize)
+        else {
+            continue;
+        };
+        let sads = sads.map(f32::from);
         for inc in -SEARCH..=SEARCH {
             let d = sads[(SEARCH + inc) as usize];
             // ORB-SLAM2 keeps the best SAD in an int: the comparison is against the truncated value.
