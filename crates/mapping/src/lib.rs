@@ -26,10 +26,16 @@ use std::time::Instant;
 use bundle_adjust::ba::{BaObservation, Problem, solve_rejecting_outliers};
 use geometry::nalgebra::{Matrix3, Matrix4, Point3, Vector3};
 use geometry::{Pinhole, Se3};
-use map::{Feature, KeyFrame, KeyFrameId, Map, MapPointId, PointViewing, SharedMap, Window, hamming};
+use map::{
+    Feature, KeyFrame, KeyFrameId, Map, MapEdit, MapPointId, PointViewing, SharedMap, Window, hamming,
+};
 
 /// Descriptor distance for accepting a match (ORB-SLAM2's `TH_LOW`).
 pub const TH_LOW: u32 = 50;
+
+/// Points searched between two [`MapEdit::pause`]s of a shared map's lock (about a millisecond
+/// of work): tracking, waiting for the map, waits that long and not for the whole keyframe.
+const PAUSE_EVERY: usize = 128;
 
 /// The camera as local mapping needs it.
 #[derive(Clone, Debug, PartialEq)]
@@ -259,7 +265,8 @@ impl LocalMapper {
     /// The map edits before local BA: connections, point culling, new points, fusion — the last
     /// left out, and `report.hurried` set, while keyframes wait behind this one (checked before
     /// fusion and again after it, as ORB-SLAM2 does).
-    fn prepare(&mut self, map: &mut Map, keyframe: KeyFrameId, report: &mut MappingReport) {
+    fn prepare(&mut self, edit: &mut impl MapEdit, keyframe: KeyFrameId, report: &mut MappingReport) {
+        let map = edit.map();
         let _ = map.update_connections(keyframe);
         report.culled_points = self.cull_points(map, keyframe);
         if let Some(kf) = map.keyframe(keyframe) {
@@ -274,18 +281,20 @@ impl LocalMapper {
         let neighbours = self.neighbours(map, keyframe);
         let mut grids = BTreeMap::new();
         report.created_points = if self.camera.monocular {
-            let created = self.triangulate_points(map, keyframe, &neighbours);
+            let created = self.triangulate_points(edit, keyframe, &neighbours);
             let count = created.len();
             self.recent.extend(created);
             count
         } else {
-            self.create_points(map, keyframe, &neighbours, &mut grids)
+            self.create_points(edit, keyframe, &neighbours, &mut grids)
         };
         if self.behind() {
             report.hurried = true;
             return;
         }
-        report.fused = self.fuse(map, keyframe, &neighbours, &mut grids);
+        report.fused = self.fuse(edit, keyframe, &neighbours, &mut grids);
+        edit.pause();
+        let map = edit.map();
         // As ORB-SLAM2 after fusing: the keyframe's points take their most central descriptor.
         let points: Vec<MapPointId> =
             map.keyframe(keyframe).map(|k| k.points().map(|(_, p)| p).collect()).unwrap_or_default();
@@ -416,11 +425,12 @@ impl LocalMapper {
     /// depth, searched in the neighbours, and created when a neighbour's free keypoint matches it.
     fn create_points(
         &self,
-        map: &mut Map,
+        edit: &mut impl MapEdit,
         keyframe: KeyFrameId,
         neighbours: &[KeyFrameId],
         grids: &mut BTreeMap<KeyFrameId, Grid>,
     ) -> usize {
+        let map = edit.map();
         for &k in neighbours {
             self.grid(grids, map, k);
         }
@@ -440,7 +450,11 @@ impl LocalMapper {
             })
             .collect();
         let mut created = 0;
-        for (i, position, descriptor) in candidates {
+        for (n, (i, position, descriptor)) in candidates.into_iter().enumerate() {
+            if n % PAUSE_EVERY == PAUSE_EVERY - 1 {
+                edit.pause();
+            }
+            let map = edit.map();
             let matches: Vec<(KeyFrameId, usize)> = grids
                 .iter()
                 .filter_map(|&(k, grid)| {
@@ -469,14 +483,18 @@ impl LocalMapper {
     /// ratio of its distances (within 1.5 × the scale factor). Returns the new points.
     fn triangulate_points(
         &self,
-        map: &mut Map,
+        edit: &mut impl MapEdit,
         keyframe: KeyFrameId,
         neighbours: &[KeyFrameId],
     ) -> Vec<MapPointId> {
         let mut created = Vec::new();
         let scales = &self.camera.scales;
         let ratio_factor = 1.5 * f64::from(scales.get(1).copied().unwrap_or(1.2));
-        for &other in neighbours {
+        for (n, &other) in neighbours.iter().enumerate() {
+            if n > 0 {
+                edit.pause();
+            }
+            let map = edit.map();
             let (Some(kf1), Some(kf2)) = (map.keyframe(keyframe), map.keyframe(other)) else { continue };
             let (pose1, pose2) = (kf1.camera_from_world, kf2.camera_from_world);
             let (centre1, centre2) = (pose1.inverse().translation.vector, pose2.inverse().translation.vector);
@@ -538,11 +556,12 @@ impl LocalMapper {
     /// one stays).
     fn fuse(
         &self,
-        map: &mut Map,
+        edit: &mut impl MapEdit,
         keyframe: KeyFrameId,
         neighbours: &[KeyFrameId],
         grids: &mut BTreeMap<KeyFrameId, Grid>,
     ) -> usize {
+        let map = edit.map();
         let mut targets: BTreeSet<KeyFrameId> = BTreeSet::new();
         for &k in neighbours {
             targets.insert(k);
@@ -555,12 +574,14 @@ impl LocalMapper {
         let mut fused = 0;
         // Keyframe → targets.
         for &target in &targets {
+            let map = edit.map();
             let Some(grid) = self.grid(grids, map, target) else { continue };
             let points: Vec<MapPointId> =
                 map.keyframe(keyframe).map(|k| k.points().map(|(_, p)| p).collect()).unwrap_or_default();
-            fused += self.fuse_into(map, grid, target, &points);
+            fused += self.fuse_into(edit, grid, target, &points);
         }
         // Targets → keyframe.
+        let map = edit.map();
         let mut theirs: BTreeSet<MapPointId> = BTreeSet::new();
         for &target in &targets {
             if let Some(t) = map.keyframe(target) {
@@ -569,8 +590,9 @@ impl LocalMapper {
         }
         if let Some(grid) = self.grid(grids, map, keyframe) {
             let points: Vec<MapPointId> = theirs.into_iter().collect();
-            fused += self.fuse_into(map, grid, keyframe, &points);
+            fused += self.fuse_into(edit, grid, keyframe, &points);
         }
+        let map = edit.map();
         let _ = map.update_connections(keyframe);
         for target in targets {
             let _ = map.update_connections(target);
@@ -578,9 +600,19 @@ impl LocalMapper {
         fused
     }
 
-    fn fuse_into(&self, map: &mut Map, grid: &Grid, target: KeyFrameId, points: &[MapPointId]) -> usize {
+    fn fuse_into(
+        &self,
+        edit: &mut impl MapEdit,
+        grid: &Grid,
+        target: KeyFrameId,
+        points: &[MapPointId],
+    ) -> usize {
         let mut fused = 0;
-        for &p in points {
+        for (n, &p) in points.iter().enumerate() {
+            if n % PAUSE_EVERY == PAUSE_EVERY - 1 {
+                edit.pause();
+            }
+            let map = edit.map();
             let Some(mp) = map.point(p) else { continue };
             if mp.observations().contains_key(&target) {
                 continue;
