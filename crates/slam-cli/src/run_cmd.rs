@@ -614,6 +614,7 @@ fn summary_json(
         })).collect::<Vec<_>>(),
         "keyframes": report.keyframes,
         "map_points": report.map_points,
+        "setup_s": report.setup_s,
         "wall_s": report.wall_s,
         "fps_mean": report.processed() as f64 / report.wall_s.max(1e-9),
         // 1 / (extraction + tracking + mapping) of the median frame: a latency, not a throughput.
@@ -702,9 +703,10 @@ fn table(report: &RunReport, evaluation: Option<&Evaluation>, mode: Mode) -> Str
         report.map_points
     );
     out += &format!(
-        "speed  {:.1} frames/s over {:.1} s   extract ({}) {:.1} ms, track {:.1} ms a frame, mapping {:.1} ms a keyframe (medians)\n",
+        "speed  {:.1} frames/s over {:.1} s (after {:.2} s of setup)   extract ({}) {:.1} ms, track {:.1} ms a frame, mapping {:.1} ms a keyframe (medians)\n",
         report.processed() as f64 / report.wall_s.max(1e-9),
         report.wall_s,
+        report.setup_s,
         report.backend,
         median(&mut t.extract_ms),
         median(&mut t.track_ms),

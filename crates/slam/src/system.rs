@@ -7,8 +7,8 @@
 //! frames arrive at the camera rate and a frame that arrives while the system is still busy is
 //! dropped when a newer one is there (the newest frame wins).
 
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
 use dataset_io::{Calibration, DatasetFormat, Sequence, Settings};
@@ -289,7 +289,11 @@ pub struct RunReport {
     pub background: Vec<KeyframeReport>,
     /// A global BA still running when the last frame was done, waited for and written back.
     pub final_global_ba: Option<GlobalBaReport>,
-    /// Wall time of the run, seconds.
+    /// Seconds from the start of the run to the first frame asked of the camera: opening the
+    /// sequence, the extractor's setup (a GPU context, its pipelines), the threads.
+    pub setup_s: f64,
+    /// Seconds from the first frame asked of the camera to the end of the run, final global BA
+    /// included: what frames per second are computed over.
     pub wall_s: f64,
     /// Where extraction started: `cpu`, or `gpu (<adapter>)`; a fallback to the CPU mid-run is
     /// in the warnings of the frame where it happened.
@@ -381,7 +385,10 @@ struct Camera {
     count: usize,
     next: usize,
     rate_hz: Option<f64>,
-    start: Instant,
+    /// When the first frame was asked for: the stream starts then, once the system is set up
+    /// (a GPU context and its pipelines can take longer than a frame period to create). Shared
+    /// with the run, which times its frames from then.
+    start: Arc<OnceLock<Instant>>,
 }
 
 impl Camera {
@@ -398,17 +405,18 @@ impl Camera {
             return self.frames.next().map(|f| (index, f, dropped));
         };
         let arrival = |i: usize| Duration::from_secs_f64(i as f64 / rate);
+        let start = *self.start.get_or_init(Instant::now);
         loop {
             let frame = self.frames.next()?;
             let index = self.next;
             self.next += 1;
-            let now = self.start.elapsed();
+            let now = start.elapsed();
             if now < arrival(index) {
                 std::thread::sleep(arrival(index) - now);
                 return Some((index, frame, dropped));
             }
             // Already here: keep it only if the next one has not arrived yet.
-            if self.next >= self.count || self.start.elapsed() < arrival(self.next) {
+            if self.next >= self.count || start.elapsed() < arrival(self.next) {
                 return Some((index, frame, dropped));
             }
             dropped.push(index);
@@ -456,6 +464,7 @@ fn run(
     with_matches: bool,
 ) -> Result<RunReport, SystemError> {
     let start = Instant::now();
+    let stream_start = Arc::new(OnceLock::new());
     let count = config.max_frames.map_or(sequence.len(), |n| n.min(sequence.len()));
     let timestamps: Vec<f64> = sequence.frames()[..count].iter().map(|f| f.timestamp_s).collect();
     let mut camera = Camera {
@@ -464,7 +473,7 @@ fn run(
         count,
         next: 0,
         rate_hz: config.realtime_rate_hz,
-        start,
+        start: Arc::clone(&stream_start),
     };
     let profiler = config.profiler.clone().unwrap_or_else(|| Arc::new(Profiler::new(false)));
     let mut extraction = Extraction::new(setup.clone(), config.mode, config.backend, Arc::clone(&profiler))?;
@@ -710,7 +719,8 @@ fn run(
         map_points: map.point_count(),
         background,
         final_global_ba,
-        wall_s: start.elapsed().as_secs_f64(),
+        setup_s: stream_start.get().map_or(0.0, |s| s.duration_since(start).as_secs_f64()),
+        wall_s: stream_start.get().copied().unwrap_or(start).elapsed().as_secs_f64(),
         backend,
         relocalizations: tracker.relocalizations(),
         map: tracker.shared_map(),
