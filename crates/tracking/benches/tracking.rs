@@ -1,7 +1,8 @@
-//! Tracking's per-frame steps on a KITTI-like synthetic stereo pair (frames 30 and 32 of the
-//! built-in street, 1241 × 376, ORB-SLAM2's 2000 features): stereo matching of one pair, and the
-//! motion-model step of the next frame — the previous frame's close stereo points searched by
-//! projection in a 7-pixel window, then the motion-only BA on the matches from a perturbed pose.
+//! Tracking's per-frame steps on KITTI-like synthetic stereo pairs (frames 30 and 32 of the
+//! tracking tests' 60-frame street, 1241 × 376, ORB-SLAM2's 2000 features): stereo matching of
+//! one pair, and the motion-model step of the later frame — the earlier frame's close stereo
+//! points searched by projection in a 7-pixel window, then the motion-only BA on the matches
+//! from a perturbed pose.
 #![allow(missing_docs)] // criterion_group! generates undocumented items
 
 use bundle_adjust::pose::{Observation, optimize_pose};
@@ -11,9 +12,12 @@ use geometry::nalgebra::{Translation3, UnitQuaternion};
 use orb_features::matching::TH_HIGH;
 use orb_features::{Features, ImageView, OrbExtractor, OrbParams};
 use synth::{Scene, SynthConfig};
-use tracking::frame::{CameraSetup, Frame};
-use tracking::search::{ProjectedPoint, SearchParams, search_by_projection};
+use tracking::frame::StereoExtractor;
+use tracking::search::{SearchParams, search_by_projection};
 use tracking::stereo::{StereoView, match_stereo};
+
+#[path = "../tests/common/mod.rs"]
+mod common;
 
 struct Pair {
     left: OrbExtractor,
@@ -40,28 +44,13 @@ fn extracted(scene: &Scene, index: usize, size: (usize, usize)) -> Pair {
     pair
 }
 
-fn frame(pair: &Pair, index: usize, setup: CameraSetup) -> Frame {
-    let right_levels = pair.right.pyramid().views();
-    Frame::stereo(
-        index,
-        index as f64 * 0.1,
-        pair.left_features.clone(),
-        &pair.left.pyramid().views(),
-        StereoView { features: &pair.right_features, levels: &right_levels },
-        pair.left.scales(),
-        setup,
-    )
-}
-
 fn benches(c: &mut Criterion) {
     let config = SynthConfig::kitti_like(60, 2);
-    let setup =
-        CameraSetup { rig: config.rig(), close_depth_m: 35.0 * config.baseline_m, size: config.size() };
+    let setup = common::setup_of(&config);
     let poses: Vec<Se3> = config.trajectory.iter().map(|p| p.inverse()).collect();
     let scene = Scene::new(config);
     let (a, b) = (30, 32);
     let first_pair = extracted(&scene, a, setup.size);
-    let second_pair = extracted(&scene, b, setup.size);
 
     let left_levels = first_pair.left.pyramid().views();
     let right_levels = first_pair.right.pyramid().views();
@@ -75,20 +64,10 @@ fn benches(c: &mut Criterion) {
         bench.iter(|| match_stereo(left, right, scales, bf, baseline))
     });
 
-    let first = frame(&first_pair, a, setup);
-    let second = frame(&second_pair, b, setup);
-    let points: Vec<ProjectedPoint> = (0..first.len())
-        .filter(|&i| first.is_close(i))
-        .filter_map(|i| {
-            let kp = &first.features.keypoints[i];
-            Some(ProjectedPoint {
-                position: poses[a].inverse() * first.unproject(i)?,
-                descriptor: first.features.descriptors[i],
-                octave: kp.octave,
-                angle_deg: kp.angle_deg,
-            })
-        })
-        .collect();
+    let mut extractor = StereoExtractor::new(OrbParams::default()).expect("extractor");
+    let first = common::stereo_frame(&scene, a, setup, &mut extractor);
+    let second = common::stereo_frame(&scene, b, setup, &mut extractor);
+    let points = common::close_points(&first, &poses[a]);
     let params =
         SearchParams { radius_factor: 7.0, ratio: None, check_rotation: true, max_distance: TH_HIGH };
     let search = || {

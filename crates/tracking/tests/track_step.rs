@@ -11,7 +11,7 @@ use synth::{Scene, SynthConfig};
 
 mod common;
 use tracking::frame::StereoExtractor;
-use tracking::search::{ProjectedPoint, SearchParams, search_by_projection};
+use tracking::search::{SearchParams, search_by_projection};
 
 #[test]
 fn stereo_points_track_into_a_later_frame() {
@@ -24,18 +24,7 @@ fn stereo_points_track_into_a_later_frame() {
     let first = common::stereo_frame(&scene, a, setup, &mut extractor);
     let second = common::stereo_frame(&scene, b, setup, &mut extractor);
     // Map points from the first frame's close stereo keypoints, in the world frame.
-    let points: Vec<ProjectedPoint> = (0..first.len())
-        .filter(|&i| first.is_close(i))
-        .filter_map(|i| {
-            let kp = &first.features.keypoints[i];
-            Some(ProjectedPoint {
-                position: poses[a].inverse() * first.unproject(i)?,
-                descriptor: first.features.descriptors[i],
-                octave: kp.octave,
-                angle_deg: kp.angle_deg,
-            })
-        })
-        .collect();
+    let points = common::close_points(&first, &poses[a]);
     let mut taken = vec![false; second.len()];
     let params =
         SearchParams { radius_factor: 7.0, ratio: None, check_rotation: true, max_distance: TH_HIGH };

@@ -3,6 +3,7 @@
 use orb_features::ImageView;
 use synth::{Scene, SynthConfig};
 use tracking::frame::{CameraSetup, Frame, StereoExtractor};
+use tracking::search::ProjectedPoint;
 
 /// The camera setup of a synthetic configuration, with ORB-SLAM2's KITTI `ThDepth` of 35.
 pub(crate) fn setup_of(config: &SynthConfig) -> CameraSetup {
@@ -22,4 +23,22 @@ pub(crate) fn stereo_frame(
     let right = rendered.right.as_ref().expect("stereo rendering");
     let right = ImageView::packed(right.as_raw(), w, h).expect("right image");
     extractor.frame(index, index as f64 * 0.1, left, right, setup).expect("stereo features")
+}
+
+/// The close stereo keypoints of `frame` as points to search for, placed in the world by the
+/// frame's true pose `camera_from_world`.
+#[allow(dead_code)] // not every test binary that includes this module uses it
+pub(crate) fn close_points(frame: &Frame, camera_from_world: &geometry::Se3) -> Vec<ProjectedPoint> {
+    (0..frame.len())
+        .filter(|&i| frame.is_close(i))
+        .filter_map(|i| {
+            let kp = &frame.features.keypoints[i];
+            Some(ProjectedPoint {
+                position: camera_from_world.inverse() * frame.unproject(i)?,
+                descriptor: frame.features.descriptors[i],
+                octave: kp.octave,
+                angle_deg: kp.angle_deg,
+            })
+        })
+        .collect()
 }
