@@ -543,3 +543,29 @@ fn a_raised_stop_flag_ends_the_run_promptly() {
     assert_eq!(report.loop_corrections().count(), 1, "the loop at ~318 was closed");
     assert_eq!(report.global_bas().count(), 0, "its global BA, still running, was abandoned");
 }
+
+/// Frames at a camera rate the system cannot follow (1 kHz): late frames are dropped, the
+/// newest winning, and the stream starts when the system asks for its first frame, so frame 0
+/// is never lost to the setup (on the H100 machine the GPU extractor's setup outlasted a frame
+/// period and frame 0 was dropped). Frames per second count from then too.
+#[test]
+fn a_camera_too_fast_drops_late_frames_but_not_the_first() {
+    let dir = synthetic(builtin_trajectory(800), Layout::KittiStereo);
+    let mut realtime = config(Mode::Stereo, false, Some(40));
+    realtime.realtime_rate_hz = Some(1000.0);
+    let (_, report) = run_with(&dir, DatasetFormat::Kitti, &realtime);
+    let dropped: Vec<usize> = report.frames.iter().filter(|f| f.dropped).map(|f| f.index).collect();
+    eprintln!(
+        "1 kHz: {} of {} frames processed, dropped {dropped:?}; setup {:.3} s, stream {:.3} s",
+        report.processed(),
+        report.frames.len(),
+        report.setup_s,
+        report.wall_s
+    );
+    assert_eq!(report.frames.len(), 40, "every frame is reported, processed or dropped");
+    assert!(!report.frames[0].dropped, "the first frame is processed");
+    assert!(report.frames[0].camera_from_world.is_some(), "and starts the map");
+    assert!(dropped.len() >= 20, "a frame takes well over a millisecond: most are dropped");
+    assert!(report.frames.last().is_some_and(|f| !f.dropped), "the newest frame wins: the last is processed");
+    assert!(report.setup_s > 0.0 && report.wall_s > 0.0);
+}

@@ -289,10 +289,10 @@ pub struct RunReport {
     pub background: Vec<KeyframeReport>,
     /// A global BA still running when the last frame was done, waited for and written back.
     pub final_global_ba: Option<GlobalBaReport>,
-    /// Seconds from the start of the run to the first frame asked of the camera: opening the
+    /// Seconds from the start of the run to the camera's first frame in hand: opening the
     /// sequence, the extractor's setup (a GPU context, its pipelines), the threads.
     pub setup_s: f64,
-    /// Seconds from the first frame asked of the camera to the end of the run, final global BA
+    /// Seconds from the camera's first frame in hand to the end of the run, final global BA
     /// included: what frames per second are computed over.
     pub wall_s: f64,
     /// Where extraction started: `cpu`, or `gpu (<adapter>)`; a fallback to the CPU mid-run is
@@ -385,8 +385,8 @@ struct Camera {
     count: usize,
     next: usize,
     rate_hz: Option<f64>,
-    /// When the first frame was asked for: the stream starts then, once the system is set up
-    /// (a GPU context and its pipelines can take longer than a frame period to create). Shared
+    /// When the first frame was in hand: the stream starts then, once the system is set up (a
+    /// GPU context and its pipelines can take longer than a frame period to create). Shared
     /// with the run, which times its frames from then.
     start: Arc<OnceLock<Instant>>,
 }
@@ -399,17 +399,14 @@ impl Camera {
             return None;
         }
         let mut dropped = Vec::new();
-        let Some(rate) = self.rate_hz else {
-            let index = self.next;
-            self.next += 1;
-            return self.frames.next().map(|f| (index, f, dropped));
-        };
-        let arrival = |i: usize| Duration::from_secs_f64(i as f64 / rate);
-        let start = *self.start.get_or_init(Instant::now);
         loop {
             let frame = self.frames.next()?;
+            // The stream starts with its first frame in hand (the reader decodes ahead of it).
+            let start = *self.start.get_or_init(Instant::now);
             let index = self.next;
             self.next += 1;
+            let Some(rate) = self.rate_hz else { return Some((index, frame, dropped)) };
+            let arrival = |i: usize| Duration::from_secs_f64(i as f64 / rate);
             let now = start.elapsed();
             if now < arrival(index) {
                 std::thread::sleep(arrival(index) - now);
