@@ -10,8 +10,8 @@
 //! consistency (both sides of every observation, the spanning tree, ids below the counters), so
 //! a truncated, bit-flipped or foreign file is an error, never a panic or a broken map.
 //!
-//! The encoding is canonical — keyframes, points and every list in id order, floats bit for bit — so saving
-//! a loaded map gives the same bytes. Writing the bytes to disk (atomically) is the caller's.
+//! The encoding is canonical — keyframes, points and every list in id order, floats bit for
+//! bit — so saving a loaded map gives the same bytes. Writing the bytes to disk (atomically) is the caller's.
 
 use std::collections::BTreeSet;
 
@@ -558,6 +558,48 @@ mod tests {
         let mut newer = bytes.clone();
         newer[8] = 2;
         assert_eq!(Map::from_file_bytes(&newer).err(), Some(MapFileError::Version(2)));
+    }
+
+    /// The file's payload replaced, with a header (length, checksum) that fits it.
+    fn with_payload(payload: &[u8]) -> Vec<u8> {
+        let mut hash = Checksum::default();
+        hash.add(payload);
+        let mut out = Vec::new();
+        out.extend_from_slice(MAGIC);
+        out.extend_from_slice(&VERSION.to_le_bytes());
+        out.extend_from_slice(&[0; 4]);
+        out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+        out.extend_from_slice(&hash.finish().to_le_bytes());
+        out.extend_from_slice(payload);
+        out
+    }
+
+    /// A point listing one keyframe twice (which a map cannot hold, so no writer makes it) is
+    /// refused, not read as its last entry.
+    #[test]
+    fn a_point_seen_twice_by_one_keyframe_is_refused() {
+        let map = sample();
+        let bytes = map.to_file_bytes(&INFO);
+        let p = map.point_ids().next().expect("a point");
+        let mp = map.point(p).expect("the point");
+        // The point's observation list as written: its count, then (keyframe, keypoint) pairs.
+        let entry = |k: u64, i: usize| [k.to_le_bytes(), (i as u64).to_le_bytes()].concat();
+        let mut list = (mp.observations().len() as u64).to_le_bytes().to_vec();
+        let mut doubled = (mp.observations().len() as u64 + 1).to_le_bytes().to_vec();
+        for (&k, &i) in mp.observations() {
+            list.extend(entry(k, i));
+            doubled.extend(entry(k, i));
+        }
+        let (&k, &i) = mp.observations().iter().next().expect("an observation");
+        doubled.extend(entry(k, i));
+        let payload = &bytes[HEADER_BYTES..];
+        let at = payload.windows(list.len()).position(|w| w == list.as_slice()).expect("the list");
+        let forged = [&payload[..at], &doubled[..], &payload[at + list.len()..]].concat();
+        assert!(Map::from_file_bytes(&with_payload(payload)).is_ok(), "the untouched payload loads");
+        match Map::from_file_bytes(&with_payload(&forged)) {
+            Err(MapFileError::Inconsistent(why)) => assert!(why.contains("seen twice"), "{why}"),
+            other => panic!("accepted a point seen twice by keyframe {k}: {:?}", other.map(|(_, i)| i)),
+        }
     }
 
     /// A file whose checksum is right but whose map is not (a writer's bug, or a forged file) is
