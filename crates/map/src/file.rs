@@ -253,17 +253,7 @@ impl Map {
             w.u64(*parent);
             w.pose(pose);
         }
-        let payload = w.0;
-        let mut hash = Checksum::default();
-        hash.add(&payload);
-        let mut out = Vec::with_capacity(HEADER_BYTES + payload.len());
-        out.extend_from_slice(MAGIC);
-        out.extend_from_slice(&VERSION.to_le_bytes());
-        out.extend_from_slice(&[0; 4]);
-        out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-        out.extend_from_slice(&hash.finish().to_le_bytes());
-        out.extend_from_slice(&payload);
-        out
+        with_header(&w.0)
     }
 
     /// Reads a map file, checking its checksum and the map's consistency.
@@ -353,6 +343,20 @@ impl Map {
         }
         Ok(())
     }
+}
+
+/// A payload behind its header: magic, version, length and checksum.
+fn with_header(payload: &[u8]) -> Vec<u8> {
+    let mut hash = Checksum::default();
+    hash.add(payload);
+    let mut out = Vec::with_capacity(HEADER_BYTES + payload.len());
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&VERSION.to_le_bytes());
+    out.extend_from_slice(&[0; 4]);
+    out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+    out.extend_from_slice(&hash.finish().to_le_bytes());
+    out.extend_from_slice(payload);
+    out
 }
 
 fn read_info(r: &mut Reader<'_>) -> Result<MapFileInfo> {
@@ -560,20 +564,6 @@ mod tests {
         assert_eq!(Map::from_file_bytes(&newer).err(), Some(MapFileError::Version(2)));
     }
 
-    /// The file's payload replaced, with a header (length, checksum) that fits it.
-    fn with_payload(payload: &[u8]) -> Vec<u8> {
-        let mut hash = Checksum::default();
-        hash.add(payload);
-        let mut out = Vec::new();
-        out.extend_from_slice(MAGIC);
-        out.extend_from_slice(&VERSION.to_le_bytes());
-        out.extend_from_slice(&[0; 4]);
-        out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-        out.extend_from_slice(&hash.finish().to_le_bytes());
-        out.extend_from_slice(payload);
-        out
-    }
-
     /// A point listing one keyframe twice (which a map cannot hold, so no writer makes it) is
     /// refused, not read as its last entry.
     #[test]
@@ -595,8 +585,8 @@ mod tests {
         let payload = &bytes[HEADER_BYTES..];
         let at = payload.windows(list.len()).position(|w| w == list.as_slice()).expect("the list");
         let forged = [&payload[..at], &doubled[..], &payload[at + list.len()..]].concat();
-        assert!(Map::from_file_bytes(&with_payload(payload)).is_ok(), "the untouched payload loads");
-        match Map::from_file_bytes(&with_payload(&forged)) {
+        assert!(Map::from_file_bytes(&with_header(payload)).is_ok(), "the untouched payload loads");
+        match Map::from_file_bytes(&with_header(&forged)) {
             Err(MapFileError::Inconsistent(why)) => assert!(why.contains("seen twice"), "{why}"),
             other => panic!("accepted a point seen twice by keyframe {k}: {:?}", other.map(|(_, i)| i)),
         }
