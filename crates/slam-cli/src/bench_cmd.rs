@@ -1,5 +1,6 @@
 //! `slam bench paper`: the paper's two tables, rerun. Table I is the speed of each version
-//! (frames per second, every frame processed); Table II its accuracy when frames arrive at the
+//! (frames per second, every frame processed, from the first frame in hand: a GPU's setup before
+//! it does not count); Table II its accuracy when frames arrive at the
 //! camera rate and a version that falls behind drops them (ATE, RPE per 100 m, % of frames
 //! with a pose). Versions: `cpu` (no pipelining), `cpu-pipe`, `gpu`, `gpu-pipe`.
 
