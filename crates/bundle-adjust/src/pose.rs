@@ -105,9 +105,7 @@ fn pose_rows(
     o: &Observation,
 ) -> Option<(Vector3<f64>, [Vector6<f64>; 3], usize)> {
     let p = pose.apply(&o.point_in_world);
-    if p.z <= 1e-6 {
-        return None;
-    }
+    // `None` behind the camera (z ≤ 1e-6), as the full linearization.
     let r = ba::residual_seen(camera, bf, &p, &o.measurement)?;
     let inv_z = 1.0 / p.z;
     let inv_z2 = inv_z * inv_z;

@@ -220,76 +220,6 @@ pub fn filter_by_rotation(matches: &[Match], query: &[Keypoint], train: &[Keypoi
     matches.iter().zip(&bins).filter(|(_, b)| keep.contains(&Some(**b))).map(|(m, _)| *m).collect()
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn kp(x: f32, y: f32, angle_deg: f32) -> Keypoint {
-        Keypoint { x, y, octave: 0, angle_deg, response: 1.0, size: 31.0 }
-    }
-
-    fn descriptor(seed: u8) -> Descriptor {
-        std::array::from_fn(|i| (seed as usize * 37 + i * 101) as u8 ^ seed.rotate_left(i as u32 % 8))
-    }
-
-    #[test]
-    fn brute_force_with_ratio() {
-        let train: Vec<Descriptor> = (0..20).map(descriptor).collect();
-        let mut query = train[7];
-        query[0] ^= 0b111; // 3 bits away from train 7
-        let m = match_brute_force(&[query], &train, TH_LOW, Some(0.7));
-        assert_eq!(m, vec![Match { query: 0, train: 7, distance: 3 }]);
-        // Two equally good candidates fail the ratio test.
-        let twins = vec![train[7], train[7]];
-        assert!(match_brute_force(&[query], &twins, TH_LOW, Some(0.9)).is_empty());
-        assert_eq!(match_brute_force(&[query], &twins, TH_LOW, None).len(), 1);
-    }
-
-    #[test]
-    fn window_search_finds_the_nearby_match_only() {
-        let train_kps = vec![kp(100.0, 100.0, 0.0), kp(300.0, 200.0, 0.0)];
-        let train_desc = vec![descriptor(1), descriptor(2)];
-        let grid = FeatureGrid::new(&train_kps, 640, 480);
-        let predicted = vec![Some((103.0, 98.0)), Some((10.0, 10.0))];
-        let m = match_in_window(
-            &[descriptor(1), descriptor(2)],
-            &predicted,
-            &train_kps,
-            &train_desc,
-            &grid,
-            10.0,
-            0..=7,
-            TH_HIGH,
-            None,
-        );
-        assert_eq!(m, vec![Match { query: 0, train: 0, distance: 0 }]);
-    }
-
-    #[test]
-    fn rotation_histogram_keeps_the_dominant_rotation() {
-        assert_eq!(rotation_bin(10.0, 10.0), 0);
-        assert_eq!(rotation_bin(100.0, 10.0), 3);
-        assert_eq!(rotation_bin(10.0, 20.0), 12); // 350° / 30 rounds to 12
-        // 20 matches rotated by 90°, one by 195°: less than a tenth of the peak, it is dropped.
-        let query: Vec<Keypoint> =
-            (0..21).map(|i| kp(i as f32, 0.0, if i < 20 { 95.0 } else { 200.0 })).collect();
-        let train: Vec<Keypoint> = (0..21).map(|i| kp(i as f32, 0.0, 5.0)).collect();
-        let matches: Vec<Match> = (0..21).map(|i| Match { query: i, train: i, distance: 10 }).collect();
-        let kept = filter_by_rotation(&matches, &query, &train);
-        assert_eq!(kept.len(), 20);
-        assert!(kept.iter().all(|m| m.query < 20));
-        assert_eq!(
-            three_maxima(&{
-                let mut c = [0; HISTO_LENGTH];
-                c[3] = 20;
-                c[6] = 1;
-                c
-            }),
-            [Some(3), None, None]
-        );
-    }
-}
-
 /// Half-width of ORB-SLAM2's stereo refinement window (an 11 × 11 window).
 pub const SAD_WINDOW: usize = 5;
 /// Offsets the stereo refinement tries: the descriptor match's column `−5..=5`.
@@ -370,4 +300,74 @@ fn sads_kernel(left: &ImageView<'_>, right: &ImageView<'_>, x: usize, y: usize, 
     }
     sums
 }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn kp(x: f32, y: f32, angle_deg: f32) -> Keypoint {
+        Keypoint { x, y, octave: 0, angle_deg, response: 1.0, size: 31.0 }
+    }
+
+    fn descriptor(seed: u8) -> Descriptor {
+        std::array::from_fn(|i| (seed as usize * 37 + i * 101) as u8 ^ seed.rotate_left(i as u32 % 8))
+    }
+
+    #[test]
+    fn brute_force_with_ratio() {
+        let train: Vec<Descriptor> = (0..20).map(descriptor).collect();
+        let mut query = train[7];
+        query[0] ^= 0b111; // 3 bits away from train 7
+        let m = match_brute_force(&[query], &train, TH_LOW, Some(0.7));
+        assert_eq!(m, vec![Match { query: 0, train: 7, distance: 3 }]);
+        // Two equally good candidates fail the ratio test.
+        let twins = vec![train[7], train[7]];
+        assert!(match_brute_force(&[query], &twins, TH_LOW, Some(0.9)).is_empty());
+        assert_eq!(match_brute_force(&[query], &twins, TH_LOW, None).len(), 1);
+    }
+
+    #[test]
+    fn window_search_finds_the_nearby_match_only() {
+        let train_kps = vec![kp(100.0, 100.0, 0.0), kp(300.0, 200.0, 0.0)];
+        let train_desc = vec![descriptor(1), descriptor(2)];
+        let grid = FeatureGrid::new(&train_kps, 640, 480);
+        let predicted = vec![Some((103.0, 98.0)), Some((10.0, 10.0))];
+        let m = match_in_window(
+            &[descriptor(1), descriptor(2)],
+            &predicted,
+            &train_kps,
+            &train_desc,
+            &grid,
+            10.0,
+            0..=7,
+            TH_HIGH,
+            None,
+        );
+        assert_eq!(m, vec![Match { query: 0, train: 0, distance: 0 }]);
+    }
+
+    #[test]
+    fn rotation_histogram_keeps_the_dominant_rotation() {
+        assert_eq!(rotation_bin(10.0, 10.0), 0);
+        assert_eq!(rotation_bin(100.0, 10.0), 3);
+        assert_eq!(rotation_bin(10.0, 20.0), 12); // 350° / 30 rounds to 12
+        // 20 matches rotated by 90°, one by 195°: less than a tenth of the peak, it is dropped.
+        let query: Vec<Keypoint> =
+            (0..21).map(|i| kp(i as f32, 0.0, if i < 20 { 95.0 } else { 200.0 })).collect();
+        let train: Vec<Keypoint> = (0..21).map(|i| kp(i as f32, 0.0, 5.0)).collect();
+        let matches: Vec<Match> = (0..21).map(|i| Match { query: i, train: i, distance: 10 }).collect();
+        let kept = filter_by_rotation(&matches, &query, &train);
+        assert_eq!(kept.len(), 20);
+        assert!(kept.iter().all(|m| m.query < 20));
+        assert_eq!(
+            three_maxima(&{
+                let mut c = [0; HISTO_LENGTH];
+                c[3] = 20;
+                c[6] = 1;
+                c
+            }),
+            [Some(3), None, None]
+        );
+    }
 }
