@@ -10,14 +10,15 @@
 //!
 //! The global bundle adjustment that ORB-SLAM2 runs afterwards is [`crate::global`].
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
+use std::time::Instant;
 
 use bundle_adjust::pose_graph::{Matrix7, PoseGraphOptions, Sim3Edge, Sim3Graph, optimize_sim3};
 use geometry::sim3::Sim3;
 use geometry::{Pinhole, Se3};
-use map::{KeyFrameId, Map, MapPointId};
+use map::{IdMap, KeyFrameId, Map, MapPointId};
 
-use crate::detect::{DetectedLoop, project_and_match};
+use crate::detect::{DetectedLoop, project_and_match, search_points};
 
 /// Covisibility weight from which an edge enters the essential graph (ORB-SLAM2: 100).
 pub const ESSENTIAL_WEIGHT: usize = 100;
@@ -66,12 +67,33 @@ impl LoopCorrector {
         Self { loop_edges: BTreeSet::new(), camera, scales, fix_scale }
     }
 
-    /// Corrects `map` for a detected loop (see the module documentation).
+    /// Corrects `map` for a detected loop (see the module documentation): [`Self::prepare`],
+    /// [`PendingCorrection::optimize`] and [`PendingCorrection::apply`] in a row.
     pub fn correct(&mut self, map: &mut Map, found: &DetectedLoop) -> LoopCorrection {
-        let start = std::time::Instant::now();
+        let mut pending = self.prepare(map, found);
+        pending.optimize();
+        pending.apply(map)
+    }
+
+    /// The correction's edits up to the essential graph (steps 1–3 of the module documentation:
+    /// the current keyframe's group moved, the loop's points fused, the new connections), and
+    /// the graph itself, to be optimized without the map ([`PendingCorrection::optimize`]) and
+    /// written back ([`PendingCorrection::apply`]). Nothing is done when the current keyframe
+    /// is gone.
+    pub fn prepare(&mut self, map: &mut Map, found: &DetectedLoop) -> PendingCorrection {
+        let start = Instant::now();
         let mut report = LoopCorrection::default();
         let current = found.current;
-        let Some(current_pose) = map.keyframe(current).map(|k| k.camera_from_world) else { return report };
+        let Some(current_pose) = map.keyframe(current).map(|k| k.camera_from_world) else {
+            return PendingCorrection {
+                report,
+                start,
+                ids: Vec::new(),
+                before_graph: Vec::new(),
+                graph: Sim3Graph { poses: Vec::new(), fixed: Vec::new(), edges: Vec::new(), fix_scale: true },
+                moved: BTreeMap::new(),
+            };
+        };
         // 1. The current keyframe's group moves rigidly with it.
         let mut group: Vec<KeyFrameId> = map.covisible(current, usize::MAX);
         group.push(current);
@@ -138,6 +160,7 @@ impl LoopCorrector {
             .filter_map(|&k| map.keyframe(k))
             .flat_map(|kf| kf.points().map(|(_, p)| p))
             .collect();
+        let loop_points = search_points(map, loop_points.into_iter(), &self.scales);
         for &k in &group {
             let Some(kf) = map.keyframe(k) else { continue };
             let own: BTreeSet<MapPointId> = kf.points().map(|(_, p)| p).collect();
@@ -147,7 +170,7 @@ impl LoopCorrector {
                 map,
                 kf,
                 &pose,
-                loop_points.difference(&own).copied(),
+                loop_points.iter().filter(|sp| !own.contains(&sp.id)),
                 &self.camera,
                 &self.scales,
                 FUSE_RADIUS_PX,
@@ -239,15 +262,74 @@ impl LoopCorrector {
             })
             .collect();
         let fixed: Vec<bool> = ids.iter().map(|k| *k == found.matched).collect();
-        let mut graph = Sim3Graph { poses, fixed, edges, fix_scale: self.fix_scale };
+        let graph = Sim3Graph { poses, fixed, edges, fix_scale: self.fix_scale };
         report.graph_vertices = graph.poses.len();
         report.graph_edges = graph.edges.len();
-        let options = PoseGraphOptions { max_iterations: 20, ..PoseGraphOptions::default() };
-        if let Ok(summary) = optimize_sim3(&mut graph, &options) {
-            report.cost = (summary.initial_cost, summary.final_cost);
+        PendingCorrection { report, start, ids, before_graph, graph, moved }
+    }
+}
+
+/// A loop correction between its edits and its essential graph's result (see
+/// [`LoopCorrector::prepare`]). Tracking may go on meanwhile: keyframes and points it adds before
+/// [`Self::apply`] follow the correction of the keyframe they hang from.
+#[derive(Clone, Debug)]
+pub struct PendingCorrection {
+    report: LoopCorrection,
+    start: Instant,
+    /// The graph's keyframes, in vertex order.
+    ids: Vec<KeyFrameId>,
+    /// Each vertex's similarity `camera_from_world` before the optimization.
+    before_graph: Vec<Sim3>,
+    graph: Sim3Graph,
+    /// Points moved in step 1, with the keyframe that moved them.
+    moved: BTreeMap<MapPointId, KeyFrameId>,
+}
+
+impl PendingCorrection {
+    /// Optimizes the essential graph (step 4), 20 iterations; needs no map.
+    pub fn optimize(&mut self) {
+        if self.graph.poses.is_empty() {
+            return;
         }
-        // 5. Points follow the keyframe that corrected them in step 1, else their reference
-        // keyframe (or any that sees them): `S_wr(after) · S_rw(before) · p`.
+        let options = PoseGraphOptions { max_iterations: 20, ..PoseGraphOptions::default() };
+        if let Ok(summary) = optimize_sim3(&mut self.graph, &options) {
+            self.report.cost = (summary.initial_cost, summary.final_cost);
+        }
+    }
+
+    /// Writes the optimized graph into `map` (step 5): keyframes take their optimized poses,
+    /// rigid (`[R | t/s]`); each point follows the keyframe that corrected it in step 1, else
+    /// its reference keyframe (or any that sees it): `S_wr(after) · S_rw(before) · p`. A keyframe
+    /// added since [`LoopCorrector::prepare`] takes its spanning-tree parent's rigid motion
+    /// (`new = old · parent_oldᵀ · parent_new`), and the points it made follow it.
+    pub fn apply(self, map: &mut Map) -> LoopCorrection {
+        let Self { mut report, start, ids, before_graph, graph, moved } = self;
+        let index: IdMap<usize> = ids.iter().enumerate().map(|(i, k)| (*k, i)).collect();
+        let mut motions: IdMap<(Se3, Se3)> = IdMap::default();
+        for (k, world_from_camera) in ids.iter().zip(&graph.poses) {
+            if let Some(kf) = map.keyframe(*k) {
+                let mut after = world_from_camera.inverse().to_se3();
+                after.rotation.renormalize();
+                motions.insert(*k, (kf.camera_from_world, after));
+            }
+        }
+        // Keyframes added meanwhile, down the spanning tree from the graph's keyframes.
+        let mut queue: VecDeque<KeyFrameId> = ids.iter().copied().collect();
+        while let Some(k) = queue.pop_front() {
+            let Some(&(before, after)) = motions.get(&k) else { continue };
+            let children: Vec<KeyFrameId> =
+                map.keyframe(k).map(|kf| kf.children().iter().copied().collect()).unwrap_or_default();
+            for child in children {
+                if !motions.contains_key(&child)
+                    && let Some(old) = map.keyframe_pose(child)
+                {
+                    let mut new = old * before.inverse() * after;
+                    new.rotation.renormalize();
+                    motions.insert(child, (old, new));
+                    queue.push_back(child);
+                }
+            }
+        }
         let points: Vec<MapPointId> = map.point_ids().collect();
         for p in points {
             let Some(mp) = map.point(p) else { continue };
@@ -258,19 +340,161 @@ impl LoopCorrector {
                     mp.observations().keys().next().copied()
                 }
             });
-            let Some(&r) = reference.as_ref().and_then(|r| index.get(r)) else { continue };
-            let position = graph.poses[r].transform_point(&before_graph[r].transform_point(&mp.position));
+            let Some(r) = reference else { continue };
+            let position = match index.get(&r) {
+                Some(&v) => graph.poses[v].transform_point(&before_graph[v].transform_point(&mp.position)),
+                None => match motions.get(&r) {
+                    Some((before, after)) => after.inverse() * (before * mp.position),
+                    None => continue,
+                },
+            };
             let _ = map.set_position(p, position);
         }
-        // Keyframes take their optimized poses, rigid: `[R | t/s]`.
-        for (k, world_from_camera) in ids.iter().zip(&graph.poses) {
+        for (k, (_, after)) in motions.iter() {
             if let Some(kf) = map.keyframe_mut(*k) {
-                let mut p = world_from_camera.inverse().to_se3();
-                p.rotation.renormalize();
-                kf.camera_from_world = p;
+                kf.camera_from_world = *after;
             }
         }
         report.ms = start.elapsed().as_secs_f64() * 1e3;
         report
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use geometry::SplitMix64;
+    use geometry::nalgebra::{Point3, Translation3};
+    use map::{Feature, KeyFrame};
+
+    use super::*;
+
+    const CAMERA: Pinhole = Pinhole { fx: 718.0, fy: 718.0, cx: 607.0, cy: 185.0 };
+    const BF: f64 = 718.0 * 0.54;
+
+    /// Camera `i` 0.5 m along x from the last, looking down +z.
+    fn truth(i: usize) -> Se3 {
+        Se3::from_parts(Translation3::new(0.5 * i as f64, 0.0, 0.0), Default::default()).inverse()
+    }
+
+    /// What a test keyframe sees: an existing map point or where to put a new one, and the
+    /// point's descriptor.
+    type Sighting = (Result<MapPointId, Point3<f64>>, [u8; 32]);
+
+    /// Adds a keyframe at `pose` that sees `points` where `pose` puts them, in stereo.
+    fn add_keyframe(map: &mut Map, i: usize, pose: Se3, points: &[Sighting]) -> Vec<MapPointId> {
+        let position = |map: &Map, p: &Result<MapPointId, Point3<f64>>| match p {
+            Ok(id) => map.point(*id).expect("point").position,
+            Err(at) => *at,
+        };
+        let features: Vec<Feature> = points
+            .iter()
+            .map(|(p, _)| {
+                let c = pose * position(map, p);
+                let uv = CAMERA.project(&c).expect("in front");
+                let right = (uv.x - BF / c.z) as f32;
+                Feature {
+                    x: uv.x as f32,
+                    y: uv.y as f32,
+                    octave: 0,
+                    angle_deg: 0.0,
+                    stereo: Some((right, c.z as f32)),
+                }
+            })
+            .collect();
+        let descriptors = points.iter().map(|(_, d)| *d).collect();
+        let k = map.add_keyframe(KeyFrame::new(i, i as f64, pose, features, descriptors));
+        let mut ids = Vec::new();
+        for (index, (point, descriptor)) in points.iter().enumerate() {
+            let p = match point {
+                Ok(p) => *p,
+                Err(at) => map.add_point(*at, *descriptor, k).expect("point"),
+            };
+            map.add_observation(p, k, index).expect("observation");
+            ids.push(p);
+        }
+        map.update_connections(k).expect("connections");
+        ids
+    }
+
+    /// Keyframe 7 drifted 0.4 m and closes a loop with keyframe 0; while the essential graph is
+    /// optimized, tracking adds keyframe 8 (child of 7) with 20 new points. The correction
+    /// moves the rest of the map exactly as without keyframe 8, and keyframe 8 and its points
+    /// keep where they are relative to keyframe 7.
+    #[test]
+    fn what_tracking_adds_during_the_optimization_follows_its_parent() {
+        let mut rng = SplitMix64::new(11);
+        let mut uniform = move |lo: f64, hi: f64| lo + (hi - lo) * rng.next_unit();
+        let truths: Vec<(Point3<f64>, [u8; 32])> = (0..220)
+            .map(|_| {
+                let p = Point3::new(uniform(-6.0, 9.0), uniform(-2.0, 2.0), uniform(8.0, 30.0));
+                (p, std::array::from_fn(|_| (uniform(0.0, 256.0)) as u8))
+            })
+            .collect();
+        // Keyframe i sees points 20i..20i+60 (its parent is keyframe i − 1), drifting from
+        // keyframe 4 on.
+        let drift = |i: usize| {
+            Se3::from_parts(Translation3::new(0.1 * i.saturating_sub(3) as f64, 0.0, 0.0), Default::default())
+        };
+        let mut map = Map::new();
+        let mut ids: Vec<MapPointId> = Vec::new();
+        for i in 0..8 {
+            let pose = truth(i) * drift(i);
+            let seen: Vec<_> = (20 * i..20 * i + 60)
+                .map(|j| (ids.get(j).copied().ok_or(drift(i).inverse() * truths[j].0), truths[j].1))
+                .collect();
+            let observed = add_keyframe(&mut map, i, pose, &seen);
+            ids.extend_from_slice(&observed[ids.len() - 20 * i..]);
+        }
+        let found = DetectedLoop {
+            current: 7,
+            matched: 0,
+            frames: (7, 0),
+            current_from_matched: Sim3::from_se3(&(truth(7) * truth(0).inverse())),
+            corrected_camera_from_world: Sim3::from_se3(&truth(7)),
+            correction: 0.4,
+            path_length: 3.5,
+            inliers: 0,
+            matches: 0,
+            matched_points: Vec::new(),
+        };
+        let mut corrector = LoopCorrector::new(CAMERA, vec![1.0], true);
+        let mut without = map.clone();
+        let expected = corrector.clone().correct(&mut without, &found);
+
+        let mut pending = corrector.prepare(&mut map, &found);
+        let pose7 = map.keyframe_pose(7).expect("keyframe 7");
+        let pose8 = truth(8) * truth(7).inverse() * pose7;
+        let seen: Vec<_> = (160..220)
+            .map(|j| {
+                let at = pose8.inverse() * (truth(8) * truths[j].0);
+                (ids.get(j).copied().ok_or(at), truths[j].1)
+            })
+            .collect();
+        let made = add_keyframe(&mut map, 8, pose8, &seen)[40..].to_vec();
+        assert_eq!(made.len(), 20);
+        assert_eq!(map.keyframe(8).and_then(|k| k.parent()), Some(7));
+        let relative: Vec<Point3<f64>> =
+            made.iter().map(|&p| pose8 * map.point(p).expect("made").position).collect();
+        pending.optimize();
+        let report = pending.apply(&mut map);
+
+        assert_eq!((report.graph_vertices, report.corrected_keyframes), (8, expected.corrected_keyframes));
+        assert!(report.cost.1 < 0.5 * report.cost.0, "cost {:?}", report.cost);
+        for k in without.keyframe_ids() {
+            assert_eq!(map.keyframe_pose(k), without.keyframe_pose(k), "keyframe {k}");
+        }
+        for p in without.point_ids() {
+            assert_eq!(map.point(p).map(|m| m.position), without.point(p).map(|m| m.position), "point {p}");
+        }
+        let (after7, after8) = (map.keyframe_pose(7).expect("7"), map.keyframe_pose(8).expect("8"));
+        let moved = (after8 * after7.inverse()) * (pose8 * pose7.inverse()).inverse();
+        assert!(moved.translation.vector.norm() < 1e-9 && moved.rotation.angle() < 1e-9, "{moved}");
+        // Of keyframe 7's 0.4 m of drift, what the graph leaves (it spreads the loop's error).
+        let left = (after7 * truth(7).inverse()).translation.vector.norm();
+        assert!(left < 0.2, "keyframe 7 still {left} m off");
+        for (&p, before) in made.iter().zip(&relative) {
+            let now = after8 * map.point(p).expect("made").position;
+            assert!((now - before).norm() < 1e-9, "point {p} moved by {}", (now - before).norm());
+        }
     }
 }

@@ -13,7 +13,7 @@ use std::collections::BTreeSet;
 use geometry::nalgebra::{Point3, Vector2};
 use geometry::sim3::Sim3;
 use geometry::{Pinhole, Se3, SplitMix64, umeyama};
-use map::{KeyFrame, KeyFrameId, Map, MapPointId};
+use map::{KeyFrame, KeyFrameGrid, KeyFrameId, Map, MapPointId, PointViewing};
 use orb_features::matching::{HISTO_LENGTH, TH_LOW, nearest_two, rotation_bin, three_maxima};
 
 /// Thresholds of loop detection (ORB-SLAM2's values by default).
@@ -214,7 +214,7 @@ impl LoopDetector {
             map,
             kc,
             &corrected.to_se3(),
-            points.difference(&already).copied(),
+            search_points(map, points.difference(&already).copied(), &self.scales).iter(),
             &self.camera,
             &self.scales,
             10.0,
@@ -320,6 +320,32 @@ fn path_length(map: &Map, from: KeyFrameId, to: KeyFrameId) -> f64 {
     centres.windows(2).map(|w| (w[1] - w[0]).norm()).sum()
 }
 
+/// A map point as [`project_and_match`] searches for it: where it is, its descriptor and from
+/// where it can be matched, read from the map once for every keyframe it is searched in (as
+/// ORB-SLAM2 keeps a point's normal and distances until an update).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct SearchPoint {
+    pub(crate) id: MapPointId,
+    /// World position, metres.
+    pub(crate) position: Point3<f64>,
+    pub(crate) descriptor: [u8; 32],
+    pub(crate) view: PointViewing,
+}
+
+/// The [`SearchPoint`]s of `points` (those still in the map, in the order given).
+pub(crate) fn search_points(
+    map: &Map,
+    points: impl Iterator<Item = MapPointId>,
+    scales: &[f32],
+) -> Vec<SearchPoint> {
+    points
+        .filter_map(|id| {
+            let (mp, view) = (map.point(id)?, map.viewing(id, scales)?);
+            Some(SearchPoint { id, position: mp.position, descriptor: mp.descriptor, view })
+        })
+        .collect()
+}
+
 /// ORB-SLAM2's `SearchByProjection(KeyFrame, Scw, …)` and `Fuse(KeyFrame, Scw, …)`: each of
 /// `points` seen from `camera_from_world` — in front, in the image, within its scale-invariance
 /// distances, under 60° from its mean viewing direction — is matched to the nearest descriptor
@@ -327,11 +353,11 @@ fn path_length(map: &Map, from: KeyFrameId, to: KeyFrameId) -> f64 {
 /// `radius_px` × that level's scale. Matched keypoints are marked in `taken`; `projectable`
 /// counts the points that passed the geometric checks. Returns `(keypoint, point)` pairs.
 #[expect(clippy::too_many_arguments, reason = "one search, its pose, camera and bookkeeping")]
-pub(crate) fn project_and_match(
+pub(crate) fn project_and_match<'a>(
     map: &Map,
     kf: &KeyFrame,
     camera_from_world: &Se3,
-    points: impl Iterator<Item = MapPointId>,
+    points: impl Iterator<Item = &'a SearchPoint>,
     camera: &Pinhole,
     scales: &[f32],
     radius_px: f64,
@@ -340,11 +366,15 @@ pub(crate) fn project_and_match(
 ) -> Vec<(usize, MapPointId)> {
     let centre = camera_from_world.inverse().translation.vector;
     let top = scales.len().saturating_sub(1);
+    let grid = KeyFrameGrid::new(&kf.features);
     let mut out = Vec::new();
-    for p in points {
-        let (Some(mp), Some(view)) = (map.point(p), map.viewing(p, scales)) else { continue };
-        let Some(uv) = camera.project(&(camera_from_world * mp.position)) else { continue };
-        let ray = mp.position.coords - centre;
+    let mut candidates = Vec::new();
+    for &SearchPoint { id: p, position, descriptor, view } in points {
+        if map.point(p).is_none() {
+            continue;
+        }
+        let Some(uv) = camera.project(&(camera_from_world * position)) else { continue };
+        let ray = position.coords - centre;
         let distance = ray.norm();
         if distance < 0.8 * view.min_distance_m || distance > 1.2 * view.max_distance_m {
             continue;
@@ -355,15 +385,22 @@ pub(crate) fn project_and_match(
         *projectable += 1;
         let level = view.predicted_level(distance, scales).min(top);
         let radius = radius_px * f64::from(scales.get(level).copied().unwrap_or(1.0));
-        let candidates = kf.features.iter().enumerate().filter(|(i, f)| {
-            let l = f.octave as usize;
-            !taken[*i]
-                && (l + 1 == level || l == level)
-                && (f64::from(f.x) - uv.x).abs() < radius
-                && (f64::from(f.y) - uv.y).abs() < radius
-        });
+        // The grid's window, a pixel wider than the exact test (which is in f64), in index order
+        // so that ties go to the lower index.
+        candidates.clear();
+        candidates.extend(grid.near(&kf.features, uv.x as f32, uv.y as f32, radius as f32 + 1.0).filter(
+            |&i| {
+                let f = &kf.features[i];
+                let l = f.octave as usize;
+                !taken[i]
+                    && (l + 1 == level || l == level)
+                    && (f64::from(f.x) - uv.x).abs() < radius
+                    && (f64::from(f.y) - uv.y).abs() < radius
+            },
+        ));
+        candidates.sort_unstable();
         if let Some((i, best, _)) =
-            nearest_two(&mp.descriptor, candidates.map(|(i, _)| (i, kf.descriptors[i])))
+            nearest_two(&descriptor, candidates.iter().map(|&i| (i, kf.descriptors[i])))
             && best <= TH_LOW
         {
             taken[i] = true;

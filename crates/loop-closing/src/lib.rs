@@ -23,7 +23,7 @@ pub mod detect;
 pub mod global;
 pub mod vocabulary;
 
-pub use correct::{LoopCorrection, LoopCorrector};
+pub use correct::{LoopCorrection, LoopCorrector, PendingCorrection};
 pub use detect::{DetectedLoop, LoopConfig, LoopDetector};
 pub use global::{GlobalBa, GlobalBaReport, OptimizedMap};
 pub use vocabulary::{TrainParams, Vocabulary, VocabularyError, Weighting};

@@ -12,11 +12,13 @@
 pub mod bow;
 pub mod checksum;
 pub mod file;
+pub mod grid;
 pub mod ids;
 mod observations;
 pub mod window;
 
 pub use file::{MapFileError, MapFileInfo};
+pub use grid::KeyFrameGrid;
 pub use ids::{IdMap, IdSet};
 pub use observations::Observations;
 pub use window::{Applied, Window, WindowObservation};

@@ -27,7 +27,8 @@ use bundle_adjust::ba::{BaObservation, Problem, solve_rejecting_outliers};
 use geometry::nalgebra::{Matrix3, Matrix4, Point3, Vector3};
 use geometry::{Pinhole, Se3};
 use map::{
-    Feature, KeyFrame, KeyFrameId, Map, MapEdit, MapPointId, PointViewing, SharedMap, Window, hamming,
+    Feature, KeyFrame, KeyFrameGrid, KeyFrameId, Map, MapEdit, MapPointId, PointViewing, SharedMap, Window,
+    hamming,
 };
 
 /// Descriptor distance for accepting a match (ORB-SLAM2's `TH_LOW`).
@@ -130,50 +131,6 @@ pub struct LocalMapper {
     queue: Option<Arc<AtomicUsize>>,
     /// Points created in the last keyframes, still on probation.
     recent: VecDeque<MapPointId>,
-}
-
-/// Keypoints of a keyframe bucketed in 32-pixel cells for window searches.
-struct Grid {
-    cell: f32,
-    cols: usize,
-    rows: usize,
-    cells: Vec<Vec<usize>>,
-}
-
-impl Grid {
-    const CELL: f32 = 32.0;
-
-    fn new(features: &[Feature], size: (usize, usize)) -> Self {
-        let cols = (size.0 as f32 / Self::CELL).ceil().max(1.0) as usize;
-        let rows = (size.1 as f32 / Self::CELL).ceil().max(1.0) as usize;
-        let mut cells = vec![Vec::new(); cols * rows];
-        for (i, f) in features.iter().enumerate() {
-            let (cx, cy) = ((f.x / Self::CELL) as usize, (f.y / Self::CELL) as usize);
-            if cx < cols && cy < rows {
-                cells[cy * cols + cx].push(i);
-            }
-        }
-        Self { cell: Self::CELL, cols, rows, cells }
-    }
-
-    /// Keypoints within `radius` of `(x, y)`.
-    fn near<'a>(
-        &'a self,
-        features: &'a [Feature],
-        x: f32,
-        y: f32,
-        radius: f32,
-    ) -> impl Iterator<Item = usize> + 'a {
-        let clamp = |v: f32, n: usize| (v / self.cell).floor().clamp(0.0, (n - 1) as f32) as usize;
-        let (x0, x1) = (clamp(x - radius, self.cols), clamp(x + radius, self.cols));
-        let (y0, y1) = (clamp(y - radius, self.rows), clamp(y + radius, self.rows));
-        (y0..=y1).flat_map(move |cy| (x0..=x1).map(move |cx| cy * self.cols + cx)).flat_map(move |c| {
-            self.cells[c].iter().copied().filter(move |&i| {
-                let f = &features[i];
-                (f.x - x).abs() <= radius && (f.y - y).abs() <= radius
-            })
-        })
-    }
 }
 
 impl LocalMapper {
@@ -352,7 +309,7 @@ impl LocalMapper {
     fn find_in(
         &self,
         map: &Map,
-        grid: &Grid,
+        grid: &KeyFrameGrid,
         target: KeyFrameId,
         position: &Point3<f64>,
         descriptor: &[u8; 32],
@@ -428,13 +385,13 @@ impl LocalMapper {
         edit: &mut impl MapEdit,
         keyframe: KeyFrameId,
         neighbours: &[KeyFrameId],
-        grids: &mut BTreeMap<KeyFrameId, Grid>,
+        grids: &mut BTreeMap<KeyFrameId, KeyFrameGrid>,
     ) -> usize {
         let map = edit.map();
         for &k in neighbours {
             self.grid(grids, map, k);
         }
-        let grids: Vec<(KeyFrameId, &Grid)> =
+        let grids: Vec<(KeyFrameId, &KeyFrameGrid)> =
             neighbours.iter().filter_map(|&k| grids.get(&k).map(|g| (k, g))).collect();
         let Some(kf) = map.keyframe(keyframe) else { return 0 };
         let world_from_camera = kf.camera_from_world.inverse();
@@ -542,12 +499,12 @@ impl LocalMapper {
     /// The window-search grid of keyframe `k`, built on first use.
     fn grid<'g>(
         &self,
-        grids: &'g mut BTreeMap<KeyFrameId, Grid>,
+        grids: &'g mut BTreeMap<KeyFrameId, KeyFrameGrid>,
         map: &Map,
         k: KeyFrameId,
-    ) -> Option<&'g Grid> {
+    ) -> Option<&'g KeyFrameGrid> {
         let features = &map.keyframe(k)?.features;
-        Some(grids.entry(k).or_insert_with(|| Grid::new(features, self.camera.size)))
+        Some(grids.entry(k).or_insert_with(|| KeyFrameGrid::new(features)))
     }
 
     /// ORB-SLAM2's `SearchInNeighbors`: the keyframe's points are searched in its neighbours (and
@@ -559,7 +516,7 @@ impl LocalMapper {
         edit: &mut impl MapEdit,
         keyframe: KeyFrameId,
         neighbours: &[KeyFrameId],
-        grids: &mut BTreeMap<KeyFrameId, Grid>,
+        grids: &mut BTreeMap<KeyFrameId, KeyFrameGrid>,
     ) -> usize {
         let map = edit.map();
         let mut targets: BTreeSet<KeyFrameId> = BTreeSet::new();
@@ -603,7 +560,7 @@ impl LocalMapper {
     fn fuse_into(
         &self,
         edit: &mut impl MapEdit,
-        grid: &Grid,
+        grid: &KeyFrameGrid,
         target: KeyFrameId,
         points: &[MapPointId],
     ) -> usize {

@@ -484,7 +484,7 @@ fn process_memory_kib(field: &str) -> Option<u64> {
 /// the process's resident memory (MiB, empty where unknown).
 fn frames_csv(report: &RunReport, resident_kib: &[Option<u64>]) -> String {
     let mut out = String::from(
-        "index,timestamp_s,state,tracked_points,keyframe,extract_ms,track_ms,mapping_ms,local_ba_ms,ba_keyframes,ba_points,culled_keyframes,map_keyframes,map_points,resident_mib\n",
+        "index,timestamp_s,state,tracked_points,keyframe,extract_ms,track_ms,map_wait_ms,mapping_ms,local_ba_ms,ba_keyframes,ba_points,culled_keyframes,map_keyframes,map_points,resident_mib\n",
     );
     for (i, f) in report.frames.iter().enumerate() {
         let resident = resident_kib
@@ -500,13 +500,14 @@ fn frames_csv(report: &RunReport, resident_kib: &[Option<u64>]) -> String {
             (false, TrackingState::NotInitialized) => "not_initialized",
         };
         out += &format!(
-            "{},{:.6},{state},{},{},{:.3},{:.3},{:.3},{:.3},{},{},{},{},{},{resident}\n",
+            "{},{:.6},{state},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{},{},{},{},{},{resident}\n",
             f.index,
             f.timestamp_s,
             f.tracked_points,
             u8::from(f.new_keyframe),
             f.extract_ms,
             f.track_ms,
+            f.map_wait_ms,
             mapping.map_or(0.0, |m| m.total_ms),
             mapping.map_or(0.0, |m| m.ba_ms),
             mapping.map_or(0, |m| m.ba_keyframes),
@@ -532,6 +533,8 @@ fn mean(values: &[f64]) -> f64 {
 pub(crate) struct Timings {
     pub(crate) extract_ms: Vec<f64>,
     pub(crate) track_ms: Vec<f64>,
+    /// Of the tracking time, the wait for the map.
+    pub(crate) map_wait_ms: Vec<f64>,
     /// Local mapping of the frames that made a keyframe.
     pub(crate) mapping_ms: Vec<f64>,
     fps: Vec<f64>,
@@ -542,6 +545,7 @@ pub(crate) fn timings(report: &RunReport) -> Timings {
     Timings {
         extract_ms: processed.iter().map(|f| f.extract_ms).collect(),
         track_ms: processed.iter().map(|f| f.track_ms).collect(),
+        map_wait_ms: processed.iter().map(|f| f.map_wait_ms).collect(),
         mapping_ms: report.mapping_reports().map(|m| m.total_ms).collect(),
         fps: processed
             .iter()
@@ -622,6 +626,7 @@ fn summary_json(
         "stage_ms": {
             "extract_mean": mean(&t.extract_ms), "extract_median": median(&mut t.extract_ms),
             "track_mean": mean(&t.track_ms), "track_median": median(&mut t.track_ms),
+            "map_wait_mean": mean(&t.map_wait_ms), "map_wait_median": median(&mut t.map_wait_ms),
             "mapping_per_keyframe_mean": mean(&t.mapping_ms),
             "mapping_per_keyframe_median": median(&mut t.mapping_ms),
         },
@@ -712,6 +717,14 @@ fn table(report: &RunReport, evaluation: Option<&Evaluation>, mode: Mode) -> Str
         median(&mut t.track_ms),
         median(&mut t.mapping_ms)
     );
+    // With a mapping thread: how much of tracking went into waiting for the map.
+    if !report.background.is_empty() {
+        out += &format!(
+            "       tracking waited {:.2} ms a frame for the map (mean; {:.1} % of tracking)\n",
+            mean(&t.map_wait_ms),
+            100.0 * t.map_wait_ms.iter().sum::<f64>() / t.track_ms.iter().sum::<f64>().max(1e-9)
+        );
+    }
     let loops: Vec<String> =
         report.loops().map(|l| format!("{}→{} ({} matches)", l.frames.0, l.frames.1, l.matches)).collect();
     let corrected = report.loop_corrections().count();

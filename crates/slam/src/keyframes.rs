@@ -101,7 +101,11 @@ impl KeyframeWorker {
             if let Some((ba, _)) = self.global_ba.take() {
                 ba.cancel();
             }
-            report.loop_correction = Some(self.corrector.correct(&mut map.write(), found));
+            // The essential graph is optimized without the map, so that tracking goes on
+            // meanwhile (ORB-SLAM2 too holds its map lock only to edit).
+            let mut pending = self.corrector.prepare(&mut map.write(), found);
+            pending.optimize();
+            report.loop_correction = Some(pending.apply(&mut map.write()));
             if self.config.global_ba {
                 let camera = &self.camera;
                 self.global_ba =

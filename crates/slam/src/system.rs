@@ -258,8 +258,11 @@ pub struct FrameReport {
     pub new_keyframe: bool,
     /// ORB extraction of both images and stereo matching (or the depth lookup), milliseconds.
     pub extract_ms: f64,
-    /// Tracking, milliseconds.
+    /// Tracking, milliseconds (its wait for the map included).
     pub track_ms: f64,
+    /// Of `track_ms`, the wait for the shared map held by local mapping or loop correction
+    /// (zero in lock-step mode), milliseconds.
+    pub map_wait_ms: f64,
     /// In lock-step mode, what was done for the keyframe it made (local mapping, loop closing);
     /// with a mapping thread that is in [`RunReport::background`].
     pub keyframe: Option<KeyframeReport>,
@@ -760,6 +763,7 @@ fn dropped_report(index: usize, timestamp_s: f64, state: TrackingState) -> Frame
         new_keyframe: false,
         extract_ms: 0.0,
         track_ms: 0.0,
+        map_wait_ms: 0.0,
         keyframe: None,
         warnings: Vec::new(),
         reference: None,
@@ -784,6 +788,7 @@ fn track(tracker: &mut Tracker, extracted: Extracted) -> FrameReport {
         new_keyframe: result.new_keyframe,
         extract_ms,
         track_ms: start.elapsed().as_secs_f64() * 1e3,
+        map_wait_ms: result.map_wait.as_secs_f64() * 1e3,
         keyframe: None,
         warnings,
         reference,

@@ -28,6 +28,7 @@
 //! the path (`tests/track_sequence.rs`).
 
 use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 use bundle_adjust::ba::{BaObservation, Problem};
 use bundle_adjust::pose::{Observation, optimize_pose};
@@ -67,6 +68,9 @@ pub struct TrackResult {
     pub tracked_points: usize,
     /// Whether it became a keyframe.
     pub new_keyframe: bool,
+    /// Time spent waiting for the shared map before tracking could start (local mapping or loop
+    /// correction held it); part of the frame's tracking time.
+    pub map_wait: Duration,
 }
 
 /// Thresholds of the tracker (ORB-SLAM2's values by default).
@@ -434,11 +438,13 @@ impl Tracker {
     /// Tracks one frame and returns what happened.
     pub fn track(&mut self, frame: Frame) -> TrackResult {
         let shared = Arc::clone(&self.shared);
+        let asked = Instant::now();
         let mut guard = shared.write();
+        let map_wait = asked.elapsed();
         self.map = std::mem::take(&mut *guard);
         let result = self.track_locked(frame);
         *guard = std::mem::take(&mut self.map);
-        result
+        TrackResult { map_wait, ..result }
     }
 
     fn track_locked(&mut self, mut frame: Frame) -> TrackResult {
@@ -453,6 +459,7 @@ impl Tracker {
                     camera_from_world: None,
                     tracked_points: 0,
                     new_keyframe: false,
+                    map_wait: Duration::ZERO,
                 };
             }
             let pose = Se3::identity();
@@ -471,6 +478,7 @@ impl Tracker {
                 camera_from_world: Some(pose),
                 tracked_points: tracked,
                 new_keyframe: true,
+                map_wait: Duration::ZERO,
             };
         }
         // The last tracked frame (none yet in a loaded map: then only relocalization can start).
@@ -597,7 +605,13 @@ impl Tracker {
             .and_then(|r| self.map.keyframe(r).map(|kf| (r, pose * kf.camera_from_world.inverse())));
         self.last = Some((frame, inliers));
         self.state = TrackingState::Ok;
-        TrackResult { state: self.state, camera_from_world: Some(pose), tracked_points, new_keyframe }
+        TrackResult {
+            state: self.state,
+            camera_from_world: Some(pose),
+            tracked_points,
+            new_keyframe,
+            map_wait: Duration::ZERO,
+        }
     }
 
     /// ORB-SLAM2's c1 and its answer to a busy local mapping, for a frame whose c2 holds:
@@ -942,6 +956,7 @@ impl Tracker {
             camera_from_world: None,
             tracked_points: 0,
             new_keyframe: false,
+            map_wait: Duration::ZERO,
         };
         if self.config.localization_only {
             return waiting;
@@ -1010,6 +1025,7 @@ impl Tracker {
             camera_from_world: Some(pose),
             tracked_points: tracked,
             new_keyframe: true,
+            map_wait: Duration::ZERO,
         }
     }
 
@@ -1035,6 +1051,12 @@ impl Tracker {
         if self.config.monocular && self.map.keyframe_count() <= RESET_KEYFRAMES {
             self.reset();
         }
-        TrackResult { state: self.state, camera_from_world: None, tracked_points: 0, new_keyframe: false }
+        TrackResult {
+            state: self.state,
+            camera_from_world: None,
+            tracked_points: 0,
+            new_keyframe: false,
+            map_wait: Duration::ZERO,
+        }
     }
 }
