@@ -367,14 +367,7 @@ mod tests {
     use map::{Feature, KeyFrame};
 
     use super::*;
-
-    const CAMERA: Pinhole = Pinhole { fx: 718.0, fy: 718.0, cx: 607.0, cy: 185.0 };
-    const BF: f64 = 718.0 * 0.54;
-
-    /// Camera `i` 0.5 m along x from the last, looking down +z.
-    fn truth(i: usize) -> Se3 {
-        Se3::from_parts(Translation3::new(0.5 * i as f64, 0.0, 0.0), Default::default()).inverse()
-    }
+    use crate::test_support::{BF, CAMERA, truth};
 
     /// What a test keyframe sees: an existing map point or where to put a new one, and the
     /// point's descriptor.

@@ -9,18 +9,18 @@
 //! a rigid motion (stereo: SE(3)) found by RANSAC on keyframe-to-keyframe matches and a guided
 //! projection of the candidate's neighbourhood.
 //!
-//! Built: loop [`correct`]ion — the loop's group moved, matched points fused, the loop's
-//! neighbourhood fused into the moved keyframes, the essential graph optimized
-//! (`bundle_adjust::pose_graph`), points following their keyframes.
+//! Built: loop [`correct`]ion in Sim(3) — the loop's group moved, matched points fused, the
+//! loop's neighbourhood fused into the moved keyframes, the essential graph optimized
+//! (`bundle_adjust::pose_graph`) without the map, points following their keyframes.
 //!
 //! Built: the [`global`] bundle adjustment after a loop, on its own thread, its result carried
 //! to the keyframes and points made meanwhile.
-//!
-//! Planned (the loop closing issue): Sim(3) for monocular loops.
 
 pub mod correct;
 pub mod detect;
 pub mod global;
+#[cfg(test)]
+mod test_support;
 pub mod vocabulary;
 
 pub use correct::{LoopCorrection, LoopCorrector, PendingCorrection};
