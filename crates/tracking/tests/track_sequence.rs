@@ -89,3 +89,35 @@ fn a_busy_mapping_thread_holds_keyframes_back() {
     assert_eq!(held, vec![0], "only the first frame, which starts the map");
     assert!(busy.interrupt_flag().load(std::sync::atomic::Ordering::SeqCst), "local BA interrupted");
 }
+
+/// A frame that comes while another thread (local mapping, loop correction) holds the shared map
+/// waits for it, and says how long: at least the time the map was held after the frame came;
+/// with the map free, no wait.
+#[test]
+fn a_frame_reports_its_wait_for_the_map() {
+    let config = SynthConfig::kitti_like(2, 4);
+    let setup = common::setup_of(&config);
+    let scene = Scene::new(config);
+    let mut tracker = Tracker::new(TrackerConfig::default());
+    let mut extractor = StereoExtractor::new(OrbParams::default()).unwrap();
+    let first = tracker.track(common::stereo_frame(&scene, 0, setup, &mut extractor));
+    assert_eq!(first.state, TrackingState::Ok);
+    assert!(first.map_wait < std::time::Duration::from_millis(20), "a free map: {:?}", first.map_wait);
+    let frame = common::stereo_frame(&scene, 1, setup, &mut extractor);
+    let shared = tracker.shared_map();
+    let (held, release) = std::sync::mpsc::channel();
+    let holder = std::thread::spawn(move || {
+        let _guard = shared.write();
+        held.send(()).unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(80));
+    });
+    release.recv().unwrap();
+    let asked = std::time::Instant::now();
+    let second = tracker.track(frame);
+    let elapsed = asked.elapsed();
+    holder.join().unwrap();
+    assert_eq!(second.state, TrackingState::Ok);
+    eprintln!("waited {:?} of {elapsed:?}", second.map_wait);
+    assert!(second.map_wait >= std::time::Duration::from_millis(60), "waited {:?}", second.map_wait);
+    assert!(second.map_wait <= elapsed);
+}
