@@ -739,8 +739,14 @@ fn table(report: &RunReport, evaluation: Option<&Evaluation>, mode: Mode) -> Str
     }
     for g in report.global_bas() {
         out += &format!(
-            "global BA after the loop at keyframe {}: {} keyframes, {} points in {:.0} ms ({} keyframes, {} points made meanwhile followed)\n",
-            g.loop_keyframe, g.keyframes, g.points, g.solve_ms, g.propagated_keyframes, g.propagated_points
+            "global BA after the loop at keyframe {}: {} keyframes, {} points in {:.0} ms ({} keyframe{}, {} points made meanwhile followed)\n",
+            g.loop_keyframe,
+            g.keyframes,
+            g.points,
+            g.solve_ms,
+            g.propagated_keyframes,
+            if g.propagated_keyframes == 1 { "" } else { "s" },
+            g.propagated_points
         );
     }
     if let Some(e) = evaluation {
