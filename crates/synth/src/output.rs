@@ -11,13 +11,15 @@ use image::ImageEncoder;
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 
 use crate::rng::hash;
-use crate::{Scene, SynthConfig};
+use crate::{Scene, SynthConfig, WorldOptions};
 
 /// Bumped whenever the generator's output changes, so that caches are rebuilt.
-const GENERATOR_VERSION: u32 = 4;
+const GENERATOR_VERSION: u32 = 7;
 const COMPLETE_MARKER: &str = ".synth-complete";
 
-/// Which folder layout to write.
+/// Which folder layout to write. A world with traffic also gets the masks of what moves beside
+/// the images: `mask_0/`, `mask_1/` (KITTI) or `mask/` (TUM), 8-bit PNGs, 255 where a moving
+/// object is seen.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Layout {
     /// KITTI odometry `sequences/NN`: `image_0`, `image_1`, `calib.txt`, `times.txt`, `poses.txt`.
@@ -142,11 +144,18 @@ pub fn write_sequence(
     let times = timestamps(config);
     let ground_truth = Trajectory::from_stamped(times.clone(), config.trajectory.clone())
         .map_err(|e| SynthError::Invalid(e.to_string()))?;
+    let masks = config.world.traffic.is_some();
     match layout {
         Layout::KittiStereo | Layout::KittiMono => {
             mkdir(&dir.join("image_0"))?;
             if layout == Layout::KittiStereo {
                 mkdir(&dir.join("image_1"))?;
+            }
+            if masks {
+                mkdir(&dir.join("mask_0"))?;
+                if layout == Layout::KittiStereo {
+                    mkdir(&dir.join("mask_1"))?;
+                }
             }
             let k = &config.intrinsics;
             let p0 = format!("{:.12e} 0 {:.12e} 0 0 {:.12e} {:.12e} 0 0 0 1 0", k.fx, k.cx, k.fy, k.cy);
@@ -170,6 +179,9 @@ pub fn write_sequence(
         Layout::TumRgbd => {
             mkdir(&dir.join("rgb"))?;
             mkdir(&dir.join("depth"))?;
+            if masks {
+                mkdir(&dir.join("mask"))?;
+            }
             let list = |folder: &str| -> String {
                 let mut s = format!("# {folder} images of a synthetic sequence\n# timestamp filename\n");
                 for t in &times {
@@ -201,10 +213,19 @@ pub fn write_sequence(
                         if let Some(right) = &frame.right {
                             write_gray(&dir.join(format!("image_1/{index:06}.png")), right)?;
                         }
+                        if let Some(mask) = &frame.left_mask {
+                            write_gray(&dir.join(format!("mask_0/{index:06}.png")), mask)?;
+                        }
+                        if let Some(mask) = &frame.right_mask {
+                            write_gray(&dir.join(format!("mask_1/{index:06}.png")), mask)?;
+                        }
                     }
                     Layout::TumRgbd => {
                         let t = times[index];
                         write_gray(&dir.join(format!("rgb/{t:.6}.png")), &frame.left)?;
+                        if let Some(mask) = &frame.left_mask {
+                            write_gray(&dir.join(format!("mask/{t:.6}.png")), mask)?;
+                        }
                         let k = &config.intrinsics;
                         write_depth(
                             &dir.join(format!("depth/{t:.6}.png")),
@@ -252,7 +273,7 @@ fn describe(config: &SynthConfig, layout: Layout) -> String {
         })
         .map(f64::to_bits)
         .collect::<Vec<u64>>();
-    format!(
+    let mut text = format!(
         "synth v{GENERATOR_VERSION}\nlayout {layout:?}\nseed {}\nframes {}\nintrinsics {:?}\nbaseline {}\nrate {}\nsensor {:?}\nposes {:016x}\n",
         config.seed,
         config.trajectory.len(),
@@ -261,7 +282,11 @@ fn describe(config: &SynthConfig, layout: Layout) -> String {
         config.rate_hz,
         config.sensor,
         hash(&poses)
-    )
+    );
+    if config.world != WorldOptions::default() {
+        text += &format!("world {:?}\n", config.world);
+    }
+    text
 }
 
 /// The folder of the sequence `config` in `layout` under `cache_root`, rendering it first unless a

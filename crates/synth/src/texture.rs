@@ -30,6 +30,18 @@ impl Texture {
         size_m: (f32, f32),
         texel: impl Fn(usize, usize) -> f32,
     ) -> Self {
+        Self::with_contrast(width, height, size_m, 1.0, texel)
+    }
+
+    /// The same with the texels' deviations from their mean multiplied by `contrast` (clamped
+    /// at black).
+    pub(crate) fn with_contrast(
+        width: usize,
+        height: usize,
+        size_m: (f32, f32),
+        contrast: f32,
+        texel: impl Fn(usize, usize) -> f32,
+    ) -> Self {
         debug_assert!(width.is_power_of_two() && height.is_power_of_two());
         let mut values = Vec::with_capacity(width * height);
         for y in 0..height {
@@ -37,8 +49,16 @@ impl Texture {
                 values.push(texel(x, y).max(0.0));
             }
         }
+        if contrast != 1.0 {
+            let mean = values.iter().map(|&v| f64::from(v)).sum::<f64>() as f32 / values.len() as f32;
+            for v in &mut values {
+                *v = (mean + contrast * (*v - mean)).max(0.0);
+            }
+        }
+        // Gray levels keep whole steps; factors around 1 (weathering, coverage, grit) spread their
+        // range over the 256 steps.
         let max = values.iter().copied().fold(1e-6f32, f32::max);
-        let scale = if max > 1.5 { 1.0 } else { max / 255.0 };
+        let scale = if max > 4.0 { 1.0 } else { max / 255.0 };
         let mut chain = vec![(width, height, values)];
         while let Some((w, h, last)) = chain.last() {
             if *w == 1 && *h == 1 {

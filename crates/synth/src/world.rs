@@ -6,9 +6,12 @@
 
 use geometry::Se3;
 
+use crate::actors::{self, Actor, ParkedCar, TrafficSite};
 use crate::grid::Grid;
-use crate::rng::Rng;
-use crate::textures::{FACADE_STYLES, Palette};
+use crate::layout::{Layout, lay_out_street};
+use crate::options::WorldOptions;
+use crate::textures::Palette;
+use crate::tunnel::Tunnel;
 
 /// Height of the camera above the road, metres (KITTI's camera height).
 pub const CAMERA_HEIGHT_M: f64 = 1.65;
@@ -27,7 +30,32 @@ pub(crate) enum Material {
     Car,
     Pole,
     Trunk,
+    /// The clean tier's tree crown: an opaque box.
     Canopy,
+    /// A cluster of leaves that lets the background through (foliage).
+    Crown,
+    /// A hedge: leaves, dense but ragged at the top (foliage).
+    Hedge,
+    /// Concrete of a tunnel: its deck and walls.
+    Concrete,
+    /// A tunnel's ceiling lamp: emits light.
+    Lamp,
+    Cyclist,
+    Pedestrian,
+}
+
+impl Material {
+    /// Whether its faces are alpha-tested (leaves): the background shows through, and its back
+    /// faces are seen through the holes of its front ones.
+    pub(crate) fn is_cutout(self) -> bool {
+        matches!(self, Self::Crown | Self::Hedge)
+    }
+
+    /// Whether boxes of it are seen from below (a tunnel's deck and lamps); the rest stand on
+    /// the ground, and their undersides are never in view.
+    pub(crate) fn is_seen_from_below(self) -> bool {
+        matches!(self, Self::Concrete | Self::Lamp)
+    }
 }
 
 /// A vertical box: footprint centred at `(x, z)` with axes `u` (along `axis`) and `w` (across),
@@ -49,10 +77,13 @@ pub(crate) struct Block {
     pub(crate) tone: f32,
     /// Texture offset along `u`, metres, so that neighbouring buildings do not line up.
     pub(crate) offset: f32,
+    /// Seed of this instance's own variation (windows, paint, leaves) where the world has no
+    /// exact repeats.
+    pub(crate) variant: u32,
 }
 
 impl Block {
-    fn corners(&self) -> [(f64, f64); 4] {
+    pub(crate) fn corners(&self) -> [(f64, f64); 4] {
         let (ax, az) = (f64::from(self.axis.0), f64::from(self.axis.1));
         let (hu, hw) = (f64::from(self.half_u), f64::from(self.half_w));
         let (cx, cz) = (f64::from(self.x), f64::from(self.z));
@@ -61,14 +92,25 @@ impl Block {
             .map(|(su, sw)| (cx + su * hu * ax + sw * hw * az, cz + su * hu * az - sw * hw * ax))
     }
 
-    fn bounding_radius(&self) -> f32 {
+    pub(crate) fn bounding_radius(&self) -> f32 {
         self.half_u.hypot(self.half_w)
     }
 }
 
 /// The world a trajectory drives through.
 pub struct World {
+    /// The boxes that stand still.
     pub(crate) blocks: Vec<Block>,
+    /// What moves.
+    pub(crate) actors: Vec<Actor>,
+    pub(crate) tunnels: Vec<Tunnel>,
+    pub(crate) path: PathSamples,
+    /// Unit vector toward the sun (world, y down) when the sun casts shadows.
+    pub(crate) sun: Option<[f32; 3]>,
+    /// Whether instances vary (windows, cars): no exact repeats.
+    pub(crate) unique: bool,
+    /// Whether surfaces are rough (car glass reflects the street).
+    pub(crate) rough: bool,
     /// World `y` of the ground at terrain vertices.
     pub(crate) terrain: Grid,
     /// Distance from the ground point to the path's centre line, metres.
@@ -79,7 +121,7 @@ pub struct World {
 }
 
 /// Dense samples of the camera path on the ground plane.
-struct PathSamples {
+pub(crate) struct PathSamples {
     /// `(x, y_ground, z)` every ≤ 0.5 m.
     points: Vec<[f64; 3]>,
     /// Arc length at each point, metres.
@@ -88,7 +130,7 @@ struct PathSamples {
 
 /// How far the world extends beyond the first and last pose along their headings, metres: the
 /// camera must see a street ahead, not the end of the world.
-const PATH_EXTENSION_M: f64 = 150.0;
+pub(crate) const PATH_EXTENSION_M: f64 = 150.0;
 
 impl PathSamples {
     fn new(poses: &[Se3]) -> Self {
@@ -136,7 +178,7 @@ impl PathSamples {
     }
 
     /// Position, unit tangent `(x, z)` and ground `y` at arc length `s`.
-    fn at(&self, s: f64) -> ([f64; 2], [f64; 2], f64) {
+    pub(crate) fn at(&self, s: f64) -> ([f64; 2], [f64; 2], f64) {
         let i = self
             .arc
             .partition_point(|&a| a < s)
@@ -159,7 +201,7 @@ impl PathSamples {
         [self.points[i][0], self.points[i][2]]
     }
 
-    fn length(&self) -> f64 {
+    pub(crate) fn length(&self) -> f64 {
         self.arc.last().copied().unwrap_or(0.0)
     }
 }
@@ -259,269 +301,90 @@ fn terrain(path: &PathSamples) -> Grid {
     heights
 }
 
-/// Separating-axis overlap test of two footprints (with `clearance` metres between them).
-fn overlaps(a: &Block, b: &Block, clearance: f32) -> bool {
-    let d = (a.x - b.x).hypot(a.z - b.z);
-    if d > a.bounding_radius() + b.bounding_radius() + clearance {
-        return false;
-    }
-    let (ca, cb) = (a.corners(), b.corners());
-    for block in [a, b] {
-        let (ax, az) = (f64::from(block.axis.0), f64::from(block.axis.1));
-        for axis in [(ax, az), (az, -ax)] {
-            let project = |c: &[(f64, f64); 4]| {
-                c.iter().fold((f64::MAX, f64::MIN), |(lo, hi), p| {
-                    let v = p.0 * axis.0 + p.1 * axis.1;
-                    (lo.min(v), hi.max(v))
-                })
-            };
-            let (a0, a1) = project(&ca);
-            let (b0, b1) = project(&cb);
-            if a1 + f64::from(clearance) < b0 || b1 + f64::from(clearance) < a0 {
-                return false;
-            }
-        }
-    }
-    true
-}
-
-/// Blocks by coarse ground cell, for overlap checks while laying out.
-struct Occupancy {
-    cells: std::collections::HashMap<(i64, i64), Vec<usize>>,
-}
-
-impl Occupancy {
-    const CELL: f32 = 16.0;
-
-    fn keys(b: &Block) -> impl Iterator<Item = (i64, i64)> {
-        let r = b.bounding_radius() + 2.0;
-        let (i0, i1) = (((b.x - r) / Self::CELL).floor() as i64, ((b.x + r) / Self::CELL).floor() as i64);
-        let (j0, j1) = (((b.z - r) / Self::CELL).floor() as i64, ((b.z + r) / Self::CELL).floor() as i64);
-        (i0..=i1).flat_map(move |i| (j0..=j1).map(move |j| (i, j)))
-    }
-
-    fn collides(&self, blocks: &[Block], candidate: &Block, clearance: f32) -> bool {
-        Self::keys(candidate).any(|key| {
-            self.cells
-                .get(&key)
-                .is_some_and(|ids| ids.iter().any(|&id| overlaps(&blocks[id], candidate, clearance)))
-        })
-    }
-
-    fn insert(&mut self, id: usize, b: &Block) {
-        for key in Self::keys(b) {
-            self.cells.entry(key).or_default().push(id);
-        }
-    }
-}
-
-struct Layout<'a> {
-    path: &'a PathSamples,
-    road: &'a Grid,
-    terrain: &'a Grid,
-    blocks: Vec<Block>,
-    occupancy: Occupancy,
-}
-
-/// A box to place beside the path.
-struct Candidate {
-    /// Arc length of the footprint centre along the path, metres.
-    s: f64,
-    /// `1` for the right of the path, `-1` for the left.
-    side: f64,
-    /// Distance of the footprint centre from the centre line, metres.
-    lateral: f64,
-    half_u: f32,
-    half_w: f32,
-    /// Top and bottom heights above the ground, metres (negative bottom: buried).
-    top: f32,
-    bottom: f32,
-    material: Material,
-    tone: f32,
-    offset: f32,
-    /// Every footprint point keeps this distance from the centre line, metres.
-    min_road: f32,
-    /// Whether it must not overlap what is placed already.
-    exclusive: bool,
-}
-
-impl Layout<'_> {
-    /// Places a candidate when it keeps clear of the road (and, if exclusive, of other blocks).
-    fn try_place(&mut self, c: &Candidate) -> bool {
-        let (pos, tangent, _) = self.path.at(c.s);
-        let right = [tangent[1], -tangent[0]];
-        let (x, z) = (pos[0] + c.side * c.lateral * right[0], pos[1] + c.side * c.lateral * right[1]);
-        let ground_y = self.terrain.sample(x, z, 0.0);
-        let block = Block {
-            x: x as f32,
-            z: z as f32,
-            axis: (tangent[0] as f32, tangent[1] as f32),
-            half_u: c.half_u,
-            half_w: c.half_w,
-            y_top: ground_y - c.top,
-            y_bottom: ground_y - c.bottom,
-            ground_y,
-            material: c.material,
-            tone: c.tone,
-            offset: c.offset,
-        };
-        let corners = block.corners();
-        let mut probes: Vec<(f64, f64)> = corners.to_vec();
-        for k in 0..4 {
-            let (a, b) = (corners[k], corners[(k + 1) % 4]);
-            for f in [0.25, 0.5, 0.75] {
-                probes.push((a.0 + f * (b.0 - a.0), a.1 + f * (b.1 - a.1)));
-            }
-        }
-        probes.push((x, z));
-        if probes.iter().any(|&(px, pz)| self.road.sample(px, pz, FAR_FROM_ROAD_M) < c.min_road) {
-            return false;
-        }
-        if c.exclusive && self.occupancy.collides(&self.blocks, &block, 0.3) {
-            return false;
-        }
-        let id = self.blocks.len();
-        self.occupancy.insert(id, &block);
-        self.blocks.push(block);
-        true
-    }
-}
-
 impl World {
-    /// Lays out a world around the camera path `poses` (`world_from_camera`, KITTI-style axes).
+    /// Lays out the clean tier's world around the camera path `poses` (`world_from_camera`,
+    /// KITTI-style axes).
     pub fn new(poses: &[Se3], seed: u64) -> Self {
+        Self::with_options(poses, 10.0, seed, &WorldOptions::default())
+    }
+
+    /// Lays out a world with `options` around the camera path `poses` driven at `rate_hz`
+    /// frames a second (traffic keeps clear of the camera at the frames' times).
+    pub fn with_options(poses: &[Se3], rate_hz: f64, seed: u64, options: &WorldOptions) -> Self {
         let path = PathSamples::new(poses);
         let (road_distance, road_arc) = road_fields(&path);
         let terrain = terrain(&path);
-        let palette = Palette::new(seed);
-        let mut layout = Layout {
-            path: &path,
-            road: &road_distance,
-            terrain: &terrain,
-            blocks: Vec::new(),
-            occupancy: Occupancy { cells: Default::default() },
-        };
-        let mut rng = Rng::new(seed);
-        let length = path.length();
-        for (side_index, side) in [-1.0, 1.0].into_iter().enumerate() {
-            let facade =
-                |rng: &mut Rng, s: f64, width: f64, depth: f64, setback: f64, height: f64, min_road: f32| {
-                    Candidate {
-                        s: s + 0.5 * width,
-                        side,
-                        lateral: setback + 0.5 * depth,
-                        half_u: 0.5 * width as f32,
-                        half_w: 0.5 * depth as f32,
-                        top: height as f32,
-                        bottom: -3.0,
-                        material: Material::Facade((rng.next_u64() % FACADE_STYLES as u64) as u8),
-                        tone: rng.range(0.72, 1.2) as f32,
-                        offset: rng.range(0.0, 40.0) as f32,
-                        min_road,
-                        exclusive: true,
-                    }
-                };
-            // Front row of buildings, with gaps.
-            let mut s = rng.range(-4.0, 4.0);
-            while s < length + 10.0 {
-                let (width, depth) = (rng.range(8.0, 22.0), rng.range(8.0, 16.0));
-                let setback = f64::from(SIDEWALK_EDGE_M) + rng.range(0.2, 5.0);
-                let height = rng.range(6.5, 24.0);
-                let candidate = facade(&mut rng, s, width, depth, setback, height, SIDEWALK_EDGE_M - 0.2);
-                let placed = layout.try_place(&candidate);
-                let gap = if rng.chance(0.15) { rng.range(8.0, 18.0) } else { rng.range(0.0, 3.0) };
-                s += if placed { width + gap } else { 2.0 };
-            }
-            // A taller back row, seen above and between the front one.
-            let mut s = rng.range(0.0, 10.0);
-            while s < length + 10.0 {
-                let (width, depth) = (rng.range(12.0, 30.0), rng.range(10.0, 20.0));
-                let setback = f64::from(SIDEWALK_EDGE_M) + rng.range(22.0, 34.0);
-                let height = rng.range(14.0, 38.0);
-                let candidate = facade(&mut rng, s, width, depth, setback, height, SIDEWALK_EDGE_M + 8.0);
-                s += if layout.try_place(&candidate) { width + rng.range(0.0, 6.0) } else { 3.0 };
-            }
-            let small =
-                |s: f64, lateral: f64, half: (f32, f32), span: (f32, f32), material, tone, min_road| {
-                    Candidate {
-                        s,
-                        side,
-                        lateral,
-                        half_u: half.0,
-                        half_w: half.1,
-                        top: span.0,
-                        bottom: span.1,
-                        material,
-                        tone,
-                        offset: (s * 0.37).fract() as f32 * 9.0,
-                        min_road,
-                        exclusive: true,
-                    }
-                };
-            // Parked cars on the road edge, poles and trees on the sidewalk.
-            let mut s = rng.range(0.0, 8.0);
-            while s < length {
-                if rng.chance(0.45) {
-                    let tone = rng.range(0.3, 1.6) as f32;
-                    // Every car its own size and parking offset, as on a real street: identical
-                    // cars at identical offsets make places look alike to place recognition.
-                    // Drawn from a hash of the car's place, not the layout's generator, so the
-                    // rest of the street stays where it was.
-                    let draw = |k: u64, lo: f32, hi: f32| {
-                        lo + (hi - lo) * crate::rng::hash_unit(&[seed, side_index as u64, s.to_bits(), k])
-                    };
-                    let half_length = draw(0, 1.9, 2.45);
-                    let half_width = draw(1, 0.82, 1.0);
-                    let height = draw(2, 1.4, 1.9);
-                    let lateral = 4.9 + f64::from(draw(3, -0.25, 0.25));
-                    layout.try_place(&small(
-                        s,
-                        lateral,
-                        (half_length, half_width),
-                        (height, -0.05),
-                        Material::Car,
-                        tone,
-                        3.9,
-                    ));
-                }
-                s += rng.range(5.5, 9.0);
-            }
-            let mut s = rng.range(0.0, 20.0) + 7.0 * side_index as f64;
-            while s < length {
-                let top = rng.range(5.0, 7.5) as f32;
-                layout.try_place(&small(s, 6.7, (0.1, 0.1), (top, -0.5), Material::Pole, 1.0, 6.3));
-                s += rng.range(18.0, 32.0);
-            }
-            let mut s = rng.range(0.0, 12.0);
-            while s < length {
-                if rng.chance(0.55) {
-                    let tone = rng.range(0.8, 1.2) as f32;
-                    if layout.try_place(&small(s, 7.4, (0.18, 0.18), (3.2, -0.5), Material::Trunk, tone, 6.8))
-                    {
-                        let half = rng.range(1.2, 1.9) as f32;
-                        let top = rng.range(5.5, 7.5) as f32;
-                        // The canopy hangs over its own trunk and the sidewalk.
-                        let canopy = Candidate {
-                            exclusive: false,
-                            ..small(s, 7.4, (half, half), (top, 3.0), Material::Canopy, tone, 5.4)
-                        };
-                        layout.try_place(&canopy);
-                    }
-                }
-                s += rng.range(9.0, 16.0);
-            }
+        let palette = Palette::new(seed, options);
+        let mut layout = Layout::new(&path, &road_distance, &terrain, seed);
+        let parked = lay_out_street(&mut layout, seed, options, palette.facades.len());
+        let tunnels = if options.tunnels { layout.dig_tunnels() } else { Vec::new() };
+        if options.foliage {
+            layout.plant_hedges();
         }
-        let blocks = layout.blocks;
-        Self { blocks, terrain, road_distance, road_arc, palette }
+        let actors = match options.traffic {
+            None => Vec::new(),
+            Some(traffic) => {
+                let (actors, pulled) = {
+                    let blocked = |b: &Block| layout.collides(b, 0.1);
+                    let parked: Vec<ParkedCar> =
+                        parked.into_iter().filter(|p| layout.stands(p.block)).collect();
+                    actors::generate(&TrafficSite {
+                        path: &path,
+                        poses,
+                        rate_hz,
+                        seed,
+                        density: traffic.density,
+                        blocked: &blocked,
+                        parked: &parked,
+                    })
+                };
+                layout.remove(&pulled);
+                actors
+            }
+        };
+        let blocks = layout.standing();
+        Self {
+            blocks,
+            actors,
+            tunnels,
+            path,
+            sun: options.sun.map(|s| s.direction()),
+            unique: options.unique,
+            rough: options.rough,
+            terrain,
+            road_distance,
+            road_arc,
+            palette,
+        }
     }
 
-    /// Number of solid boxes (buildings and clutter).
+    /// Number of static boxes (buildings and clutter).
     pub fn block_count(&self) -> usize {
         self.blocks.len()
+    }
+
+    /// Number of moving objects over the whole sequence.
+    pub fn actor_count(&self) -> usize {
+        self.actors.len()
+    }
+
+    /// Number of tunnels.
+    pub fn tunnel_count(&self) -> usize {
+        self.tunnels.len()
     }
 
     /// World `y` of the ground under `(x, z)`.
     pub fn ground_y(&self, x: f64, z: f64) -> f64 {
         f64::from(self.terrain.sample(x, z, 0.0))
+    }
+
+    /// Whether world point `point` (metres, the trajectory's frame) lies under a tunnel's deck.
+    pub fn under_tunnel(&self, point: [f64; 3]) -> bool {
+        self.daylight(point.map(|v| v as f32)) < 1.0
+    }
+
+    /// Fraction of the open sky's light that reaches `p` (less inside a tunnel).
+    pub(crate) fn daylight(&self, p: [f32; 3]) -> f32 {
+        self.tunnels.iter().map(|t| t.daylight(p)).fold(1.0, f32::min)
     }
 }

@@ -1,23 +1,38 @@
 //! Locating the shared reference data (`../shared/data` beside the workspace) from tests.
 //!
-//! Tests that need real data call [`shared_data`] and return early, with the printed reason, when
-//! it is absent, so that a fresh checkout without the data still passes.
+//! Tests that need real data call [`require`], which fails the test with a message saying where the
+//! data should be when it is absent (CI has it: a test that passes without its data proves
+//! nothing), or [`shared_data`], which returns early with the printed reason.
 #![allow(clippy::print_stderr)]
 
 use std::path::PathBuf;
 
-/// The folder of shared data if it holds `relative`, else `None` after printing why the test skips.
-///
-/// The root is `$SLAM_SHARED_DATA` when set, else `<workspace>/../shared/data`.
-pub fn shared_data(relative: &str) -> Option<PathBuf> {
-    let root = std::env::var_os("SLAM_SHARED_DATA")
+/// The root of the shared data: `$SLAM_SHARED_DATA` when set, else `<workspace>/../shared/data`.
+fn root() -> PathBuf {
+    std::env::var_os("SLAM_SHARED_DATA")
         .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
-    let path = root.join(relative);
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"))
+}
+
+/// The folder of shared data if it holds `relative`, else `None` after printing why the test skips.
+pub fn shared_data(relative: &str) -> Option<PathBuf> {
+    let path = root().join(relative);
     if path.exists() {
         Some(path)
     } else {
         eprintln!("skipping: {} is absent (set SLAM_SHARED_DATA to the shared data folder)", path.display());
         None
     }
+}
+
+/// The path of `relative` in the shared data; panics, naming the path and how to set it, when it
+/// is absent.
+pub fn require(relative: &str) -> PathBuf {
+    let path = root().join(relative);
+    assert!(
+        path.exists(),
+        "{} is absent: this test needs the shared data (set SLAM_SHARED_DATA to its folder)",
+        path.display()
+    );
+    path
 }
