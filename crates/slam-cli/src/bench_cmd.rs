@@ -34,6 +34,9 @@ pub(crate) struct BenchArgs {
 enum BenchCommand {
     /// The paper's Table I (FPS per version) and Table II (ATE, RPE, coverage at the camera rate).
     Paper(PaperArgs),
+    /// The KITTI 03–06 replays in the clean and the hard tier: coverage, ATE, RPE, lost frames,
+    /// relocalizations and loops, and how many of them were false.
+    Robust(crate::robust_cmd::RobustArgs),
 }
 
 #[derive(Debug, Args)]
@@ -85,6 +88,7 @@ struct PaperArgs {
 pub(crate) fn run(args: &BenchArgs) -> Result<()> {
     match &args.command {
         BenchCommand::Paper(paper) => run_paper(paper),
+        BenchCommand::Robust(robust) => crate::robust_cmd::run(robust),
     }
 }
 
@@ -194,6 +198,32 @@ fn measure(sequence: &Arc<Sequence>, setup: &SequenceSetup, config: &SystemConfi
         keyframes: report.keyframes,
         aligned: evaluation.map(|e| (e.reference, e.aligned_estimate)),
     })
+}
+
+/// Draws the ground truth (first, dashed) and the estimates aligned to it as a top view into
+/// `trajectories-<label as a slug>.svg` in `out`; returns the file's name.
+pub(crate) fn write_trajectory_plot(
+    out: &Path,
+    title: &str,
+    label: &str,
+    drawn: &[(String, Trajectory)],
+) -> Result<String> {
+    let series: Vec<plot::Series<'_>> = drawn
+        .iter()
+        .enumerate()
+        .map(|(i, (label, trajectory))| plot::Series {
+            label,
+            trajectory,
+            colour: if i == 0 { "#666666" } else { plot::BAR_COLOURS[(i - 1) % plot::BAR_COLOURS.len()] },
+            dashed: i == 0,
+        })
+        .collect();
+    let svg = plot::top_view_svg(title, &series);
+    let slug: String =
+        label.chars().map(|c| if c.is_ascii_alphanumeric() { c.to_ascii_lowercase() } else { '-' }).collect();
+    let name = format!("trajectories-{slug}.svg");
+    dataset_io::write_atomically(&out.join(&name), svg.as_bytes())?;
+    Ok(name)
 }
 
 fn median(values: &[f64]) -> f64 {
@@ -349,28 +379,8 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
         if !drawn.is_empty() {
             let paced_note =
                 if make2 { format!(", frames at {} Hz", args.realtime_rate) } else { String::new() };
-            let series: Vec<plot::Series<'_>> = drawn
-                .iter()
-                .enumerate()
-                .map(|(i, (label, trajectory))| plot::Series {
-                    label,
-                    trajectory,
-                    colour: if i == 0 {
-                        "#666666"
-                    } else {
-                        plot::BAR_COLOURS[(i - 1) % plot::BAR_COLOURS.len()]
-                    },
-                    dashed: i == 0,
-                })
-                .collect();
-            let svg = plot::top_view_svg(&format!("{} {mode_name}{paced_note}", b.name), &series);
-            let slug: String = format!("{} {mode_name}", b.name)
-                .chars()
-                .map(|c| if c.is_ascii_alphanumeric() { c.to_ascii_lowercase() } else { '-' })
-                .collect();
-            let name = format!("trajectories-{slug}.svg");
-            dataset_io::write_atomically(&args.out.join(&name), svg.as_bytes())?;
-            plots.push(name);
+            let label = format!("{} {mode_name}", b.name);
+            plots.push(write_trajectory_plot(&args.out, &format!("{label}{paced_note}"), &label, &drawn)?);
         }
     }
     for (row, v) in versions.iter().enumerate() {

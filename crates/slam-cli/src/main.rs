@@ -6,6 +6,7 @@ mod eval;
 mod extract;
 mod posegraph_cmd;
 mod progress;
+mod robust_cmd;
 mod run_cmd;
 mod synth_cmd;
 #[cfg(feature = "rerun")]
@@ -24,7 +25,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Benchmarks: `bench paper` reruns the paper's Table I (FPS) and Table II (ATE, RPE, coverage).
+    /// Benchmarks: `bench paper` reruns the paper's Table I (FPS) and Table II (ATE, RPE,
+    /// coverage); `bench robust` the clean and hard tiers' coverage, accuracy and false places.
     Bench(bench_cmd::BenchArgs),
     /// Score an estimated trajectory against ground truth (APE, RPE, KITTI t_rel/r_rel, coverage).
     Eval(eval::EvalArgs),

@@ -93,6 +93,10 @@ pub(crate) struct RunArgs {
     /// Where the built-in sequence and the built-in vocabulary are made and kept between runs.
     #[arg(long)]
     cache: Option<PathBuf>,
+    /// The built-in sequence's world (`--tier hard`: traffic, shadows, tunnels, foliage, motion
+    /// blur…; see `slam synth --help`).
+    #[command(flatten)]
+    world: crate::synth_cmd::WorldArgs,
     /// Bag-of-words vocabulary for relocalization and keyframe matching: `builtin` (trained by
     /// this project on its synthetic frames, built once into --cache), `none`, or a file
     /// (ORB-SLAM2's `ORBvoc.txt` or a binary from `slam vocab`).
@@ -229,6 +233,12 @@ pub(crate) fn vocabulary_from(spec: &str, cache: &Path) -> Result<(Option<Arc<Vo
 
 fn open_dataset(args: &RunArgs) -> Result<(Arc<Sequence>, Option<PathBuf>)> {
     let (root, format) = match &args.dataset {
+        Some(root) if args.world.is_given() => {
+            bail!(
+                "--tier, --with, --without, --motion-blur-ms, --rolling-shutter-ms and --textures make the built-in sequence; {} is a dataset of its own",
+                root.display()
+            )
+        }
         Some(root) => {
             let format = match args.format {
                 Some(FormatArg::Kitti) => DatasetFormat::Kitti,
@@ -245,6 +255,7 @@ fn open_dataset(args: &RunArgs) -> Result<(Arc<Sequence>, Option<PathBuf>)> {
             }
             let mut config = SynthConfig::kitti_like(0, 1);
             config.trajectory = builtin_trajectory(frames);
+            let config = args.world.apply(config)?;
             let (layout, format) = match args.mode {
                 // Monocular reads the left images of the stereo rendering (one cache for both).
                 ModeArg::Stereo | ModeArg::Mono => (Layout::KittiStereo, DatasetFormat::Kitti),

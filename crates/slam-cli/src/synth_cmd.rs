@@ -4,11 +4,101 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use clap::Args;
+use clap::{Args, ValueEnum};
 use slam::dataset_io::{self, TrajectoryFormat};
-use slam::synth::{Layout, Scene, SensorModel, SynthConfig, builtin_trajectory, write_sequence};
+use slam::synth::{
+    Feature, Layout, PhotoTextures, Scene, SensorModel, SynthConfig, Tier, builtin_trajectory, write_sequence,
+};
 
 use crate::progress::Progress;
+
+/// `--tier`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, ValueEnum)]
+pub(crate) enum TierArg {
+    /// A static, evenly lit world and a clean camera.
+    #[default]
+    Clean,
+    /// Traffic, sun and shadows, tunnels, foliage, rough surfaces, no exact repeats,
+    /// auto-exposure and 2 ms of motion blur.
+    Hard,
+}
+
+impl From<TierArg> for Tier {
+    fn from(tier: TierArg) -> Self {
+        match tier {
+            TierArg::Clean => Tier::Clean,
+            TierArg::Hard => Tier::Hard,
+        }
+    }
+}
+
+/// What makes a synthetic world hard, as `slam synth` and `slam run` take it.
+#[derive(Args, Debug, Default)]
+pub(crate) struct WorldArgs {
+    /// The preset: `hard` has every feature below, 2 ms of motion blur and a global shutter.
+    #[arg(long, value_enum, default_value = "clean")]
+    pub(crate) tier: TierArg,
+    /// Features to add to the tier, comma-separated: traffic, sun, tunnels, foliage, rough,
+    /// unique, auto-exposure.
+    #[arg(long, value_delimiter = ',', value_parser = parse_feature)]
+    pub(crate) with: Vec<Feature>,
+    /// Features to take away from the tier (the same names).
+    #[arg(long, value_delimiter = ',', value_parser = parse_feature)]
+    pub(crate) without: Vec<Feature>,
+    /// Exposure time, milliseconds: motion blur over it (default: the tier's; 0 for none).
+    #[arg(long)]
+    pub(crate) motion_blur_ms: Option<f64>,
+    /// Rolling shutter: first to last row, milliseconds (default 0: a global shutter).
+    #[arg(long)]
+    pub(crate) rolling_shutter_ms: Option<f64>,
+    /// Tile facades, road and vegetation from the PNG photographs in this folder.
+    #[arg(long, value_name = "DIR")]
+    pub(crate) textures: Option<PathBuf>,
+}
+
+fn parse_feature(name: &str) -> Result<Feature, String> {
+    name.parse()
+}
+
+impl WorldArgs {
+    /// Whether any of the options was given.
+    pub(crate) fn is_given(&self) -> bool {
+        self.tier != TierArg::Clean
+            || !self.with.is_empty()
+            || !self.without.is_empty()
+            || self.motion_blur_ms.is_some()
+            || self.rolling_shutter_ms.is_some()
+            || self.textures.is_some()
+    }
+
+    /// The tier with the features asked for added or taken away.
+    pub(crate) fn apply(&self, config: SynthConfig) -> Result<SynthConfig> {
+        let mut config = config.with_tier(self.tier.into());
+        let (world, sensor) = (&mut config.world, &mut config.sensor);
+        for &feature in &self.with {
+            feature.set(world, sensor, true);
+        }
+        for &feature in &self.without {
+            feature.set(world, sensor, false);
+        }
+        if let Some(ms) = self.motion_blur_ms {
+            if !(0.0..=100.0).contains(&ms) {
+                bail!("--motion-blur-ms {ms}: an exposure of 0 to 100 ms");
+            }
+            sensor.exposure_ms = ms;
+        }
+        if let Some(ms) = self.rolling_shutter_ms {
+            if !(0.0..=100.0).contains(&ms) {
+                bail!("--rolling-shutter-ms {ms}: a readout of 0 to 100 ms");
+            }
+            sensor.readout_ms = ms;
+        }
+        if let Some(dir) = &self.textures {
+            world.photo_textures = Some(std::sync::Arc::new(PhotoTextures::load(dir)?));
+        }
+        Ok(config)
+    }
+}
 
 #[derive(Args, Debug)]
 pub(crate) struct SynthArgs {
@@ -36,6 +126,8 @@ pub(crate) struct SynthArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
+    #[command(flatten)]
+    world: WorldArgs,
 }
 
 pub(crate) fn run(args: &SynthArgs) -> Result<()> {
@@ -54,8 +146,13 @@ pub(crate) fn run(args: &SynthArgs) -> Result<()> {
     if config.trajectory.is_empty() {
         bail!("--frames must be at least 1");
     }
+    let mut config = args.world.apply(config)?;
     if args.ideal_sensor {
-        config.sensor = SensorModel::ideal();
+        config.sensor = SensorModel {
+            exposure_ms: config.sensor.exposure_ms,
+            readout_ms: config.sensor.readout_ms,
+            ..SensorModel::ideal()
+        };
     }
     let layout = if args.rgbd {
         Layout::TumRgbd
@@ -73,11 +170,14 @@ pub(crate) fn run(args: &SynthArgs) -> Result<()> {
     write_sequence(&scene, &args.out, layout, threads, &|done| progress.update(done))
         .with_context(|| format!("writing {}", args.out.display()))?;
     let total_s = start.elapsed().as_secs_f64();
+    let world = scene.world();
     println!(
-        "{} frames ({layout:?}) in {total_s:.1} s ({:.1} frames/s, world layout {layout_s:.2} s, {} boxes) -> {}",
+        "{} frames ({layout:?}) in {total_s:.1} s ({:.1} frames/s, world layout {layout_s:.2} s, {} boxes, {} moving objects, {} tunnels) -> {}",
         frames,
         frames as f64 / (total_s - layout_s).max(1e-9),
-        scene.world().block_count(),
+        world.block_count(),
+        world.actor_count(),
+        world.tunnel_count(),
         args.out.display()
     );
     Ok(())
