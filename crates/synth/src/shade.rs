@@ -351,7 +351,7 @@ fn car_albedo(block: &Block, look: &CarLook, which: u32, h: f32, up: f32, footpr
 /// car, dark below.
 fn reflection(block: &Block, sky: f32, h: f32, v: f32, half: f32, footprint: f32) -> f32 {
     let step = fast_floor(h / 0.35);
-    let skyline = half * (0.5 * tone_of(block, 0x5C1 + step as u64, -1.0, 1.0) - 0.1);
+    let skyline = half * (0.5 * tone_of(block, 0x5C1_u64.wrapping_add(step as u64), -1.0, 1.0) - 0.1);
     35.0 + (sky - 35.0) * band(v, half + skyline, half - skyline, footprint)
 }
 
