@@ -58,6 +58,7 @@ fn benches(c: &mut Criterion) {
             vocabulary: Some(Arc::new(vocabulary.clone())),
             loop_correction: true,
             global_ba: true,
+            confirm_loops: true,
             initial_map: None,
             stop: None,
             profiler: None,

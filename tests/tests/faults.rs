@@ -7,9 +7,12 @@
 mod support;
 
 use dataset_io::{DatasetFormat, Sequence, TrajectoryFormat};
+use slam::metrics::AlignMode;
 use slam::synth::{Layout, builtin_trajectory};
+use slam::system::SystemConfig;
 use slam::system::{Mode, RunReport};
-use support::{copy_sequence, replace_image, run, score, synthetic};
+use slam::tracking::tracker::TrackerConfig;
+use support::{config, copy_sequence, replace_image, run, run_with, score, score_trajectory, synthetic};
 
 /// Frames of the sequence the faults are injected into.
 const FRAMES: usize = 120;
@@ -20,7 +23,8 @@ fn damaged_copy() -> tempfile::TempDir {
 }
 
 /// The trajectory files a run writes hold one line per processed frame in order (KITTI: every
-/// frame, tracked or not; TUM: the tracked ones), and read back.
+/// frame, tracked or not; TUM: the ones with a pose in the first map, which is every tracked one
+/// unless a new map started and was never merged), and read back.
 fn check_trajectory_files(report: &RunReport, n: usize) {
     let dir = tempfile::tempdir_in(env!("CARGO_TARGET_TMPDIR")).expect("folder");
     let kitti = dir.path().join("trajectory_kitti.txt");
@@ -31,7 +35,11 @@ fn check_trajectory_files(report: &RunReport, n: usize) {
     let tum = dir.path().join("trajectory_tum.txt");
     dataset_io::write_trajectory(&tum, &report.trajectory(), TrajectoryFormat::Tum).expect("write");
     let read = dataset_io::read_trajectory(&tum, TrajectoryFormat::Tum).expect("read back");
-    assert_eq!(read.len(), report.tracked(), "one TUM line per tracked frame");
+    let in_first = report.frames.iter().filter(|f| f.camera_from_world.is_some() && f.map == Some(0)).count();
+    assert_eq!(read.len(), in_first, "one TUM line per frame posed in the first map");
+    if report.frame_maps() == [0] {
+        assert_eq!(read.len(), report.tracked(), "one map: every tracked frame in it");
+    }
 }
 
 /// A 1241×376 frame of sensor noise: uniform random pixels (xorshift from `seed`).
@@ -182,7 +190,7 @@ fn fifty_white_noise_and_black_frames_are_lost_and_relocalized_after() {
 /// 40 frames down a street at 1 m a frame, a right turn of 90° in `steps` frames (yaw about the
 /// camera's down axis, 0.15 m a frame meanwhile), then 50 frames down the cross street at 1 m a
 /// frame. Returns the run, its sequence and the frame the turn starts at.
-fn quarter_turn(steps: usize) -> (std::sync::Arc<Sequence>, RunReport, usize) {
+fn quarter_turn(steps: usize, config: &SystemConfig) -> (std::sync::Arc<Sequence>, RunReport, usize) {
     use geometry::Se3;
     use geometry::nalgebra::{Translation3, UnitQuaternion, Vector3};
     const TURN: usize = 40;
@@ -208,7 +216,7 @@ fn quarter_turn(steps: usize) -> (std::sync::Arc<Sequence>, RunReport, usize) {
     }
     let n = poses.len();
     let dir = synthetic(poses, Layout::KittiStereo);
-    let (sequence, report) = run(&dir, DatasetFormat::Kitti, Mode::Stereo, true, None);
+    let (sequence, report) = run_with(&dir, DatasetFormat::Kitti, config);
     assert_eq!(report.frames.len(), n, "every frame reported");
     check_trajectory_files(&report, n);
     (sequence, report, TURN)
@@ -235,7 +243,7 @@ fn position_errors(sequence: &Sequence, report: &RunReport) -> Vec<(usize, f64)>
 #[test]
 fn a_quarter_turn_in_two_frames_is_tracked_through() {
     use slam::tracking::tracker::TrackingState;
-    let (sequence, report, turn) = quarter_turn(2);
+    let (sequence, report, turn) = quarter_turn(2, &config(Mode::Stereo, true, None));
     let errors = position_errors(&sequence, &report);
     let worst = errors.iter().map(|e| e.1).fold(0.0, f64::max);
     eprintln!(
@@ -248,18 +256,22 @@ fn a_quarter_turn_in_two_frames_is_tracked_through() {
 }
 
 /// A quarter turn between two frames: no overlap is left (KITTI's field of view is 81°), and the
-/// cross street is a scene the map has never seen. Tracking is lost at the turn and, as in
-/// ORB-SLAM2 (stereo keeps its map and waits to relocalize), stays lost; no frame after it gets
-/// a wrong pose, and the report says so.
+/// cross street is a scene the map has never seen. Tracking is lost at the turn; as ORB-SLAM2
+/// (`new_map_after` 0: stereo keeps its map and waits to relocalize) it stays lost, and no frame
+/// after it gets a wrong pose.
 #[test]
-fn an_instant_quarter_turn_into_an_unmapped_street_is_lost_never_misplaced() {
+fn an_instant_quarter_turn_into_an_unmapped_street_is_lost_never_misplaced_without_new_maps() {
     use slam::tracking::tracker::TrackingState;
-    let (sequence, report, turn) = quarter_turn(1);
+    let orbslam2 = SystemConfig {
+        tracker: TrackerConfig { new_map_after: 0, ..TrackerConfig::default() },
+        ..config(Mode::Stereo, true, None)
+    };
+    let (sequence, report, turn) = quarter_turn(1, &orbslam2);
     let errors = position_errors(&sequence, &report);
-    let lost = report.frames.iter().filter(|f| f.state == TrackingState::Lost).count();
+    let lost = report.frames.iter().filter(|f| f.is_lost()).count();
     let worst = errors.iter().map(|e| e.1).fold(0.0, f64::max);
     eprintln!(
-        "instant quarter turn at frame {turn}: {} of {} frames with a pose, {lost} lost, {} relocalizations, worst position error {worst:.3} m",
+        "instant quarter turn at frame {turn}, no new maps: {} of {} frames with a pose, {lost} lost, {} relocalizations, worst position error {worst:.3} m",
         errors.len(),
         report.frames.len(),
         report.relocalizations
@@ -270,12 +282,96 @@ fn an_instant_quarter_turn_into_an_unmapped_street_is_lost_never_misplaced() {
     assert_eq!(lost, report.frames.len() - report.tracked(), "lost frames are the frames without a pose");
 }
 
+/// The same instant quarter turn with the atlas: lost at the turn, a new map from the third
+/// frame after it at the latest, every frame after that tracked in it. The route never returns,
+/// so the maps stay apart: the first map's frames are where the truth has them, the new map's
+/// are right in its own world (after one SE(3) alignment of it alone), and each has its own
+/// trajectory.
+#[test]
+fn an_instant_quarter_turn_into_an_unmapped_street_starts_a_new_map() {
+    use slam::tracking::tracker::TrackingState;
+    let (sequence, report, turn) = quarter_turn(1, &config(Mode::Stereo, true, None));
+    let maps = report.map.read().maps().to_vec();
+    let started = report.frames.iter().position(|f| f.map == Some(1));
+    let first_map_error = position_errors(&sequence, &report)
+        .into_iter()
+        .filter(|&(i, _)| report.frames[i].map == Some(0))
+        .map(|e| e.1)
+        .fold(0.0, f64::max);
+    let second = report.map_trajectory(1);
+    let e = score_trajectory(&sequence, &second, AlignMode::Se3);
+    eprintln!(
+        "instant quarter turn at frame {turn}: {} maps, the new one from frame {started:?} with {} frames (ATE {:.3} m, worst {:.3} m in its own world), first map worst {first_map_error:.3} m",
+        maps.len(),
+        second.len(),
+        e.ape_translation.rmse,
+        e.ape_translation.max
+    );
+    assert!(report.frames[..turn].iter().all(|f| f.state == TrackingState::Ok), "tracked before the turn");
+    assert_eq!(report.frames[turn].state, TrackingState::Lost, "the turn is not trackable");
+    assert_eq!(maps.len(), 2, "one new map");
+    assert!(maps[1].merged_into.is_none(), "nothing to merge with");
+    let started = started.expect("a new map");
+    assert!(started <= turn + 3, "the new map starts at frame {started}");
+    assert!(report.frames[started..].iter().all(|f| f.map == Some(1)), "every later frame tracked in it");
+    assert!(first_map_error < 0.15, "a frame of the first map placed {first_map_error} m from the truth");
+    assert!(e.ape_translation.max < 0.15, "the new map is {} m off its own alignment", e.ape_translation.max);
+}
+
+/// Ten black frames on the first pass through the built-in route's first street (90–99, before
+/// any loop): nothing maps the street beyond them, so no relocalization can place the frames
+/// after. A new map starts within three frames of the images returning, every frame after is
+/// tracked, and when the route comes back to its start the loop merges the new map into the
+/// first: one world for the whole run, whose ATE stays under 0.03 % of the path (the same run
+/// without the black frames: 0.005 %; the merged map is tied to the first only where the loop
+/// fused them, the ten frames' gap stays open), and no frame more than 0.5 m from the truth (one
+/// SE(3) alignment of the run).
+#[test]
+fn a_blackout_on_a_first_pass_starts_a_new_map_that_the_loop_merges() {
+    const FRAMES: usize = 700;
+    let black = 90..100;
+    let source = synthetic(builtin_trajectory(800), Layout::KittiStereo);
+    let dir = copy_sequence(&source);
+    let image = dataset_io::GrayImage::new(1241, 376);
+    for i in black.clone() {
+        for sub in ["image_0", "image_1"] {
+            replace_image(dir.path(), sub, i, &image);
+        }
+    }
+    let (sequence, report) = run(dir.path(), DatasetFormat::Kitti, Mode::Stereo, true, Some(FRAMES));
+    let maps = report.map.read().maps().to_vec();
+    let started = report.frames[black.end..].iter().position(|f| f.camera_from_world.is_some());
+    let e = score(&sequence, &report);
+    let worst = e.ape_translation.max;
+    eprintln!(
+        "black frames {black:?}: {} maps ({maps:?}), tracked again from frame {:?}, {} of {FRAMES} frames with a pose, ATE {:.3} m ({:.4} % of the path), worst {worst:.3} m",
+        maps.len(),
+        started.map(|s| s + black.end),
+        report.tracked(),
+        e.ape_translation.rmse,
+        100.0 * e.ape_translation.rmse / e.path_length_m
+    );
+    assert_eq!(maps.len(), 2, "one new map");
+    let started = started.expect("tracked again") + black.end;
+    assert!(started < black.end + 3, "the new map starts at frame {started}");
+    assert!(
+        report.frames[started..].iter().all(|f| f.camera_from_world.is_some()),
+        "every later frame tracked"
+    );
+    assert_eq!(maps[1].merged_into.map(|m| m.0), Some(0), "the loop merges the new map into the first");
+    assert!(report.frames.iter().all(|f| f.camera_from_world.is_none() || f.map == Some(0)), "one world");
+    assert_eq!(report.tracked(), FRAMES - black.len());
+    let ate_percent = 100.0 * e.ape_translation.rmse / e.path_length_m;
+    assert!(ate_percent <= 0.03, "ATE {ate_percent} % of the path");
+    assert!(worst < 0.5, "a frame placed {worst} m from the truth");
+    check_trajectory_files(&report, FRAMES);
+}
+
 /// Five bad frames on the first pass of a street (60–62 white, 63–64 noise), so the frames after
 /// them can only be placed against the keyframes just behind: lost on exactly those five, one
 /// relocalization at the first good frame, every later frame tracked.
 #[test]
 fn a_burst_of_bad_frames_on_a_first_pass_is_lost_then_relocalized() {
-    use slam::tracking::tracker::TrackingState;
     let dir = damaged_copy();
     let (w, h) = (1241, 376);
     let white = dataset_io::GrayImage::from_pixel(w, h, [255].into());
@@ -286,8 +382,7 @@ fn a_burst_of_bad_frames_on_a_first_pass_is_lost_then_relocalized() {
         }
     }
     let (sequence, report) = run(dir.path(), DatasetFormat::Kitti, Mode::Stereo, true, None);
-    let lost: Vec<usize> =
-        report.frames.iter().filter(|f| f.state == TrackingState::Lost).map(|f| f.index).collect();
+    let lost: Vec<usize> = report.frames.iter().filter(|f| f.is_lost()).map(|f| f.index).collect();
     let e = score(&sequence, &report);
     let ate_percent = 100.0 * e.ape_translation.rmse / e.path_length_m;
     eprintln!(
@@ -306,7 +401,6 @@ fn a_burst_of_bad_frames_on_a_first_pass_is_lost_then_relocalized() {
 /// bridges the gap by the frame count, and every delivered frame is tracked.
 #[test]
 fn dropped_frames_are_reported_and_bridged() {
-    use slam::tracking::tracker::TrackingState;
     let dir = damaged_copy();
     let gap = 50..56;
     for i in gap.clone() {
@@ -321,7 +415,7 @@ fn dropped_frames_are_reported_and_bridged() {
         let w = &report.frames[i].warnings;
         assert!(w.len() == 1 && w[0].contains(&format!("{i:06}.png")), "frame {i}: {w:?}");
     }
-    assert!(report.frames.iter().all(|f| f.state != TrackingState::Lost), "no frame lost");
+    assert!(report.frames.iter().all(|f| !f.is_lost()), "no frame lost");
     assert_eq!(report.tracked(), FRAMES - gap.len(), "every delivered frame tracked");
     let e = score(&sequence, &report);
     let ate_percent = 100.0 * e.ape_translation.rmse / e.path_length_m;

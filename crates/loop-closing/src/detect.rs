@@ -2,14 +2,18 @@
 //! candidates that stay consistent over three keyframes, then a geometric check —
 //! keyframe-to-keyframe bag-of-words matches of map points, a similarity by RANSAC on them
 //! (three-point Umeyama/Horn fits, inliers by reprojection in both keyframes; the scale held at 1
-//! for stereo and RGB-D, free for a monocular map, [`LoopConfig::fix_scale`]), and a projection
-//! of the candidate's neighbourhood into the current keyframe that must find enough matches.
+//! for stereo and RGB-D, free for a monocular map, [`LoopConfig::fix_scale`]), a projection of
+//! the candidate's neighbourhood into the current keyframe, the similarity refined on the
+//! reprojection error of those matches, and a second projection from it that must find enough
+//! matches. Then, not in ORB-SLAM2, the current keyframe's best covisible keyframes must see the
+//! same place from where the loop puts them ([`LoopConfig::neighbours_to_confirm`]).
 //!
-//! This finds loops and the pose they imply for the current keyframe; correcting the map (loop
-//! fusion, essential graph, global BA) is the next stage and not here yet.
+//! This finds loops and the pose they imply for the current keyframe; [`crate::correct`]
+//! corrects the map.
 
 use std::collections::BTreeSet;
 
+use bundle_adjust::pose::{Measurement, Observation, optimize_pose};
 use geometry::nalgebra::{Point3, Vector2};
 use geometry::sim3::Sim3;
 use geometry::{Pinhole, Se3, SplitMix64, umeyama};
@@ -43,7 +47,17 @@ pub struct LoopConfig {
     /// Hold the loop's scale at 1 (ORB-SLAM2's `bFixScale`: stereo and RGB-D maps are metric);
     /// `false` for a monocular map, whose loops also correct its scale drift.
     pub fix_scale: bool,
+    /// Of the current keyframe's best covisible keyframes (up to [`NEIGHBOURS_CHECKED`]), how
+    /// many must confirm the loop: moved with the current keyframe to where the loop puts it,
+    /// the matched neighbourhood projected into each must match at least half of `min_matches`
+    /// and `min_match_fraction` of its points in view. Not in ORB-SLAM2 (0 turns it off), whose
+    /// loop rests on the current keyframe alone: a loop is then a claim about a place the map
+    /// saw from several keyframes, not about one image.
+    pub neighbours_to_confirm: usize,
 }
+
+/// Covisible keyframes of the current one that [`LoopConfig::neighbours_to_confirm`] looks at.
+pub const NEIGHBOURS_CHECKED: usize = 3;
 
 impl Default for LoopConfig {
     fn default() -> Self {
@@ -56,6 +70,7 @@ impl Default for LoopConfig {
             min_match_fraction: 0.04,
             max_correction_fraction: 0.25,
             fix_scale: true,
+            neighbours_to_confirm: 2,
         }
     }
 }
@@ -90,6 +105,39 @@ pub struct DetectedLoop {
     pub matched_points: Vec<(usize, MapPointId)>,
 }
 
+/// A loop that held on the current keyframe but that its neighbours did not confirm
+/// ([`LoopConfig::neighbours_to_confirm`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RefusedLoop {
+    /// The new keyframe.
+    pub current: KeyFrameId,
+    /// The keyframe the loop would have closed with.
+    pub matched: KeyFrameId,
+    /// Sequence indices of the frames of the two keyframes: `(current, matched)`.
+    pub frames: (usize, usize),
+    /// `current_from_matched` as the loop estimated it (scale 1 unless
+    /// [`LoopConfig::fix_scale`] is off).
+    pub current_from_matched: Sim3,
+    /// Neighbours that confirmed it.
+    pub confirmed: usize,
+}
+
+/// What loop detection found for one keyframe.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LoopSearch {
+    /// The loop, when one was verified.
+    pub found: Option<DetectedLoop>,
+    /// Candidates refused before it (or instead of one) by the neighbourhood check.
+    pub refused: Vec<RefusedLoop>,
+}
+
+/// The outcome of [`LoopDetector::verify`] for a candidate that passed the current keyframe's
+/// checks.
+enum LoopVerdict {
+    Found(DetectedLoop),
+    Refused(RefusedLoop),
+}
+
 /// Detects loops keyframe after keyframe; keeps the consistency groups between calls.
 #[derive(Clone, Debug)]
 pub struct LoopDetector {
@@ -108,12 +156,12 @@ impl LoopDetector {
     }
 
     /// Looks for a loop closed by keyframe `current` (call once per new keyframe, in order).
-    pub fn detect(&mut self, map: &Map, current: KeyFrameId) -> Option<DetectedLoop> {
-        let kf = map.keyframe(current)?;
+    pub fn detect(&mut self, map: &Map, current: KeyFrameId) -> LoopSearch {
+        let Some(kf) = map.keyframe(current) else { return LoopSearch::default() };
         if kf.bow().is_empty()
             || self.last_loop.is_some_and(|l| current < l + self.config.keyframes_after_loop)
         {
-            return None;
+            return LoopSearch::default();
         }
         // The lowest score against its covisible keyframes sets the bar for candidates.
         let neighbours = map.covisible(current, usize::MAX);
@@ -125,13 +173,19 @@ impl LoopDetector {
             .fold(1.0f64, f64::min);
         let candidates = map.loop_candidates(current, min_score);
         let consistent = self.consistent(map, &candidates);
+        let mut search = LoopSearch::default();
         for candidate in consistent {
-            if let Some(found) = self.verify(map, current, candidate) {
-                self.last_loop = Some(current);
-                return Some(found);
+            match self.verify(map, current, candidate) {
+                Some(LoopVerdict::Found(found)) => {
+                    self.last_loop = Some(current);
+                    search.found = Some(found);
+                    break;
+                }
+                Some(LoopVerdict::Refused(refused)) => search.refused.push(refused),
+                None => {}
             }
         }
-        None
+        search
     }
 
     /// ORB-SLAM2's covisibility consistency: a candidate's group (it and its connected
@@ -169,7 +223,7 @@ impl LoopDetector {
         enough
     }
 
-    fn verify(&self, map: &Map, current: KeyFrameId, candidate: KeyFrameId) -> Option<DetectedLoop> {
+    fn verify(&self, map: &Map, current: KeyFrameId, candidate: KeyFrameId) -> Option<LoopVerdict> {
         let (kc, km) = (map.keyframe(current)?, map.keyframe(candidate)?);
         let matches = match_keyframes(map, kc, km);
         if matches.len() < self.config.min_bow_matches {
@@ -202,41 +256,126 @@ impl LoopDetector {
                 points.extend(n.points().map(|(_, p)| p));
             }
         }
-        let already: BTreeSet<MapPointId> = inliers.iter().map(|&i| matches[i].3).collect();
-        let mut taken: Vec<bool> = vec![false; kc.features.len()];
-        for &i in &inliers {
-            taken[matches[i].0] = true;
+        let region = search_points(map, points.iter().copied(), &self.scales);
+        let seeds: Vec<(usize, MapPointId)> = inliers.iter().map(|&i| (matches[i].0, matches[i].3)).collect();
+        let (first, _) = self.search_region(map, kc, &corrected, &region, &seeds);
+        // ORB-SLAM2's `OptimizeSim3` and the search after it: the similarity refined on the
+        // reprojection error of every match, then the neighbourhood searched again from it.
+        let corrected = self.refine(map, kc, &corrected, &first)?;
+        let (matched_points, projectable) = self.search_region(map, kc, &corrected, &region, &[]);
+        let found = matched_points.len();
+        let confirms = |found: usize, projectable: usize, min_matches: usize| {
+            found >= min_matches && found as f64 >= self.config.min_match_fraction * projectable.max(1) as f64
+        };
+        if !confirms(found, projectable, self.config.min_matches) {
+            return None;
         }
-        let mut matched_points: Vec<(usize, MapPointId)> =
-            inliers.iter().map(|&i| (matches[i].0, matches[i].3)).collect();
-        let mut projectable = 0usize;
-        matched_points.extend(project_and_match(
+        let current_from_matched = corrected.compose(&Sim3::from_se3(&km.camera_from_world.inverse()));
+        let correction =
+            (centre(&kc.camera_from_world) - corrected.inverse().transform_point(&Point3::origin())).norm();
+        if correction > self.config.max_correction_fraction * path_length {
+            return None;
+        }
+        let refused = |confirmed| {
+            LoopVerdict::Refused(RefusedLoop {
+                current,
+                matched: candidate,
+                frames: (kc.frame_index, km.frame_index),
+                current_from_matched,
+                confirmed,
+            })
+        };
+        // The current keyframe's best neighbours, moved with it, see the same place.
+        if self.config.neighbours_to_confirm > 0 {
+            let neighbours = map.covisible(current, NEIGHBOURS_CHECKED);
+            let confirmed = neighbours
+                .iter()
+                .filter_map(|&n| map.keyframe(n))
+                .filter(|n| {
+                    let pose = Sim3::from_se3(&(n.camera_from_world * kc.camera_from_world.inverse()))
+                        .compose(&corrected);
+                    let (found, projectable) = self.search_region(map, n, &pose, &region, &[]);
+                    confirms(found.len(), projectable, self.config.min_matches / 2)
+                })
+                .count();
+            if confirmed < self.config.neighbours_to_confirm.min(neighbours.len().max(1)) {
+                return Some(refused(confirmed));
+            }
+        }
+        Some(LoopVerdict::Found(DetectedLoop {
+            current,
+            matched: candidate,
+            frames: (kc.frame_index, km.frame_index),
+            current_from_matched,
+            corrected_camera_from_world: corrected,
+            correction,
+            path_length,
+            inliers: inliers.len(),
+            matches: found,
+            matched_points,
+        }))
+    }
+
+    /// The region's points matched in keyframe `kf` seen from `camera_from_world` (a similarity:
+    /// its `[R | t/s]` reprojects as it does), after the `seeds` already matched: the matches
+    /// and how many region points were in view.
+    fn search_region(
+        &self,
+        map: &Map,
+        kf: &KeyFrame,
+        camera_from_world: &Sim3,
+        region: &[SearchPoint],
+        seeds: &[(usize, MapPointId)],
+    ) -> (Vec<(usize, MapPointId)>, usize) {
+        let mut taken: Vec<bool> = vec![false; kf.features.len()];
+        for &(i, _) in seeds {
+            taken[i] = true;
+        }
+        let known: BTreeSet<MapPointId> = seeds.iter().map(|&(_, p)| p).collect();
+        let mut projectable = seeds.len();
+        let mut matched = seeds.to_vec();
+        matched.extend(project_and_match(
             map,
-            kc,
-            &corrected.to_se3(),
-            search_points(map, points.difference(&already).copied(), &self.scales).iter(),
+            kf,
+            &camera_from_world.to_se3(),
+            region.iter().filter(|p| !known.contains(&p.id)),
             &self.camera,
             &self.scales,
             10.0,
             &mut taken,
             &mut projectable,
         ));
-        let found = matched_points.len();
-        let fraction = found as f64 / (projectable + inliers.len()).max(1) as f64;
-        (found >= self.config.min_matches && fraction >= self.config.min_match_fraction).then_some(
-            DetectedLoop {
-                current,
-                matched: candidate,
-                frames: (kc.frame_index, km.frame_index),
-                current_from_matched,
-                corrected_camera_from_world: corrected,
-                correction,
-                path_length,
-                inliers: inliers.len(),
-                matches: found,
-                matched_points,
-            },
-        )
+        (matched, projectable)
+    }
+
+    /// The similarity `camera_from_world` of keyframe `kf` refined on the reprojection error of
+    /// `matches` (its scale kept: the reprojection of `[R | t/s]` is the similarity's); `None`
+    /// when under `min_inliers` of them are inliers.
+    fn refine(
+        &self,
+        map: &Map,
+        kf: &KeyFrame,
+        initial: &Sim3,
+        matches: &[(usize, MapPointId)],
+    ) -> Option<Sim3> {
+        let observations: Vec<Observation> = matches
+            .iter()
+            .filter_map(|&(i, p)| {
+                let f = &kf.features[i];
+                let s = f64::from(self.scales.get(f.octave as usize).copied().unwrap_or(1.0));
+                map.point(p).map(|mp| Observation {
+                    point_in_world: mp.position,
+                    measurement: Measurement::Mono(Vector2::new(f64::from(f.x), f64::from(f.y))),
+                    information: 1.0 / (s * s),
+                })
+            })
+            .collect();
+        let estimate = optimize_pose(&self.camera, 0.0, initial.to_se3(), &observations);
+        if estimate.inlier_count < self.config.min_inliers {
+            return None;
+        }
+        let pose = estimate.camera_from_world;
+        Some(Sim3::new(pose.rotation, pose.translation.vector * initial.scale, initial.scale))
     }
 
     /// Whether `point_in_camera` reprojects onto feature `f` of `kf` within χ²(2) 9.21 · σ².

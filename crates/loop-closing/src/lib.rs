@@ -24,6 +24,6 @@ mod test_support;
 pub mod vocabulary;
 
 pub use correct::{LoopCorrection, LoopCorrector, PendingCorrection};
-pub use detect::{DetectedLoop, LoopConfig, LoopDetector};
+pub use detect::{DetectedLoop, LoopConfig, LoopDetector, LoopSearch, NEIGHBOURS_CHECKED, RefusedLoop};
 pub use global::{GlobalBa, GlobalBaReport, OptimizedMap};
 pub use vocabulary::{TrainParams, Vocabulary, VocabularyError, Weighting};

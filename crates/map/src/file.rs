@@ -25,7 +25,7 @@ use crate::{Feature, KeyFrame, KeyFrameId, Map, MapPoint, Observations};
 /// First bytes of a map file.
 pub const MAGIC: &[u8; 8] = b"DFSLAMAP";
 /// The format version this build writes and reads.
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 const HEADER_BYTES: usize = 8 + 4 + 4 + 8 + 8;
 const NONE: u64 = u64::MAX;
 
@@ -253,6 +253,13 @@ impl Map {
             w.u64(*parent);
             w.pose(pose);
         }
+        w.len(self.maps.len());
+        for m in &self.maps {
+            w.u64(m.root);
+            let (into, at) = m.merged_into.map_or((NONE, NONE), |(into, at)| (into as u64, at));
+            w.u64(into);
+            w.u64(at);
+        }
         with_header(&w.0)
     }
 
@@ -338,6 +345,17 @@ impl Map {
                 }
             }
         }
+        let roots_ascend = self.maps.windows(2).all(|w| w[0].root < w[1].root);
+        if !roots_ascend || self.maps.iter().any(|m| !known(&m.root)) {
+            return bad("the maps' roots are not keyframes of the map in id order".into());
+        }
+        let merged_earlier = |i: usize, m: &crate::MapRecord| m.merged_into.is_none_or(|(into, _)| into < i);
+        if !self.maps.iter().enumerate().all(|(i, m)| merged_earlier(i, m)) {
+            return bad("a map is merged into one that started after it".into());
+        }
+        if self.keyframes.is_empty() != self.maps.is_empty() {
+            return bad("keyframes without a map, or a map without keyframes".into());
+        }
         if !self.inverted.values().flatten().all(known) {
             return bad("the keyframe database names a keyframe not in the map".into());
         }
@@ -384,7 +402,6 @@ fn read_map(r: &mut Reader<'_>) -> Result<Map> {
         if map.keyframes.insert(id, kf).is_some() {
             return Err(MapFileError::Inconsistent(format!("keyframe {id} twice")));
         }
-        map.first = Some(map.first.map_or(id, |f| f.min(id)));
     }
     for _ in 0..r.len(76, "map points")? {
         let id = r.u64("a map point")?;
@@ -413,6 +430,12 @@ fn read_map(r: &mut Reader<'_>) -> Result<Map> {
     for _ in 0..r.len(72, "erased keyframes")? {
         let (id, parent) = (r.u64("an erased keyframe")?, r.u64("an erased keyframe")?);
         map.erased.insert(id, (parent, r.pose("an erased keyframe's pose")?));
+    }
+    for _ in 0..r.len(24, "maps")? {
+        let what = "a map of the atlas";
+        let (root, into, at) = (r.u64(what)?, r.u64(what)?, r.u64(what)?);
+        let merged_into = (into != NONE).then_some((into as usize, at));
+        map.maps.push(crate::MapRecord { root, merged_into });
     }
     Ok(map)
 }
@@ -496,6 +519,10 @@ mod tests {
                 Translation3::new(f64::from(k), 0.1, -0.2),
                 UnitQuaternion::from_scaled_axis(Vector3::new(0.01, 0.02 * f64::from(k), 0.0)),
             );
+            if k == 2 {
+                // A second map of the atlas, merged into the first below.
+                map.start_map();
+            }
             let bow = BowVector::from_weights((0..20).map(|w| (w * (k + 1), 1.0 + f64::from(w))));
             let fv = FeatureVector::from_assignments((0..50).map(|i| (i % 7, i)));
             let id = map.add_keyframe(
@@ -520,6 +547,7 @@ mod tests {
         map.count_sighting(previous[0], true);
         map.erase_point(previous[1]).expect("erase point");
         map.erase_keyframe(3).expect("cull keyframe 3");
+        map.merge(1, 0, 4);
         map
     }
 
@@ -545,6 +573,8 @@ mod tests {
         assert!(loaded.keyframe_pose(3).is_some());
         let bow = map.keyframe(4).expect("kf").bow().clone();
         assert_eq!(map.relocalization_candidates(&bow), loaded.relocalization_candidates(&bow));
+        assert_eq!(loaded.maps(), map.maps());
+        assert_eq!(loaded.maps().len(), 2);
     }
 
     #[test]
@@ -560,8 +590,8 @@ mod tests {
         }
         assert_eq!(Map::from_file_bytes(b"DFORBVOC and more").err(), Some(MapFileError::BadMagic));
         let mut newer = bytes.clone();
-        newer[8] = 2;
-        assert_eq!(Map::from_file_bytes(&newer).err(), Some(MapFileError::Version(2)));
+        newer[8] = 3;
+        assert_eq!(Map::from_file_bytes(&newer).err(), Some(MapFileError::Version(3)));
     }
 
     /// A point listing one keyframe twice (which a map cannot hold, so no writer makes it) is

@@ -9,6 +9,7 @@
 //! extractor. Each keyframe may carry its bag of words ([`bow`]); the map keeps the inverted file
 //! over them (ORB-SLAM2's `KeyFrameDatabase`) and answers relocalization and loop queries.
 
+pub mod atlas;
 pub mod bow;
 pub mod checksum;
 pub mod file;
@@ -17,6 +18,7 @@ pub mod ids;
 mod observations;
 pub mod window;
 
+pub use atlas::{MapIndex, MapRecord};
 pub use file::{MapFileError, MapFileInfo};
 pub use grid::KeyFrameGrid;
 pub use ids::{IdMap, IdSet};
@@ -234,8 +236,10 @@ pub enum MapError {
 pub struct Map {
     keyframes: IdMap<KeyFrame>,
     points: IdMap<MapPoint>,
-    /// The first keyframe, which anchors the world and is never erased.
-    first: Option<KeyFrameId>,
+    /// The maps of the atlas ([`atlas`]), each from its root keyframe.
+    maps: Vec<MapRecord>,
+    /// The next keyframe added starts a new map ([`Map::start_map`]).
+    new_map_pending: bool,
     next_keyframe: KeyFrameId,
     next_point: MapPointId,
     /// The inverted file: for each word, the keyframes whose bag of words has it, oldest first.
@@ -264,7 +268,7 @@ impl Map {
         self.next_keyframe += 1;
         self.index_words(id, &keyframe.bow);
         self.keyframes.insert(id, keyframe);
-        self.first.get_or_insert(id);
+        self.register_root(id);
         id
     }
 
@@ -530,11 +534,11 @@ impl Map {
             }
         }
         let parent = ordered.first().map(|(k, _)| *k);
-        let is_first = self.first_keyframe() == Some(keyframe);
+        let is_root = self.is_root(keyframe);
         let kf = self.keyframes.get_mut(&keyframe).ok_or(MapError::UnknownKeyFrame(keyframe))?;
         kf.weights = counts;
         kf.ordered = ordered;
-        let first_connection = kf.parent.is_none() && !is_first;
+        let first_connection = kf.parent.is_none() && !is_root;
         if first_connection && let Some(parent) = parent {
             kf.parent = Some(parent);
             if let Some(p) = self.keyframes.get_mut(&parent) {
@@ -542,10 +546,6 @@ impl Map {
             }
         }
         Ok(())
-    }
-
-    fn first_keyframe(&self) -> Option<KeyFrameId> {
-        self.first
     }
 
     /// The `n` best covisible keyframes of `keyframe`, by decreasing shared points.
@@ -559,8 +559,9 @@ impl Map {
     /// children are re-parented to its parent (ORB-SLAM2 picks among candidates by weight; here the
     /// parent inherits them, which keeps the tree connected).
     pub fn erase_keyframe(&mut self, keyframe: KeyFrameId) -> Result<(), MapError> {
-        if self.first_keyframe() == Some(keyframe) {
-            // ORB-SLAM2 never erases the first keyframe: it anchors the world frame.
+        if self.is_root(keyframe) {
+            // ORB-SLAM2 never erases the first keyframe: it anchors the world frame (here each
+            // map's root, which anchors that map's).
             return Ok(());
         }
         let kf = self.keyframes.remove(&keyframe).ok_or(MapError::UnknownKeyFrame(keyframe))?;

@@ -94,7 +94,6 @@ impl Window {
     ) -> Option<Self> {
         let mut window = Self::default();
         let mut pose_index: IdMap<usize> = IdMap::default();
-        let first = map.keyframe_ids().next();
         for &p in point_ids {
             let Some(mp) = map.point(p) else { continue };
             let point = window.positions.len();
@@ -104,7 +103,7 @@ impl Window {
                 let Some(kf) = map.keyframe(k) else { continue };
                 let pose = *pose_index.entry(k).or_insert_with(|| {
                     window.poses.push(kf.camera_from_world);
-                    window.fixed.push(!free(k) || Some(k) == first);
+                    window.fixed.push(!free(k) || map.is_anchor(k));
                     window.keyframes.push(k);
                     window.poses.len() - 1
                 });

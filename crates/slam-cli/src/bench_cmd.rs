@@ -312,6 +312,7 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
                 vocabulary: vocabulary.clone(),
                 loop_correction: true,
                 global_ba: true,
+                confirm_loops: true,
                 initial_map: None,
                 stop: None,
                 profiler: None,

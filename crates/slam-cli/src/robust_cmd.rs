@@ -103,7 +103,11 @@ struct Outcome {
     rpe_100m: Option<f64>,
     lost: usize,
     relocalizations: Vec<Event>,
+    /// Relocalizations the frames after them did not confirm.
+    refused_relocalizations: usize,
     loops: Vec<Event>,
+    /// Loop candidates the neighbourhood check refused, judged as the loops are.
+    refused_loops: Vec<Event>,
     corrected: usize,
     aligned: Option<(Trajectory, Trajectory)>,
 }
@@ -136,10 +140,18 @@ fn run_one(sequence: &Arc<Sequence>, config: &SystemConfig) -> Result<Outcome> {
             });
             relocalizations.extend(placed);
         }
-        was_lost = frame.state == TrackingState::Lost;
+        was_lost = frame.state != TrackingState::Ok;
     })?;
     let loops = report
         .loops()
+        .filter_map(|l| {
+            let similarity = &l.current_from_matched;
+            let current_from_matched = Se3::from_parts(similarity.translation.into(), similarity.rotation);
+            Event::new(l.frames.0, l.frames.1, &current_from_matched, &truth)
+        })
+        .collect();
+    let refused_loops = report
+        .refused_loops()
         .filter_map(|l| {
             let similarity = &l.current_from_matched;
             let current_from_matched = Se3::from_parts(similarity.translation.into(), similarity.rotation);
@@ -152,9 +164,11 @@ fn run_one(sequence: &Arc<Sequence>, config: &SystemConfig) -> Result<Outcome> {
         coverage_percent: 100.0 * report.tracked() as f64 / report.frames.len().max(1) as f64,
         ate_m: evaluation.as_ref().map(|e| e.ape_translation.rmse),
         rpe_100m: evaluation.as_ref().and_then(|e| e.rpe_translation).map(|s| s.rmse),
-        lost: report.frames.iter().filter(|f| !f.dropped && f.state == TrackingState::Lost).count(),
+        lost: report.frames.iter().filter(|f| f.is_lost()).count(),
         relocalizations,
+        refused_relocalizations: report.refused_relocalizations,
         loops,
+        refused_loops,
         corrected: report.loop_corrections().count(),
         aligned: evaluation.map(|e| (e.reference, e.aligned_estimate)),
     })
@@ -224,13 +238,14 @@ pub(crate) fn run(args: &RobustArgs) -> Result<()> {
         vocabulary,
         loop_correction: true,
         global_ba: true,
+        confirm_loops: true,
         initial_map: None,
         stop: None,
         profiler: None,
     };
     let (metres, degrees) = (args.false_m, args.false_deg);
     let mut table = String::from(
-        "| sequence | tier | frames with a pose | ATE (m) | RPE /100 m (m) | lost frames | relocalizations (false) | loops detected (false) | loops corrected |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
+        "| sequence | tier | frames with a pose | ATE (m) | RPE /100 m (m) | lost frames | relocalizations (false) | relocalizations refused | loops detected (false) | loops corrected | loops refused (would be false) |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
     );
     let mut results = Vec::new();
     let mut written = vec!["robust.md".to_string(), "results.json".to_string()];
@@ -251,16 +266,19 @@ pub(crate) fn run(args: &RobustArgs) -> Result<()> {
             let cell = |v: Option<f64>| v.map_or_else(|| "—".to_string(), |v| format!("{v:.3}"));
             let _ = writeln!(
                 table,
-                "| {name} | {tier_name} | {:.2} % | {} | {} | {} | {} ({}) | {} ({}) | {} |",
+                "| {name} | {tier_name} | {:.2} % | {} | {} | {} | {} ({}) | {} | {} ({}) | {} | {} ({}) |",
                 outcome.coverage_percent,
                 cell(outcome.ate_m),
                 cell(outcome.rpe_100m),
                 outcome.lost,
                 outcome.relocalizations.len(),
                 count_false(&outcome.relocalizations),
+                outcome.refused_relocalizations,
                 outcome.loops.len(),
                 count_false(&outcome.loops),
-                outcome.corrected
+                outcome.corrected,
+                outcome.refused_loops.len(),
+                count_false(&outcome.refused_loops)
             );
             results.push(json!({
                 "sequence": name, "tier": tier_name, "dir": dir.display().to_string(),
@@ -268,9 +286,11 @@ pub(crate) fn run(args: &RobustArgs) -> Result<()> {
                 "ate_m": outcome.ate_m, "rpe_100m_m": outcome.rpe_100m, "lost_frames": outcome.lost,
                 "relocalizations": outcome.relocalizations.iter().map(|e| e.to_json(metres, degrees)).collect::<Vec<_>>(),
                 "false_relocalizations": count_false(&outcome.relocalizations),
+                "refused_relocalizations": outcome.refused_relocalizations,
                 "loops": outcome.loops.iter().map(|e| e.to_json(metres, degrees)).collect::<Vec<_>>(),
                 "false_loops": count_false(&outcome.loops),
                 "loops_corrected": outcome.corrected,
+                "refused_loops": outcome.refused_loops.iter().map(|e| e.to_json(metres, degrees)).collect::<Vec<_>>(),
             }));
             if let Some((reference, estimate)) = outcome.aligned {
                 if drawn.is_empty() {

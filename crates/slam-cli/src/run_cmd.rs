@@ -108,6 +108,12 @@ pub(crate) struct RunArgs {
     /// Correct loops by the essential graph only, without the global bundle adjustment after.
     #[arg(long)]
     no_global_ba: bool,
+    /// Recover from losses as ORB-SLAM2 does, for comparison: a relocalization accepted at once
+    /// (not after the frames after it confirm it), no new map when lost (wait for a
+    /// relocalization), a loop accepted on the new keyframe alone (not confirmed by its
+    /// covisible keyframes).
+    #[arg(long)]
+    orbslam2_recovery: bool,
     /// Write the map at the end of the run to this file (atomically; it names the vocabulary,
     /// it does not copy it).
     #[arg(long)]
@@ -342,13 +348,19 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
             if args.localize { " (localization only)" } else { "" }
         );
     }
+    let defaults = TrackerConfig::default();
     let config = SystemConfig {
         mode,
         backend: match args.backend {
             BackendArg::Cpu => Backend::Cpu,
             BackendArg::Gpu => Backend::Gpu,
         },
-        tracker: TrackerConfig { localization_only: args.localize, ..TrackerConfig::default() },
+        tracker: TrackerConfig {
+            localization_only: args.localize,
+            confirm_relocalization: if args.orbslam2_recovery { 1 } else { defaults.confirm_relocalization },
+            new_map_after: if args.orbslam2_recovery { 0 } else { defaults.new_map_after },
+            ..defaults
+        },
         mapping: (!args.no_mapping).then(|| {
             let defaults = MappingConfig::default();
             MappingConfig { ba_threads: args.ba_threads.map_or(defaults.ba_threads, usize::from), ..defaults }
@@ -360,6 +372,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
         vocabulary,
         loop_correction: !args.no_loop_correction,
         global_ba: !args.no_global_ba,
+        confirm_loops: !args.orbslam2_recovery,
         initial_map,
         stop: Some(stop_on_signals()?),
         profiler: (args.trace_frames > 0).then(|| Arc::new(Profiler::bounded(true, args.trace_frames))),
@@ -394,6 +407,16 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
         TrajectoryFormat::Kitti,
     )?;
     dataset_io::write_trajectory(&args.out.join("trajectory_tum.txt"), &estimate, TrajectoryFormat::Tum)?;
+    // Maps of the atlas never merged into the first: their own world, their own files.
+    let mut map_files = String::new();
+    for m in report.frame_maps().into_iter().filter(|&m| m != 0) {
+        let (kitti, tum) = (format!("trajectory_map{m}_kitti.txt"), format!("trajectory_map{m}_tum.txt"));
+        let every = report.every_frame_map_trajectory(m);
+        dataset_io::write_trajectory(&args.out.join(&kitti), &every, TrajectoryFormat::Kitti)?;
+        let own = report.map_trajectory(m);
+        dataset_io::write_trajectory(&args.out.join(&tum), &own, TrajectoryFormat::Tum)?;
+        map_files += &format!(", {kitti}, {tum}");
+    }
     let evaluation = sequence.ground_truth().and_then(|gt| evaluate(gt, &estimate, &sequence, mode));
     let mut summary = summary_json(args, &sequence, &config, &report, evaluation.as_ref());
     summary["vocabulary"] = json!(vocabulary_name);
@@ -414,8 +437,9 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
     debug_assert!(recording.is_none(), "no recording without the rerun feature");
     let plot_path = args.out.join("trajectory.svg");
     write_plot(&plot_path, &report, sequence.ground_truth(), &estimate, evaluation.as_ref(), mode)?;
-    let mut written =
-        "trajectory_kitti.txt, trajectory_tum.txt, summary.json, frames.csv, trajectory.svg".to_string();
+    let mut written = format!(
+        "trajectory_kitti.txt, trajectory_tum.txt{map_files}, summary.json, frames.csv, trajectory.svg"
+    );
     if let Some(profiler) = &config.profiler {
         dataset_io::write_atomically(&args.out.join("trace.json"), profiler.to_chrome_trace().as_bytes())?;
         written.push_str(", trace.json");
@@ -495,7 +519,7 @@ fn process_memory_kib(field: &str) -> Option<u64> {
 /// the process's resident memory (MiB, empty where unknown).
 fn frames_csv(report: &RunReport, resident_kib: &[Option<u64>]) -> String {
     let mut out = String::from(
-        "index,timestamp_s,state,tracked_points,keyframe,extract_ms,track_ms,map_wait_ms,mapping_ms,local_ba_ms,ba_keyframes,ba_points,culled_keyframes,map_keyframes,map_points,resident_mib\n",
+        "index,timestamp_s,state,tracked_points,keyframe,extract_ms,track_ms,map_wait_ms,mapping_ms,local_ba_ms,ba_keyframes,ba_points,culled_keyframes,map_keyframes,map_points,refused_loops,resident_mib\n",
     );
     for (i, f) in report.frames.iter().enumerate() {
         let resident = resident_kib
@@ -508,10 +532,11 @@ fn frames_csv(report: &RunReport, resident_kib: &[Option<u64>]) -> String {
             (true, _) => "dropped",
             (false, TrackingState::Ok) => "ok",
             (false, TrackingState::Lost) => "lost",
+            (false, TrackingState::Relocalizing) => "relocalizing",
             (false, TrackingState::NotInitialized) => "not_initialized",
         };
         out += &format!(
-            "{},{:.6},{state},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{},{},{},{},{},{resident}\n",
+            "{},{:.6},{state},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{},{},{},{},{},{},{resident}\n",
             f.index,
             f.timestamp_s,
             f.tracked_points,
@@ -525,10 +550,30 @@ fn frames_csv(report: &RunReport, resident_kib: &[Option<u64>]) -> String {
             mapping.map_or(0, |m| m.ba_points),
             mapping.map_or(0, |m| m.culled_keyframes),
             f.map_keyframes,
-            f.map_points
+            f.map_points,
+            f.keyframe.as_ref().map_or(0, |k| k.refused_loops.len())
         );
     }
     out
+}
+
+/// The atlas's maps for `summary.json`.
+fn maps_json(report: &RunReport) -> Value {
+    let map = report.map.read();
+    let frame_of = |k| map.keyframe(k).map(|kf| kf.frame_index);
+    map.maps()
+        .iter()
+        .enumerate()
+        .map(|(i, m)| {
+            json!({
+                "map": i,
+                "first_frame": frame_of(m.root),
+                "frames": report.frames.iter().filter(|f| f.map == Some(i) && f.camera_from_world.is_some()).count(),
+                "merged_into": m.merged_into.map(|(into, _)| into),
+                "merged_at_frame": m.merged_into.and_then(|(_, at)| frame_of(at)),
+            })
+        })
+        .collect()
 }
 
 fn median(values: &mut [f64]) -> f64 {
@@ -582,7 +627,7 @@ fn summary_json(
     evaluation: Option<&Evaluation>,
 ) -> Value {
     let mut t = timings(report);
-    let lost = report.frames.iter().filter(|f| !f.dropped && f.state == TrackingState::Lost).count();
+    let lost = report.frames.iter().filter(|f| f.is_lost()).count();
     let dropped = report.frames.len() - report.processed();
     json!({
         "dataset": args.dataset.as_ref().map_or_else(
@@ -601,6 +646,10 @@ fn summary_json(
         "dropped": dropped,
         "lost": lost,
         "relocalizations": report.relocalizations,
+        "refused_relocalizations": report.refused_relocalizations,
+        // The maps of the atlas: the frame each started at, the frames whose poses ended in it,
+        // and the map it was merged into (at which frame's keyframe), if it was.
+        "maps": maps_json(report),
         // Loops detected: frame of the new keyframe, frame of the keyframe it matched, RANSAC
         // inliers, matches after projection, how far the loop moves the new keyframe and the
         // path between the two (map units); then what each correction did.
@@ -614,6 +663,11 @@ fn summary_json(
                 l.current_from_matched.rotation,
             )),
             "current_from_matched_scale": l.current_from_matched.scale,
+        })).collect::<Vec<_>>(),
+        // Loop candidates that held on the new keyframe but not on its best covisible
+        // keyframes: frame of the new keyframe, of the matched one, neighbours that confirmed.
+        "refused_loops": report.refused_loops().map(|l| json!({
+            "frame": l.frames.0, "matched_frame": l.frames.1, "neighbours_confirmed": l.confirmed,
         })).collect::<Vec<_>>(),
         "loop_corrections": report.loop_corrections().map(|c| json!({
             "keyframes_moved": c.corrected_keyframes, "fused_points": c.fused_points,
@@ -708,7 +762,7 @@ fn write_plot(
 
 fn table(report: &RunReport, evaluation: Option<&Evaluation>, mode: Mode) -> String {
     let mut t = timings(report);
-    let lost = report.frames.iter().filter(|f| !f.dropped && f.state == TrackingState::Lost).count();
+    let lost = report.frames.iter().filter(|f| f.is_lost()).count();
     let mut out = format!(
         "frames {}   tracked {}   dropped {}   lost {}   keyframes {}   map points {}\n",
         report.frames.len(),
@@ -739,15 +793,40 @@ fn table(report: &RunReport, evaluation: Option<&Evaluation>, mode: Mode) -> Str
     let loops: Vec<String> =
         report.loops().map(|l| format!("{}→{} ({} matches)", l.frames.0, l.frames.1, l.matches)).collect();
     let corrected = report.loop_corrections().count();
-    if report.relocalizations > 0 || !loops.is_empty() {
+    let refused: Vec<String> =
+        report.refused_loops().map(|l| format!("{}→{}", l.frames.0, l.frames.1)).collect();
+    if report.relocalizations + report.refused_relocalizations > 0 || !loops.is_empty() || !refused.is_empty()
+    {
         out += &format!(
-            "places relocalized {}   loops detected {}{}{}, {corrected} corrected\n",
+            "places relocalized {} (refused {})   loops detected {}{}{}, {corrected} corrected",
             report.relocalizations,
+            report.refused_relocalizations,
             loops.len(),
             if loops.is_empty() { "" } else { ": frames " },
             loops.join(", ")
         );
+        if !refused.is_empty() {
+            out += &format!("   refused {} (unconfirmed): {}", refused.len(), refused.join(", "));
+        }
+        out.push('\n');
     }
+    let map = report.map.read();
+    if map.maps().len() > 1 {
+        let frame_of = |k| map.keyframe(k).map_or(String::from("?"), |kf| kf.frame_index.to_string());
+        let described: Vec<String> = map
+            .maps()
+            .iter()
+            .enumerate()
+            .map(|(i, m)| {
+                let merged = m.merged_into.map_or(String::new(), |(into, at)| {
+                    format!(", merged into map {into} at frame {}", frame_of(at))
+                });
+                format!("{i} from frame {}{merged}", frame_of(m.root))
+            })
+            .collect();
+        out += &format!("maps   {}: {}\n", described.len(), described.join("; "));
+    }
+    drop(map);
     for g in report.global_bas() {
         out += &format!(
             "global BA after the loop at keyframe {}: {} keyframes, {} points in {:.0} ms ({} keyframe{}, {} points made meanwhile followed)\n",
@@ -773,7 +852,12 @@ fn table(report: &RunReport, evaluation: Option<&Evaluation>, mode: Mode) -> Str
             Some(s) => out += &format!("RPE    {:.3} m per 100 m ({} pairs)\n", s.rmse, s.count),
             None => out += "RPE    path shorter than 100 m\n",
         }
-        out += &format!("coverage {:.2} % of frames\n", 100.0 * e.coverage);
+        out += &format!("coverage {:.2} % of frames", 100.0 * e.coverage);
+        if report.frame_maps().iter().any(|&m| m != 0) {
+            let posed = report.tracked() as f64 / report.frames.len().max(1) as f64;
+            out += &format!(" in map 0 ({:.2} % with a pose in some map)", 100.0 * posed);
+        }
+        out.push('\n');
     }
     out
 }

@@ -9,8 +9,9 @@
 
 use loop_closing::{
     DetectedLoop, GlobalBa, GlobalBaReport, LoopConfig, LoopCorrection, LoopCorrector, LoopDetector,
+    RefusedLoop,
 };
-use map::{KeyFrameId, SharedMap};
+use map::{KeyFrameId, MapIndex, SharedMap};
 use mapping::{LocalMapper, MapperCamera, MappingReport};
 
 /// In lock-step mode, the global BA after a loop is written back when this many more keyframes
@@ -26,8 +27,12 @@ pub struct KeyframeReport {
     pub mapping: Option<MappingReport>,
     /// The loop it closes, when loop detection found one.
     pub loop_closure: Option<DetectedLoop>,
+    /// Loop candidates that held on it but that its covisible keyframes did not confirm.
+    pub refused_loops: Vec<RefusedLoop>,
     /// What the loop correction did, when it ran.
     pub loop_correction: Option<LoopCorrection>,
+    /// When the corrected loop joined two maps of the atlas: `(merged map, map it joined)`.
+    pub merged_maps: Option<(MapIndex, MapIndex)>,
     /// A global BA (started by an earlier loop) written back after this keyframe.
     pub global_ba: Option<GlobalBaReport>,
 }
@@ -39,6 +44,8 @@ pub(crate) struct WorkerConfig {
     pub(crate) detect_loops: bool,
     /// Correct the detected loops.
     pub(crate) correct_loops: bool,
+    /// Have the new keyframe's neighbours confirm a loop (else ORB-SLAM2's check alone).
+    pub(crate) confirm_loops: bool,
     /// Start a global BA after each correction.
     pub(crate) global_ba: bool,
     /// Write a finished global BA back at once (mapping thread) rather than at the fixed point.
@@ -61,7 +68,15 @@ impl KeyframeWorker {
     pub(crate) fn new(config: WorkerConfig, camera: MapperCamera, mapper: Option<LocalMapper>) -> Self {
         Self {
             detector: LoopDetector::new(
-                LoopConfig { fix_scale: !camera.monocular, ..LoopConfig::default() },
+                LoopConfig {
+                    fix_scale: !camera.monocular,
+                    neighbours_to_confirm: if config.confirm_loops {
+                        LoopConfig::default().neighbours_to_confirm
+                    } else {
+                        0
+                    },
+                    ..LoopConfig::default()
+                },
                 camera.camera,
                 camera.scales.clone(),
             ),
@@ -93,7 +108,8 @@ impl KeyframeWorker {
         if !self.config.detect_loops {
             return report;
         }
-        report.loop_closure = self.detector.detect(&map.read(), keyframe);
+        let search = self.detector.detect(&map.read(), keyframe);
+        (report.loop_closure, report.refused_loops) = (search.found, search.refused);
         if self.config.correct_loops
             && let Some(found) = &report.loop_closure
         {
@@ -103,9 +119,34 @@ impl KeyframeWorker {
             }
             // The essential graph is optimized without the map, so that tracking goes on
             // meanwhile (ORB-SLAM2 too holds its map lock only to edit).
+            let maps = {
+                let m = map.read();
+                (m.map_of(found.current), m.map_of(found.matched))
+            };
+            let merging = match maps {
+                (Some(current), Some(matched)) if current != matched => Some((current, matched)),
+                _ => None,
+            };
+            if let Some((current, _)) = merging {
+                // The current keyframe's whole map first moves to where the loop puts the
+                // current keyframe (ORB-SLAM3's merge), so that the correction below starts
+                // from it: `world_matched_from_world_current`.
+                let mut m = map.write();
+                if let Some(pose) = m.keyframe_pose(found.current) {
+                    let new_from_old = found.corrected_camera_from_world.to_se3().inverse() * pose;
+                    m.move_map(current, &new_from_old);
+                }
+            }
             let mut pending = self.corrector.prepare(&mut map.write(), found);
             pending.optimize();
-            report.loop_correction = Some(pending.apply(&mut map.write()));
+            let mut map_now = map.write();
+            report.loop_correction = Some(pending.apply(&mut map_now));
+            // A loop between two maps of the atlas merges them.
+            if let Some((current, matched)) = merging {
+                map_now.merge(current, matched, found.current);
+                report.merged_maps = Some((current, matched));
+            }
+            drop(map_now);
             if self.config.global_ba {
                 let camera = &self.camera;
                 self.global_ba =

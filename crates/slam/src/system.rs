@@ -7,14 +7,15 @@
 //! frames arrive at the camera rate and a frame that arrives while the system is still busy is
 //! dropped when a newer one is there (the newest frame wins).
 
+use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
 use dataset_io::{Calibration, DatasetFormat, Sequence, Settings};
 use geometry::{CalibratedCamera, Pinhole, RadTan, Se3, StereoRectification, StereoRig, Trajectory};
-use loop_closing::{DetectedLoop, GlobalBaReport, LoopCorrection, Vocabulary};
-use map::{KeyFrameId, Map, MapPointId, SharedMap};
+use loop_closing::{DetectedLoop, GlobalBaReport, LoopCorrection, RefusedLoop, Vocabulary};
+use map::{KeyFrameId, Map, MapIndex, MapPointId, SharedMap};
 use mapping::{LocalMapper, MapperCamera, MappingConfig, MappingReport};
 
 pub use crate::keyframes::{GLOBAL_BA_JOIN_KEYFRAMES, KeyframeReport};
@@ -22,7 +23,7 @@ use crate::keyframes::{KeyframeWorker, WorkerConfig};
 use orb_features::{ExtractError, OrbParams};
 use tracking::frame::CameraSetup;
 use tracking::mapping_status::MappingStatus;
-use tracking::tracker::{Tracker, TrackerConfig, TrackingState};
+use tracking::tracker::{ConfirmedFrame, Tracker, TrackerConfig, TrackingState};
 use vx_graph::{Profiler, Target};
 
 use crate::extraction::{Extracted, Extraction, Outcome};
@@ -83,6 +84,11 @@ pub struct SystemConfig {
     /// Correct the map when a loop is detected (detection needs a vocabulary); `false` only
     /// reports the loops.
     pub loop_correction: bool,
+    /// Accept a loop only when the new keyframe's best covisible keyframes confirm it
+    /// ([`loop_closing::LoopConfig::neighbours_to_confirm`]); `false` accepts it on the new
+    /// keyframe alone, as ORB-SLAM2 does. Refused candidates are in
+    /// [`KeyframeReport::refused_loops`].
+    pub confirm_loops: bool,
     /// After each loop correction, bundle-adjust the whole map on its own thread, as ORB-SLAM2
     /// does (see [`KeyframeReport::global_ba`]).
     pub global_ba: bool,
@@ -271,6 +277,9 @@ pub struct FrameReport {
     /// Its reference keyframe and `frame_from_reference` when tracked: at the end of the run
     /// `camera_from_world` is recomposed from them and the keyframe's final pose.
     pub reference: Option<(KeyFrameId, Se3)>,
+    /// The map of the atlas its pose is in ([`map::atlas`]): 0 for the run's first map, and a
+    /// map merged into another counts as that one (in the [`RunReport`], after every merge).
+    pub map: Option<MapIndex>,
     /// Keyframes in the map once the frame (and, in lock-step mode, its keyframe's local mapping
     /// and loop closing) is done.
     pub map_keyframes: usize,
@@ -304,6 +313,10 @@ pub struct RunReport {
     /// Times tracking was lost and found its place again: by relocalization, or resumed against
     /// the keyframe it was lost from (see `tracking::tracker`).
     pub relocalizations: usize,
+    /// Relocalizations the frames after them did not confirm
+    /// ([`TrackerConfig::confirm_relocalization`]); the frames they placed have no pose
+    /// ([`TrackingState::Relocalizing`]).
+    pub refused_relocalizations: usize,
     /// The map at the end (for [`crate::map_file::save_map`]).
     pub map: SharedMap,
     /// Whether [`SystemConfig::stop`] ended the run before the last frame.
@@ -311,25 +324,45 @@ pub struct RunReport {
 }
 
 impl RunReport {
-    /// The estimated trajectory, `world_from_camera` with timestamps, of the tracked frames.
+    /// The estimated trajectory, `world_from_camera` with timestamps, of the frames tracked in the
+    /// run's first map (with every map merged into it): one world.
     pub fn trajectory(&self) -> Trajectory {
+        self.map_trajectory(0)
+    }
+
+    /// The trajectory of the frames tracked in map `map` of the atlas (in its own world).
+    pub fn map_trajectory(&self, map: MapIndex) -> Trajectory {
         let (stamps, poses): (Vec<f64>, Vec<Se3>) = self
             .frames
             .iter()
+            .filter(|f| f.map == Some(map))
             .filter_map(|f| f.camera_from_world.map(|p| (f.timestamp_s, p.inverse())))
             .unzip();
         Trajectory::from_stamped(stamps, poses).unwrap_or_else(|_| Trajectory::from_poses(Vec::new()))
     }
 
-    /// One pose per input frame, for the KITTI format: a frame without an estimate repeats the
-    /// last one (the identity before the first), as ORB-SLAM2's KITTI writer does for lost frames.
+    /// The maps frames ended in, in order: 0 first when any frame is in it, then each map never
+    /// merged into another that holds frames.
+    pub fn frame_maps(&self) -> Vec<MapIndex> {
+        let maps: BTreeSet<MapIndex> = self.frames.iter().filter_map(|f| f.map).collect();
+        maps.into_iter().collect()
+    }
+
+    /// One pose per input frame in the run's first map, for the KITTI format: a frame without an
+    /// estimate there repeats the last one (the identity before the first), as ORB-SLAM2's KITTI
+    /// writer does for lost frames.
     pub fn every_frame_trajectory(&self) -> Trajectory {
+        self.every_frame_map_trajectory(0)
+    }
+
+    /// [`RunReport::every_frame_trajectory`] for map `map` of the atlas.
+    pub fn every_frame_map_trajectory(&self, map: MapIndex) -> Trajectory {
         let mut last = Se3::identity();
         let poses = self
             .frames
             .iter()
             .map(|f| {
-                if let Some(p) = f.camera_from_world {
+                if let Some(p) = f.camera_from_world.filter(|_| f.map == Some(map)) {
                     last = p.inverse();
                 }
                 last
@@ -351,6 +384,12 @@ impl RunReport {
     /// Detected loops, in order.
     pub fn loops(&self) -> impl Iterator<Item = &DetectedLoop> {
         self.keyframe_reports().filter_map(|k| k.loop_closure.as_ref())
+    }
+
+    /// Loop candidates refused because the new keyframe's neighbours did not confirm them, in
+    /// order.
+    pub fn refused_loops(&self) -> impl Iterator<Item = &RefusedLoop> {
+        self.keyframe_reports().flat_map(|k| &k.refused_loops)
     }
 
     /// Loop corrections, in order.
@@ -533,6 +572,7 @@ fn run(
         WorkerConfig {
             detect_loops: config.vocabulary.is_some() && !localizing,
             correct_loops: config.loop_correction,
+            confirm_loops: config.confirm_loops,
             global_ba: config.global_ba,
             join_when_done: config.mapping_thread,
         },
@@ -586,6 +626,7 @@ fn run(
             for index in dropped {
                 let mut report = dropped_report(index, timestamps[index], tracker.state());
                 report.set_map_size(&shared.read());
+                report.map = report.reference.and_then(|(k, _)| shared.read().map_of(k));
                 on_frame(&report, &FrameView { map: &shared, matches: &[] });
                 reports.push(report);
             }
@@ -602,7 +643,20 @@ fn run(
             };
             let (frame_no, tracking_start) = (extracted.frame.index as u64, profiler.now_ns());
             let resets = tracker.resets();
-            let mut report = track(tracker, extracted);
+            let (mut report, confirmed) = track(tracker, extracted);
+            if !confirmed.is_empty() {
+                // A relocalization's probation ended: the frames it held get their poses.
+                let map = shared.read();
+                for c in confirmed {
+                    let Some(held) = reports.iter_mut().rev().find(|r| r.index == c.index) else { continue };
+                    held.state = TrackingState::Ok;
+                    held.reference = Some((c.reference, c.frame_from_reference));
+                    held.camera_from_world = map.keyframe_pose(c.reference).map(|reference| {
+                        let pose = c.frame_from_reference * reference;
+                        raw_from_rectified.map_or(pose, |raw_from_rectified| raw_from_rectified * pose)
+                    });
+                }
+            }
             if tracker.resets() != resets {
                 // A monocular map was thrown away: earlier poses were in its world.
                 for earlier in reports.iter_mut() {
@@ -702,6 +756,7 @@ fn run(
     // ORB-SLAM2's final trajectory: every tracked frame where its reference keyframe ended up
     // (after local BA and loop corrections), not where tracking first put it.
     for report in &mut reports {
+        report.map = report.reference.and_then(|(k, _)| map.map_of(k));
         if let Some((k, frame_from_reference)) = report.reference
             && let Some(reference) = map.keyframe_pose(k)
         {
@@ -723,6 +778,7 @@ fn run(
         wall_s: stream_start.get().copied().unwrap_or(start).elapsed().as_secs_f64(),
         backend,
         relocalizations: tracker.relocalizations(),
+        refused_relocalizations: tracker.refused_relocalizations(),
         map: tracker.shared_map(),
         stopped,
     })
@@ -747,6 +803,13 @@ impl InitialFrames {
 }
 
 impl FrameReport {
+    /// Processed, and without a pose although the map had started: lost, or placed by a
+    /// relocalization that the frames after it did not confirm (or that the run ended before
+    /// confirming).
+    pub fn is_lost(&self) -> bool {
+        !self.dropped && matches!(self.state, TrackingState::Lost | TrackingState::Relocalizing)
+    }
+
     fn set_map_size(&mut self, map: &Map) {
         (self.map_keyframes, self.map_points) = (map.keyframe_count(), map.point_count());
     }
@@ -767,18 +830,21 @@ fn dropped_report(index: usize, timestamp_s: f64, state: TrackingState) -> Frame
         keyframe: None,
         warnings: Vec::new(),
         reference: None,
+        map: None,
         map_keyframes: 0,
         map_points: 0,
     }
 }
 
-fn track(tracker: &mut Tracker, extracted: Extracted) -> FrameReport {
+/// Tracks one frame: its report, and the earlier frames it confirmed (a relocalization's
+/// probation, [`TrackingState::Relocalizing`]).
+fn track(tracker: &mut Tracker, extracted: Extracted) -> (FrameReport, Vec<ConfirmedFrame>) {
     let Extracted { frame, extract_ms, warnings } = extracted;
     let (index, timestamp_s) = (frame.index, frame.timestamp_s);
     let start = Instant::now();
     let result = tracker.track(frame);
     let reference = result.camera_from_world.and(tracker.last_reference());
-    FrameReport {
+    let report = FrameReport {
         index,
         timestamp_s,
         dropped: false,
@@ -792,7 +858,9 @@ fn track(tracker: &mut Tracker, extracted: Extracted) -> FrameReport {
         keyframe: None,
         warnings,
         reference,
+        map: None,
         map_keyframes: 0,
         map_points: 0,
-    }
+    };
+    (report, result.confirmed)
 }

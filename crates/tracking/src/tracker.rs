@@ -22,6 +22,14 @@
 //! from follows a failed relocalization, so that bad images on a first pass through a street
 //! (nothing else maps it) are resumed from, without relocalization's probation on keyframes.
 //!
+//! Two more, from ORB-SLAM3, so that a loss never ends in a confident wrong pose nor lasts for
+//! good: a relocalization gives no pose until the frames after it confirm it
+//! ([`TrackerConfig::confirm_relocalization`], [`TrackingState::Relocalizing`]) and searches only
+//! the map tracking was lost in; and a tracker lost for [`TrackerConfig::new_map_after`] frames
+//! starts a new map of the atlas ([`map::atlas`]) from the next frame with enough stereo points,
+//! which loop closing later merges with the others where the route meets them. Each is off at
+//! ORB-SLAM2's setting (1 and 0).
+//!
 //! Known limits of this version (tests pin what works): without local mapping, keyframes are
 //! inserted almost every frame and the points of a keyframe keep the noise of its single stereo
 //! measurement; on the first 150 frames of the built-in route (two turns) the ATE is 0.28 % of
@@ -55,10 +63,26 @@ pub enum TrackingState {
     Ok,
     /// The frame could not be tracked.
     Lost,
+    /// A relocalization placed the frame, and the frames after it have not confirmed the place
+    /// yet ([`TrackerConfig::confirm_relocalization`]): no pose is given. Once confirmed, the
+    /// frames held so come back in [`TrackResult::confirmed`].
+    Relocalizing,
+}
+
+/// A frame held by a relocalization's probation, confirmed by the frames after it: where it
+/// was placed, relative to its reference keyframe (which moves with the map).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ConfirmedFrame {
+    /// Sequence index of the frame.
+    pub index: usize,
+    /// Its reference keyframe.
+    pub reference: KeyFrameId,
+    /// `frame_from_reference`.
+    pub frame_from_reference: Se3,
 }
 
 /// What happened to one frame.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct TrackResult {
     /// The state after it.
     pub state: TrackingState,
@@ -71,6 +95,9 @@ pub struct TrackResult {
     /// Time spent waiting for the shared map before tracking could start (local mapping or loop
     /// correction held it); part of the frame's tracking time.
     pub map_wait: Duration,
+    /// Earlier frames, held by a relocalization's probation ([`TrackingState::Relocalizing`]),
+    /// that this frame confirmed: their poses now stand.
+    pub confirmed: Vec<ConfirmedFrame>,
 }
 
 /// Thresholds of the tracker (ORB-SLAM2's values by default).
@@ -89,6 +116,17 @@ pub struct TrackerConfig {
     /// ORB-SLAM2's localization mode: track against the map (and relocalize in it) without
     /// adding keyframes or points to it.
     pub localization_only: bool,
+    /// Frames a relocalization must be tracked for — itself and the ones after it, each with the
+    /// local map's 50 inliers — before its pose is given ([`TrackingState::Relocalizing`]
+    /// meanwhile, no keyframe made); when one of them fails the relocalization is refused and
+    /// tracking is lost again from the frame before the loss. Not in ORB-SLAM2 (1 gives its
+    /// behaviour: a relocalization is accepted at once).
+    pub confirm_relocalization: usize,
+    /// Frames lost, relocalization failing, after which the next frame with enough stereo
+    /// points starts a new map beside the old ones ([`map::atlas`]), which place recognition can
+    /// later merge with them; 0 stays lost until a relocalization, as ORB-SLAM2 does. Stereo and
+    /// RGB-D only, and never in [`TrackerConfig::localization_only`].
+    pub new_map_after: usize,
     /// Frames have no depth: the map starts from two views ([`crate::monocular`]), the
     /// motion-model search window is 15 px (not 7), a keyframe is inserted below 90 % of the
     /// reference keyframe's points (not 75 %), and a tracker lost while the map has at most five
@@ -103,6 +141,8 @@ impl Default for TrackerConfig {
             min_motion_matches: 20,
             min_inliers: 30,
             relocalization_frames: 10,
+            confirm_relocalization: 3,
+            new_map_after: 3,
             localization_only: false,
             monocular: false,
         }
@@ -132,6 +172,15 @@ const RESUME_FRAMES: usize = 10;
 const REFERENCE_RANSAC: RansacParams =
     RansacParams { probability: 0.99, min_inliers: 10, max_iterations: 300, epsilon: 0.3 };
 
+/// A relocalization the frames after it have not confirmed yet.
+struct Probation {
+    /// The last tracked frame before the loss, with its matches: where tracking goes on from
+    /// when the relocalization is refused.
+    before: Option<(Frame, Vec<(usize, MapPointId)>)>,
+    /// The frames placed since, the relocalized one first, awaiting confirmation.
+    held: Vec<ConfirmedFrame>,
+}
+
 /// Keyframes up to which a lost monocular map is thrown away and started again (ORB-SLAM2: 5).
 pub const RESET_KEYFRAMES: usize = 5;
 
@@ -160,6 +209,15 @@ pub struct Tracker {
     /// Sequence index of the last relocalized frame.
     last_relocalization: Option<usize>,
     relocalizations: usize,
+    /// The relocalization on probation, when there is one.
+    probation: Option<Probation>,
+    /// Sequence index of the first frame lost since the last tracked one.
+    lost_since: Option<usize>,
+    /// The velocity tracking had when it was lost (for where a new map starts).
+    velocity_at_loss: Option<(Se3, f64)>,
+    /// Maps started after the first.
+    maps_started: usize,
+    refused_relocalizations: usize,
     /// The monocular start, while the map has none.
     initializer: Initializer,
     resets: usize,
@@ -184,6 +242,11 @@ impl Tracker {
             vocabulary: None,
             last_relocalization: None,
             relocalizations: 0,
+            probation: None,
+            lost_since: None,
+            velocity_at_loss: None,
+            maps_started: 0,
+            refused_relocalizations: 0,
             initializer: Initializer::new(TwoViewConfig::default()),
             resets: 0,
             mapping: None,
@@ -245,6 +308,17 @@ impl Tracker {
     /// from the keyframe it was lost from).
     pub fn relocalizations(&self) -> usize {
         self.relocalizations
+    }
+
+    /// How many maps were started after the first ([`TrackerConfig::new_map_after`]).
+    pub fn maps_started(&self) -> usize {
+        self.maps_started
+    }
+
+    /// How many relocalizations the frames after them did not confirm
+    /// ([`TrackerConfig::confirm_relocalization`]).
+    pub fn refused_relocalizations(&self) -> usize {
+        self.refused_relocalizations
     }
 
     /// How many times a monocular map was thrown away (lost within its first
@@ -452,34 +526,7 @@ impl Tracker {
             return self.initialize_monocular(frame);
         }
         if self.state == TrackingState::NotInitialized {
-            let stereo_points = frame.stereo.iter().flatten().count();
-            if stereo_points < self.config.min_initial_points {
-                return TrackResult {
-                    state: self.state,
-                    camera_from_world: None,
-                    tracked_points: 0,
-                    new_keyframe: false,
-                    map_wait: Duration::ZERO,
-                };
-            }
-            let pose = Se3::identity();
-            self.compute_bow(&mut frame);
-            self.insert_keyframe(&frame, pose, &[], true);
-            let id = self.reference.unwrap_or(0);
-            self.last_relative = Some((id, Se3::identity()));
-            let matched: Vec<(usize, MapPointId)> =
-                self.map.keyframe(id).map(|k| k.points().collect()).unwrap_or_default();
-            frame.camera_from_world = Some(pose);
-            let tracked = matched.len();
-            self.last = Some((frame, matched));
-            self.state = TrackingState::Ok;
-            return TrackResult {
-                state: self.state,
-                camera_from_world: Some(pose),
-                tracked_points: tracked,
-                new_keyframe: true,
-                map_wait: Duration::ZERO,
-            };
+            return self.start_map(frame, Se3::identity());
         }
         // The last tracked frame (none yet in a loaded map: then only relocalization can start).
         let mut last = self.last.take();
@@ -506,13 +553,24 @@ impl Tracker {
             }
             None => None,
         };
-        let Some((mut pose, mut inliers)) = found else { return self.lost(last) };
+        let Some((mut pose, mut inliers)) = found else {
+            if self.starts_new_map(&frame) {
+                self.last = last;
+                let pose = self.dead_reckoned(&frame);
+                return self.start_map(frame, pose);
+            }
+            return self.lost(frame.index, last);
+        };
         if relocalizing {
             // A resumption is not held to relocalization's probation (50 inliers, no keyframe for
             // a while): it is placed where tracking was lost, and on a first pass the car must
             // make keyframes to stay tracked.
             self.last_relocalization = Some(frame.index).filter(|_| !resumed);
-            self.relocalizations += 1;
+            if resumed || self.config.confirm_relocalization <= 1 {
+                self.relocalizations += 1;
+            } else {
+                self.probation = Some(Probation { before: last.clone(), held: Vec::new() });
+            }
         }
         let recently_relocalized =
             self.last_relocalization.is_some_and(|r| frame.index < r + self.config.relocalization_frames);
@@ -543,7 +601,7 @@ impl Tracker {
             self.search_and_optimize(&frame, pose, &points, &ids, local_params, &inliers);
         let min_inliers = if recently_relocalized { 50 } else { self.config.min_inliers };
         if local_inliers.len() < min_inliers {
-            return self.lost(last);
+            return self.lost(frame.index, last);
         }
         pose = local_pose;
         inliers = local_inliers;
@@ -590,7 +648,8 @@ impl Tracker {
         // ORB-SLAM2 inserts when (c1a: max frames passed ∨ c1b: local mapping idle ∨ c1c: weak
         // tracking) ∧ c2. In lock-step local mapping is always idle, so c1 holds. No keyframe
         // right after a relocalization (once the map has more than that many).
-        let blocked = recently_relocalized && self.map.keyframe_count() > self.config.relocalization_frames;
+        let blocked = (recently_relocalized && self.map.keyframe_count() > self.config.relocalization_frames)
+            || self.probation.is_some();
         let c2 = (n < reference_matches as f64 * ratio || need_close) && n > 15.0;
         let wanted = c2 && !blocked && !self.config.localization_only;
         let new_keyframe =
@@ -603,15 +662,89 @@ impl Tracker {
         self.last_relative = self
             .reference
             .and_then(|r| self.map.keyframe(r).map(|kf| (r, pose * kf.camera_from_world.inverse())));
+        let index = frame.index;
         self.last = Some((frame, inliers));
         self.state = TrackingState::Ok;
+        let mut confirmed = Vec::new();
+        if let Some(probation) = self.probation.as_mut() {
+            if probation.held.len() + 1 < self.config.confirm_relocalization {
+                if let Some((reference, frame_from_reference)) = self.last_relative {
+                    probation.held.push(ConfirmedFrame { index, reference, frame_from_reference });
+                }
+                self.state = TrackingState::Relocalizing;
+            } else {
+                confirmed = std::mem::take(&mut probation.held);
+                self.probation = None;
+                self.relocalizations += 1;
+            }
+        }
+        let placed = self.state == TrackingState::Ok;
+        if placed {
+            self.lost_since = None;
+        }
         TrackResult {
             state: self.state,
-            camera_from_world: Some(pose),
+            camera_from_world: placed.then_some(pose),
             tracked_points,
             new_keyframe,
             map_wait: Duration::ZERO,
+            confirmed,
         }
+    }
+
+    /// ORB-SLAM2's stereo / RGB-D start: a frame with at least
+    /// [`TrackerConfig::min_initial_points`] stereo points becomes the first keyframe of a map, at
+    /// `pose`, with a point for each of them. The run's first map starts at the identity; a new
+    /// map after a loss ([`TrackerConfig::new_map_after`]) where the motion before the loss puts it.
+    fn start_map(&mut self, mut frame: Frame, pose: Se3) -> TrackResult {
+        let stereo_points = frame.stereo.iter().flatten().count();
+        if stereo_points < self.config.min_initial_points {
+            return TrackResult {
+                state: self.state,
+                camera_from_world: None,
+                tracked_points: 0,
+                new_keyframe: false,
+                map_wait: Duration::ZERO,
+                confirmed: Vec::new(),
+            };
+        }
+        if self.map.keyframe_count() > 0 {
+            self.map.start_map();
+            self.maps_started += 1;
+        }
+        self.compute_bow(&mut frame);
+        self.insert_keyframe(&frame, pose, &[], true);
+        let id = self.reference.unwrap_or(0);
+        self.last_relative = Some((id, Se3::identity()));
+        let matched: Vec<(usize, MapPointId)> =
+            self.map.keyframe(id).map(|k| k.points().collect()).unwrap_or_default();
+        frame.camera_from_world = Some(pose);
+        let tracked = matched.len();
+        self.last = Some((frame, matched));
+        self.state = TrackingState::Ok;
+        (self.velocity, self.lost_since, self.probation, self.last_relocalization) = (None, None, None, None);
+        TrackResult {
+            state: self.state,
+            camera_from_world: Some(pose),
+            tracked_points: tracked,
+            new_keyframe: true,
+            map_wait: Duration::ZERO,
+            confirmed: Vec::new(),
+        }
+    }
+
+    /// Where a new map after a loss starts: the last tracked pose moved on by the velocity it had,
+    /// over the frames since (the last pose itself without one).
+    fn dead_reckoned(&self, frame: &Frame) -> Se3 {
+        let Some((last_frame, _)) = &self.last else { return Se3::identity() };
+        let last_pose = last_frame.camera_from_world.unwrap_or_else(Se3::identity);
+        let Some((velocity, dt)) = self.velocity_at_loss.filter(|(_, dt)| *dt > 0.0) else {
+            return last_pose;
+        };
+        let gap = frame.index as f64 - last_frame.index as f64;
+        let mut pose = se3_exp(&(se3_log(&velocity) * (gap / dt))) * last_pose;
+        pose.rotation.renormalize();
+        pose
     }
 
     /// ORB-SLAM2's c1 and its answer to a busy local mapping, for a frame whose c2 holds:
@@ -859,7 +992,12 @@ impl Tracker {
     /// candidate's points until 50 inliers.
     fn relocalize(&self, frame: &mut Frame) -> Option<(Se3, Vec<(usize, MapPointId)>)> {
         self.compute_bow(frame);
-        let candidates = self.map.relocalization_candidates(&frame.bow.as_ref()?.0);
+        let mut candidates = self.map.relocalization_candidates(&frame.bow.as_ref()?.0);
+        // Within the map tracking was lost in (ORB-SLAM3's too): another map is joined only by
+        // a merge, which loop closing verifies.
+        if let Some(active) = self.reference.and_then(|r| self.map.map_of(r)) {
+            candidates.retain(|&k| self.map.map_of(k) == Some(active));
+        }
         self.place_among(frame, &candidates, RansacParams::default())
     }
 
@@ -957,6 +1095,7 @@ impl Tracker {
             tracked_points: 0,
             new_keyframe: false,
             map_wait: Duration::ZERO,
+            confirmed: Vec::new(),
         };
         if self.config.localization_only {
             return waiting;
@@ -1026,6 +1165,7 @@ impl Tracker {
             tracked_points: tracked,
             new_keyframe: true,
             map_wait: Duration::ZERO,
+            confirmed: Vec::new(),
         }
     }
 
@@ -1039,13 +1179,36 @@ impl Tracker {
         self.reference = None;
         self.last_relative = None;
         self.last_relocalization = None;
+        self.probation = None;
+        self.lost_since = None;
         self.resets += 1;
     }
 
-    fn lost(&mut self, last: Option<(Frame, Vec<(usize, MapPointId)>)>) -> TrackResult {
+    /// Whether `frame`, which tracking and relocalization could not place, starts a new map
+    /// ([`TrackerConfig::new_map_after`]).
+    fn starts_new_map(&self, frame: &Frame) -> bool {
+        let n = self.config.new_map_after;
+        n > 0
+            && !self.config.monocular
+            && !self.config.localization_only
+            && self.lost_since.is_some_and(|since| frame.index >= since + n)
+    }
+
+    fn lost(&mut self, index: usize, last: Option<(Frame, Vec<(usize, MapPointId)>)>) -> TrackResult {
+        if self.lost_since.is_none() {
+            self.lost_since = Some(index);
+            self.velocity_at_loss = self.velocity;
+        }
         // Keep the last good frame so that tracking can resume from it; its velocity goes (kept,
-        // it resumed wrongly after long gaps in real-time runs at 20–30 Hz).
-        self.last = last;
+        // it resumed wrongly after long gaps in real-time runs at 20–30 Hz). A relocalization
+        // on probation is refused: the last good frame is the one before the loss.
+        self.last = match self.probation.take() {
+            Some(probation) => {
+                self.refused_relocalizations += 1;
+                probation.before
+            }
+            None => last,
+        };
         self.velocity = None;
         self.state = TrackingState::Lost;
         if self.config.monocular && self.map.keyframe_count() <= RESET_KEYFRAMES {
@@ -1057,6 +1220,7 @@ impl Tracker {
             tracked_points: 0,
             new_keyframe: false,
             map_wait: Duration::ZERO,
+            confirmed: Vec::new(),
         }
     }
 }

@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use std::sync::{Arc, OnceLock};
 
 use dataset_io::{DatasetFormat, Sequence, Settings};
+use geometry::Trajectory;
 use metrics::{AlignMode, Delta, EvalOptions, Evaluation, evaluate};
 use slam::loop_closing::Vocabulary;
 use slam::mapping::MappingConfig;
@@ -46,6 +47,7 @@ pub(crate) fn config(mode: Mode, pipeline: bool, max_frames: Option<usize>) -> S
         vocabulary: Some(vocabulary()),
         loop_correction: true,
         global_ba: true,
+        confirm_loops: true,
         initial_map: None,
         stop: None,
         profiler: None,
@@ -94,6 +96,12 @@ pub(crate) fn score(sequence: &Sequence, report: &RunReport) -> Evaluation {
 
 /// [`score`] after the alignment `align` (Sim(3) for a monocular run).
 pub(crate) fn score_aligned(sequence: &Sequence, report: &RunReport, align: AlignMode) -> Evaluation {
+    score_trajectory(sequence, &report.trajectory(), align)
+}
+
+/// ATE, RPE per 100 m and coverage of `estimate` (a run's, or one map's of it) against the
+/// sequence's ground truth after the alignment `align`.
+pub(crate) fn score_trajectory(sequence: &Sequence, estimate: &Trajectory, align: AlignMode) -> Evaluation {
     let times: Vec<f64> = sequence.frames().iter().map(|f| f.timestamp_s).collect();
     let truth = sequence.ground_truth().expect("ground truth").clone();
     let truth =
@@ -104,7 +112,7 @@ pub(crate) fn score_aligned(sequence: &Sequence, report: &RunReport, align: Alig
         frame_times_s: Some(times),
         ..EvalOptions::default()
     };
-    evaluate(&truth, &report.trajectory(), &options).expect("evaluate")
+    evaluate(&truth, estimate, &options).expect("evaluate")
 }
 
 /// A copy of a KITTI-layout sequence in a temporary folder, to damage (images hard-linked where
