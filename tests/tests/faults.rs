@@ -395,6 +395,76 @@ fn a_burst_of_bad_frames_on_a_first_pass_is_lost_then_relocalized() {
     check_trajectory_files(&report, FRAMES);
 }
 
+/// Every kind of damage at once, spread over the first pass of a street (nothing maps the road
+/// ahead of it): left PNGs cut in half (frames 15 and 75: skipped with a warning), right images
+/// missing (25–27: tracked from the left one), both cameras black (40–42) and white (90–91),
+/// and duplicated timestamps (frames 60 and 100 with their predecessors'). At least 98 % of the
+/// frames with a usable left image get a pose, and no pose is more than 1 m or 3° from the truth
+/// (stereo is metric and the world is the first camera's: no alignment; a frame in a map never
+/// merged with the first is judged in that map's world, after one SE(3) alignment of it).
+#[test]
+fn damage_of_every_kind_on_a_first_pass_leaves_no_usable_frame_unposed_nor_misplaced() {
+    let dir = damaged_copy();
+    for i in [15, 75] {
+        let path = dir.path().join(format!("image_0/{i:06}.png"));
+        let bytes = std::fs::read(&path).expect("png");
+        std::fs::remove_file(&path).expect("unlink");
+        std::fs::write(&path, &bytes[..bytes.len() / 2]).expect("truncate");
+    }
+    for i in 25..28 {
+        std::fs::remove_file(dir.path().join(format!("image_1/{i:06}.png"))).expect("remove");
+    }
+    let (black, white) =
+        (dataset_io::GrayImage::new(1241, 376), dataset_io::GrayImage::from_pixel(1241, 376, [255].into()));
+    for (frames, image) in [(40..43, &black), (90..92, &white)] {
+        for i in frames {
+            for sub in ["image_0", "image_1"] {
+                replace_image(dir.path(), sub, i, image);
+            }
+        }
+    }
+    let times_path = dir.path().join("times.txt");
+    let mut times: Vec<String> =
+        std::fs::read_to_string(&times_path).expect("times").lines().map(str::to_string).collect();
+    times[60] = times[59].clone();
+    times[100] = times[99].clone();
+    std::fs::write(&times_path, times.join("\n") + "\n").expect("write times");
+
+    let (sequence, report) = run(dir.path(), DatasetFormat::Kitti, Mode::Stereo, true, None);
+    let unusable = [15, 75, 40, 41, 42, 90, 91];
+    let usable: Vec<usize> = (0..FRAMES).filter(|i| !unusable.contains(i)).collect();
+    let posed = usable.iter().filter(|&&i| report.frames[i].camera_from_world.is_some()).count();
+    let truth = sequence.ground_truth().expect("ground truth").poses().to_vec();
+    // Each map's world against the truth's: the first map's is the truth's, another's is aligned.
+    let alignment = |map: usize| -> geometry::Se3 {
+        if map == 0 {
+            return geometry::Se3::identity();
+        }
+        let e = score_trajectory(&sequence, &report.map_trajectory(map), AlignMode::Se3);
+        e.alignment.to_se3()
+    };
+    let mut worst = (0.0f64, 0.0f64);
+    for f in &report.frames {
+        let (Some(pose), Some(map)) = (f.camera_from_world, f.map) else { continue };
+        let world_from_camera = alignment(map) * pose.inverse();
+        let error = truth[f.index].inverse() * world_from_camera;
+        worst.0 = worst.0.max(error.translation.vector.norm());
+        worst.1 = worst.1.max(error.rotation.angle().to_degrees());
+    }
+    let lost: Vec<usize> =
+        report.frames.iter().filter(|f| f.camera_from_world.is_none()).map(|f| f.index).collect();
+    eprintln!(
+        "every kind of damage on a first pass: {posed} of {} usable frames posed (no pose: {lost:?}), {} maps, worst pose error {:.3} m / {:.2}°",
+        usable.len(),
+        report.map.read().maps().len(),
+        worst.0,
+        worst.1
+    );
+    assert!(posed as f64 >= 0.98 * usable.len() as f64, "{posed} of {} usable frames posed", usable.len());
+    assert!(worst.0 < 1.0 && worst.1 < 3.0, "a pose {:.3} m / {:.2}° off", worst.0, worst.1);
+    check_trajectory_files(&report, FRAMES);
+}
+
 /// Dropped frames: the camera delivered nothing for frames 50–55 (both images missing, their
 /// timestamps still in `times.txt`, the car 6–7 m further on when images return). Each missing
 /// frame is reported dropped with a warning naming its file, never lost; the motion model

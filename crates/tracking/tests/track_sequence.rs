@@ -55,8 +55,8 @@ fn a_busy_mapping_thread_holds_keyframes_back() {
     let config = SynthConfig::kitti_like(frames, 4);
     let setup = common::setup_of(&config);
     let scene = Scene::new(config);
-    // Keyframe frames, and whether every frame was tracked.
-    let run = |status: Option<MappingStatus>| -> (Vec<usize>, bool) {
+    // Keyframe frames, whether every frame was tracked, and the maps started after the first.
+    let run = |status: Option<MappingStatus>| -> (Vec<usize>, bool, usize) {
         let mut tracker = Tracker::new(TrackerConfig::default());
         if let Some(status) = status {
             tracker = tracker.with_mapping_status(status);
@@ -70,23 +70,28 @@ fn a_busy_mapping_thread_holds_keyframes_back() {
                 keyframes.push(index);
             }
         }
-        (keyframes, tracked)
+        (keyframes, tracked, tracker.maps_started())
     };
-    let (lock_step, tracked) = run(None);
+    let (lock_step, tracked, _) = run(None);
     assert!(tracked && lock_step.len() >= 3, "keyframes at {lock_step:?}");
     let idle = MappingStatus::new();
-    assert_eq!(run(Some(idle.clone())), (lock_step.clone(), true), "an idle mapping thread");
+    assert_eq!(run(Some(idle.clone())), (lock_step.clone(), true, 0), "an idle mapping thread");
     assert!(!idle.interrupt_flag().load(std::sync::atomic::Ordering::SeqCst));
 
     let busy = MappingStatus::new();
     for _ in 0..3 {
         busy.queued();
     }
-    // Without keyframes the map stops growing and tracking is lost once the camera leaves it,
-    // as ORB-SLAM2's would be with a mapping thread that never catches up.
-    let (held, _) = run(Some(busy.clone()));
-    eprintln!("keyframes in lock-step at {lock_step:?}; beside a busy mapping at {held:?}");
-    assert_eq!(held, vec![0], "only the first frame, which starts the map");
+    // Without keyframes the map stops growing and tracking is lost once the camera leaves it, as
+    // ORB-SLAM2's would be with a mapping thread that never catches up; lost for three frames, it
+    // starts a new map, whose first keyframe no busy mapping holds back.
+    let (held, _, started) = run(Some(busy.clone()));
+    eprintln!(
+        "keyframes in lock-step at {lock_step:?}; beside a busy mapping at {held:?} ({started} new maps)"
+    );
+    assert_eq!(held[0], 0, "the first frame starts the map");
+    assert!(started >= 1, "lost for good without a new map");
+    assert_eq!(held.len(), 1 + started, "no keyframe but the first of each map");
     assert!(busy.interrupt_flag().load(std::sync::atomic::Ordering::SeqCst), "local BA interrupted");
 }
 
