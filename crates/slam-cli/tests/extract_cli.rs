@@ -1,16 +1,9 @@
 //! `slam extract` as a user runs it.
 #![allow(clippy::print_stderr)] // skips say why
 
-use std::process::Command;
+mod common;
 
-fn slam(args: &[&str]) -> (bool, String, String) {
-    let output = Command::new(env!("CARGO_BIN_EXE_slam")).args(args).output().expect("run slam");
-    (
-        output.status.success(),
-        String::from_utf8_lossy(&output.stdout).into_owned(),
-        String::from_utf8_lossy(&output.stderr).into_owned(),
-    )
-}
+use common::slam;
 
 #[test]
 fn writes_orbslam2_format_files() {

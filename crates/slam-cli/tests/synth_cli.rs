@@ -1,16 +1,9 @@
 //! `slam synth`'s tiers and features, and `slam bench robust` on a short replay, as a user runs
 //! them.
 
-use std::process::Command;
+mod common;
 
-fn slam(args: &[&str]) -> (bool, String, String) {
-    let output = Command::new(env!("CARGO_BIN_EXE_slam")).args(args).output().expect("run slam");
-    (
-        output.status.success(),
-        String::from_utf8_lossy(&output.stdout).into_owned(),
-        String::from_utf8_lossy(&output.stderr).into_owned(),
-    )
-}
+use common::slam;
 
 #[test]
 fn the_hard_tier_writes_masks_beside_the_images_and_names_its_features() {

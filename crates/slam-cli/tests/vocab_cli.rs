@@ -1,16 +1,9 @@
 //! `slam vocab` as a user runs it: train on a folder of images, convert to ORB-SLAM2's text
 //! format and back, and run SLAM with the result.
 
-use std::process::Command;
+mod common;
 
-fn slam(args: &[&str]) -> (bool, String, String) {
-    let output = Command::new(env!("CARGO_BIN_EXE_slam")).args(args).output().expect("run slam");
-    (
-        output.status.success(),
-        String::from_utf8_lossy(&output.stdout).into_owned(),
-        String::from_utf8_lossy(&output.stderr).into_owned(),
-    )
-}
+use common::slam;
 
 #[test]
 fn train_convert_and_run() {

@@ -100,6 +100,33 @@ pub struct TrackResult {
     pub confirmed: Vec<ConfirmedFrame>,
 }
 
+impl TrackResult {
+    /// A frame that got no pose, with the state after it.
+    fn unplaced(state: TrackingState) -> Self {
+        Self {
+            state,
+            camera_from_world: None,
+            tracked_points: 0,
+            new_keyframe: false,
+            map_wait: Duration::ZERO,
+            confirmed: Vec::new(),
+        }
+    }
+
+    /// A frame that started a map at `pose` as its first keyframe (or, monocular, its second),
+    /// tracking `tracked` of its points.
+    fn map_started(pose: Se3, tracked: usize) -> Self {
+        Self {
+            state: TrackingState::Ok,
+            camera_from_world: Some(pose),
+            tracked_points: tracked,
+            new_keyframe: true,
+            map_wait: Duration::ZERO,
+            confirmed: Vec::new(),
+        }
+    }
+}
+
 /// Thresholds of the tracker (ORB-SLAM2's values by default).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TrackerConfig {
@@ -699,14 +726,7 @@ impl Tracker {
     fn start_map(&mut self, mut frame: Frame, pose: Se3) -> TrackResult {
         let stereo_points = frame.stereo.iter().flatten().count();
         if stereo_points < self.config.min_initial_points {
-            return TrackResult {
-                state: self.state,
-                camera_from_world: None,
-                tracked_points: 0,
-                new_keyframe: false,
-                map_wait: Duration::ZERO,
-                confirmed: Vec::new(),
-            };
+            return TrackResult::unplaced(self.state);
         }
         if self.map.keyframe_count() > 0 {
             self.map.start_map();
@@ -723,14 +743,7 @@ impl Tracker {
         self.last = Some((frame, matched));
         self.state = TrackingState::Ok;
         (self.velocity, self.lost_since, self.probation, self.last_relocalization) = (None, None, None, None);
-        TrackResult {
-            state: self.state,
-            camera_from_world: Some(pose),
-            tracked_points: tracked,
-            new_keyframe: true,
-            map_wait: Duration::ZERO,
-            confirmed: Vec::new(),
-        }
+        TrackResult::map_started(pose, tracked)
     }
 
     /// Where a new map after a loss starts: the last tracked pose moved on by the velocity it had,
@@ -1089,14 +1102,7 @@ impl Tracker {
     /// 20 iterations refines them, and the map is scaled to a median depth of 1 in the first
     /// keyframe. A map whose second keyframe keeps fewer than 100 points is thrown away.
     fn initialize_monocular(&mut self, mut frame: Frame) -> TrackResult {
-        let waiting = TrackResult {
-            state: TrackingState::NotInitialized,
-            camera_from_world: None,
-            tracked_points: 0,
-            new_keyframe: false,
-            map_wait: Duration::ZERO,
-            confirmed: Vec::new(),
-        };
+        let waiting = TrackResult::unplaced(TrackingState::NotInitialized);
         if self.config.localization_only {
             return waiting;
         }
@@ -1159,14 +1165,7 @@ impl Tracker {
         self.reference = Some(second);
         self.velocity = None;
         self.state = TrackingState::Ok;
-        TrackResult {
-            state: self.state,
-            camera_from_world: Some(pose),
-            tracked_points: tracked,
-            new_keyframe: true,
-            map_wait: Duration::ZERO,
-            confirmed: Vec::new(),
-        }
+        TrackResult::map_started(pose, tracked)
     }
 
     /// Throws the map away and waits for a new monocular start.
@@ -1185,10 +1184,12 @@ impl Tracker {
     }
 
     /// Whether `frame`, which tracking and relocalization could not place, starts a new map
-    /// ([`TrackerConfig::new_map_after`]).
+    /// ([`TrackerConfig::new_map_after`]). Not while a relocalization is on probation: that one
+    /// is refused first, and a new map starts from the last pose before the loss.
     fn starts_new_map(&self, frame: &Frame) -> bool {
         let n = self.config.new_map_after;
         n > 0
+            && self.probation.is_none()
             && !self.config.monocular
             && !self.config.localization_only
             && self.lost_since.is_some_and(|since| frame.index >= since + n)
@@ -1214,13 +1215,6 @@ impl Tracker {
         if self.config.monocular && self.map.keyframe_count() <= RESET_KEYFRAMES {
             self.reset();
         }
-        TrackResult {
-            state: self.state,
-            camera_from_world: None,
-            tracked_points: 0,
-            new_keyframe: false,
-            map_wait: Duration::ZERO,
-            confirmed: Vec::new(),
-        }
+        TrackResult::unplaced(self.state)
     }
 }
