@@ -276,11 +276,11 @@ fn runs_are_deterministic_with_and_without_pipelining() {
 
 /// The GPU backend extracts exactly what the CPU does (and reads the pyramid back for stereo
 /// matching), so a whole run — every pose to the last bit, keyframes, map points — is the same.
-/// Runs on lavapipe in CI; skips where there is no Vulkan adapter.
+/// Runs on lavapipe in CI; skips where there is no Vulkan adapter (fails in CI).
 #[test]
 fn gpu_backend_gives_the_cpu_trajectory() {
     if let Err(e) = slam::gpu_kernels::GpuContext::new() {
-        eprintln!("skipping: {e}");
+        test_data::skip(&format!("no GPU: {e}"));
         return;
     }
     let dir = synthetic(builtin_trajectory(800), Layout::KittiStereo);

@@ -1,7 +1,7 @@
 //! `GpuOrbExtractor` returns exactly what `OrbExtractor` returns: same keypoints in the same
 //! order, same angles, same descriptors, on synthetic images of awkward sizes, on frames of the
 //! project's synthetic sequence and on real KITTI frames. Runs on any Vulkan adapter (lavapipe in
-//! CI); skips with a printed reason when there is none.
+//! CI); skips with a printed reason when there is none, except in CI, where it fails.
 #![allow(clippy::print_stderr)]
 
 use gpu_kernels::{GpuContext, GpuError, GpuOrbExtractor};
@@ -14,7 +14,7 @@ fn context() -> Option<GpuContext> {
             Some(ctx)
         }
         Err(GpuError::NoAdapter) => {
-            eprintln!("skipping: no Vulkan adapter (install mesa-vulkan-drivers for lavapipe)");
+            test_data::skip("no Vulkan adapter (install mesa-vulkan-drivers for lavapipe)");
             None
         }
         Err(e) => panic!("{e}"),

@@ -106,12 +106,12 @@ fn graph_mode_writes_the_same_files_and_a_trace() {
 
 /// `--backend gpu`, plain and as a pipelined graph, writes the same files as the CPU, byte for
 /// byte (any Vulkan adapter; lavapipe in CI), and the graph's trace shows the GPU nodes. Skips
-/// where there is no adapter.
+/// where there is no adapter (fails in CI).
 #[test]
 fn gpu_backend_writes_the_same_files() {
     let Some(kitti) = test_data::shared_data("kitti/00") else { return };
     if let Err(e) = slam::gpu_kernels::GpuContext::new() {
-        eprintln!("skipping: {e}");
+        test_data::skip(&format!("no GPU: {e}"));
         return;
     }
     let images: Vec<String> =
