@@ -192,3 +192,39 @@ fn rerun_recording_or_the_reason_there_is_none() {
         assert!(!rrd.exists() && !out.exists(), "nothing done");
     }
 }
+
+/// Ten black frames (90–99) on the first pass of a 130-frame sequence: `slam run` starts a new
+/// map at frame 100, says so, and writes that map's frames to their own trajectory files and
+/// `summary.json` (the route does not come back, so the maps stay apart); with
+/// `--orbslam2-recovery` the run stays lost from frame 90 on and has one map.
+#[test]
+fn a_new_map_after_a_blackout_gets_its_own_trajectory_files() {
+    let (dir, seq) = synthetic(130);
+    let black = image::GrayImage::new(1241, 376);
+    for i in 90..100 {
+        for sub in ["image_0", "image_1"] {
+            black.save(format!("{seq}/{sub}/{i:06}.png")).unwrap();
+        }
+    }
+    let lines = |path: &std::path::Path| std::fs::read_to_string(path).unwrap().lines().count();
+    let out = dir.path().join("atlas");
+    let (ok, stdout, stderr) = slam(&["run", "--dataset", &seq, "--out", out.to_str().unwrap()], &[]);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("maps   2: 0 from frame 0; 1 from frame 100\n"), "{stdout}");
+    assert_eq!(lines(&out.join("trajectory_tum.txt")), 90, "the first map's frames");
+    assert_eq!(lines(&out.join("trajectory_map1_tum.txt")), 30, "the new map's frames");
+    assert_eq!(lines(&out.join("trajectory_map1_kitti.txt")), 130, "a KITTI line per frame");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let maps = summary["maps"].as_array().expect("maps");
+    assert_eq!(maps.len(), 2);
+    assert_eq!((maps[1]["first_frame"].as_u64(), maps[1]["frames"].as_u64()), (Some(100), Some(30)));
+    assert!(maps[1]["merged_into"].is_null());
+
+    let out = dir.path().join("orbslam2");
+    let (ok, stdout, stderr) =
+        slam(&["run", "--dataset", &seq, "--orbslam2-recovery", "--out", out.to_str().unwrap()], &[]);
+    assert!(ok, "{stderr}");
+    assert!(stdout.contains("lost 40") && !stdout.contains("maps "), "{stdout}");
+    assert!(!out.join("trajectory_map1_tum.txt").exists());
+}
