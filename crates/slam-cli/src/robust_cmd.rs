@@ -16,6 +16,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use serde_json::{Value, json};
 use slam::dataset_io::{self, DatasetFormat, Sequence, Settings, TrajectoryFormat};
+use slam::geometry::sim3::Sim3;
 use slam::geometry::{Se3, Trajectory};
 use slam::loop_closing::Vocabulary;
 use slam::mapping::MappingConfig;
@@ -142,22 +143,14 @@ fn run_one(sequence: &Arc<Sequence>, config: &SystemConfig) -> Result<Outcome> {
         }
         was_lost = frame.state != TrackingState::Ok;
     })?;
-    let loops = report
-        .loops()
-        .filter_map(|l| {
-            let similarity = &l.current_from_matched;
-            let current_from_matched = Se3::from_parts(similarity.translation.into(), similarity.rotation);
-            Event::new(l.frames.0, l.frames.1, &current_from_matched, &truth)
-        })
-        .collect();
-    let refused_loops = report
-        .refused_loops()
-        .filter_map(|l| {
-            let similarity = &l.current_from_matched;
-            let current_from_matched = Se3::from_parts(similarity.translation.into(), similarity.rotation);
-            Event::new(l.frames.0, l.frames.1, &current_from_matched, &truth)
-        })
-        .collect();
+    // A loop's (and a refused one's) event: its similarity's rotation and translation.
+    let loop_event = |frames: (usize, usize), similarity: &Sim3| {
+        let current_from_matched = Se3::from_parts(similarity.translation.into(), similarity.rotation);
+        Event::new(frames.0, frames.1, &current_from_matched, &truth)
+    };
+    let loops = report.loops().filter_map(|l| loop_event(l.frames, &l.current_from_matched)).collect();
+    let refused_loops =
+        report.refused_loops().filter_map(|l| loop_event(l.frames, &l.current_from_matched)).collect();
     let estimate = report.trajectory();
     let evaluation = sequence.ground_truth().and_then(|gt| evaluate(gt, &estimate, sequence, Mode::Stereo));
     Ok(Outcome {

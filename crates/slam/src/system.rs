@@ -626,7 +626,6 @@ fn run(
             for index in dropped {
                 let mut report = dropped_report(index, timestamps[index], tracker.state());
                 report.set_map_size(&shared.read());
-                report.map = report.reference.and_then(|(k, _)| shared.read().map_of(k));
                 on_frame(&report, &FrameView { map: &shared, matches: &[] });
                 reports.push(report);
             }
@@ -810,8 +809,10 @@ impl FrameReport {
         !self.dropped && matches!(self.state, TrackingState::Lost | TrackingState::Relocalizing)
     }
 
+    /// Records the map's size once the frame is done, and the map of the atlas its pose is in.
     fn set_map_size(&mut self, map: &Map) {
         (self.map_keyframes, self.map_points) = (map.keyframe_count(), map.point_count());
+        self.map = self.reference.and_then(|(k, _)| map.map_of(k));
     }
 }
 
