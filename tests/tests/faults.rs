@@ -318,14 +318,107 @@ fn an_instant_quarter_turn_into_an_unmapped_street_starts_a_new_map() {
     assert!(e.ape_translation.max < 0.15, "the new map is {} m off its own alignment", e.ape_translation.max);
 }
 
+/// The built-in route's first `frames` frames with its first corner turned in place: on from
+/// where the built-in turn begins, straight to the corner at the speed it began at, a quarter
+/// turn between two frames there, straight along the cross street to where the built-in turn
+/// ends at the speed it ends at, then the built-in route again. Returns the poses and the frame
+/// of the quarter turn.
+fn builtin_with_an_instant_first_turn(frames: usize) -> (Vec<geometry::Se3>, usize) {
+    use geometry::Se3;
+    use geometry::nalgebra::{Translation3, Vector3};
+    let poses = builtin_trajectory(frames);
+    // Heading from the first street (+z) towards the cross street (+x), radians.
+    let yaw = |p: &Se3| {
+        let forward = p.rotation * Vector3::z();
+        forward.x.atan2(forward.z)
+    };
+    let begin = poses.iter().position(|p| yaw(p) > 0.02).expect("a first turn");
+    let end = poses.iter().position(|p| yaw(p) > std::f64::consts::FRAC_PI_2 - 0.02).expect("a first turn");
+    let at = |i: usize| poses[i].translation.vector;
+    let corner = Vector3::new(at(begin - 1).x, 0.0, at(end).z);
+    let (speed_in, speed_out) = ((at(begin - 1) - at(begin - 2)).norm(), (at(end + 1) - at(end)).norm());
+    let mut route: Vec<Se3> = poses[..begin].to_vec();
+    let mut position = at(begin - 1);
+    while position.z + speed_in < corner.z {
+        position.z += speed_in;
+        route.push(Se3::from_parts(Translation3::from(position), poses[begin - 1].rotation));
+    }
+    let turn = route.len();
+    position = corner;
+    while position.x < at(end).x - speed_out {
+        route.push(Se3::from_parts(Translation3::from(position), poses[end].rotation));
+        position.x += speed_out;
+    }
+    route.extend_from_slice(&poses[end..]);
+    (route, turn)
+}
+
+/// The built-in route with its first corner turned between two frames, into a street the map
+/// has never seen: lost at the turn, a new map from the third frame after it at the latest,
+/// every frame after that tracked. When the route comes back to its start the new map
+/// recognizes the first street and merges into it; when the second lap has turned the corner,
+/// its keyframes in the cross street see none of the points the new map made there (nothing
+/// links the two in the covisibility graph) until a loop inside the merged map finds them. One
+/// world for the whole run, whose ATE is within twice that of the built-in route over the same stretch,
+/// and no frame more than 1 m from the truth (one SE(3) alignment of the run).
+#[test]
+fn an_instant_quarter_turn_at_the_first_corner_starts_a_new_map_that_merges_where_the_route_returns() {
+    use slam::tracking::tracker::TrackingState;
+    const FRAMES: usize = 500;
+    let (poses, turn) = builtin_with_an_instant_first_turn(FRAMES);
+    let n = poses.len();
+    let dir = synthetic(poses, Layout::KittiStereo);
+    let (sequence, report) = run(&dir, DatasetFormat::Kitti, Mode::Stereo, true, None);
+    let clean_dir = synthetic(builtin_trajectory(800), Layout::KittiStereo);
+    let (clean_sequence, clean_report) =
+        run(&clean_dir, DatasetFormat::Kitti, Mode::Stereo, true, Some(FRAMES));
+    let clean = score(&clean_sequence, &clean_report).ape_translation.rmse;
+    assert_eq!(report.frames.len(), n, "every frame reported");
+    check_trajectory_files(&report, n);
+    let maps = report.map.read().maps().to_vec();
+    let merged_at = maps
+        .get(1)
+        .and_then(|m| m.merged_into)
+        .and_then(|(_, k)| report.map.read().keyframe(k).map(|kf| kf.frame_index));
+    let loops: Vec<(usize, usize)> = report.loops().map(|l| l.frames).collect();
+    let started =
+        report.frames[turn + 1..].iter().position(|f| f.camera_from_world.is_some()).map(|s| s + turn + 1);
+    let e = score(&sequence, &report);
+    let worst = e.ape_translation.max;
+    eprintln!(
+        "instant quarter turn at frame {turn} of {n}: {} maps ({maps:?}), tracked again from frame {started:?}, merged at frame {merged_at:?}, loops (frames) {loops:?}, {} frames with a pose, ATE {:.3} m (the built-in route's first {FRAMES} frames: {clean:.3} m), worst {worst:.3} m",
+        maps.len(),
+        report.tracked(),
+        e.ape_translation.rmse,
+    );
+    assert!(report.frames[..turn].iter().all(|f| f.state == TrackingState::Ok), "tracked before the turn");
+    assert_eq!(report.frames[turn].state, TrackingState::Lost, "the turn is not trackable");
+    let started = started.expect("tracked again");
+    assert!(started <= turn + 3, "the new map starts at frame {started}");
+    assert!(
+        report.frames[started..].iter().all(|f| f.camera_from_world.is_some()),
+        "every later frame tracked"
+    );
+    assert_eq!(maps.len(), 2, "one new map");
+    assert_eq!(maps[1].merged_into.map(|m| m.0), Some(0), "merged where the route returns");
+    assert!(report.frames.iter().all(|f| f.camera_from_world.is_none() || f.map == Some(0)), "one world");
+    assert!(
+        e.ape_translation.rmse <= 2.0 * clean,
+        "ATE {} m, the built-in route {clean} m",
+        e.ape_translation.rmse
+    );
+    assert!(worst < 1.0, "a frame placed {worst} m from the truth");
+}
+
 /// Ten black frames on the first pass through the built-in route's first street (90–99, before
 /// any loop): nothing maps the street beyond them, so no relocalization can place the frames
 /// after. A new map starts within three frames of the images returning, every frame after is
 /// tracked, and when the route comes back to its start the loop merges the new map into the
-/// first: one world for the whole run, whose ATE stays under 0.03 % of the path (the same run
-/// without the black frames: 0.005 %; the merged map is tied to the first only where the loop
-/// fused them, the ten frames' gap stays open), and no frame more than 0.5 m from the truth (one
-/// SE(3) alignment of the run).
+/// first. The merged map is tied to the first only where the loop fused them until the second
+/// lap crosses the ten frames' gap: that keyframe sees both former maps, and the global BA it
+/// starts closes the seam. One world for the whole run, whose ATE is within twice that of the
+/// same run without the black frames, and no frame more than 0.5 m from the truth (one SE(3)
+/// alignment of the run).
 #[test]
 fn a_blackout_on_a_first_pass_starts_a_new_map_that_the_loop_merges() {
     const FRAMES: usize = 700;
@@ -339,12 +432,15 @@ fn a_blackout_on_a_first_pass_starts_a_new_map_that_the_loop_merges() {
         }
     }
     let (sequence, report) = run(dir.path(), DatasetFormat::Kitti, Mode::Stereo, true, Some(FRAMES));
+    let (clean_sequence, clean_report) = run(&source, DatasetFormat::Kitti, Mode::Stereo, true, Some(FRAMES));
+    let clean = score(&clean_sequence, &clean_report).ape_translation.rmse;
     let maps = report.map.read().maps().to_vec();
+    let seams: Vec<usize> = report.seams().map(|s| s.frame_index).collect();
     let started = report.frames[black.end..].iter().position(|f| f.camera_from_world.is_some());
     let e = score(&sequence, &report);
     let worst = e.ape_translation.max;
     eprintln!(
-        "black frames {black:?}: {} maps ({maps:?}), tracked again from frame {:?}, {} of {FRAMES} frames with a pose, ATE {:.3} m ({:.4} % of the path), worst {worst:.3} m",
+        "black frames {black:?}: {} maps ({maps:?}), tracked again from frame {:?}, seams crossed at frames {seams:?}, {} of {FRAMES} frames with a pose, ATE {:.3} m ({:.4} % of the path; without the black frames {clean:.3} m), worst {worst:.3} m",
         maps.len(),
         started.map(|s| s + black.end),
         report.tracked(),
@@ -359,10 +455,14 @@ fn a_blackout_on_a_first_pass_starts_a_new_map_that_the_loop_merges() {
         "every later frame tracked"
     );
     assert_eq!(maps[1].merged_into.map(|m| m.0), Some(0), "the loop merges the new map into the first");
+    assert_eq!(seams.len(), 1, "the second lap crosses the seam once");
     assert!(report.frames.iter().all(|f| f.camera_from_world.is_none() || f.map == Some(0)), "one world");
     assert_eq!(report.tracked(), FRAMES - black.len());
-    let ate_percent = 100.0 * e.ape_translation.rmse / e.path_length_m;
-    assert!(ate_percent <= 0.03, "ATE {ate_percent} % of the path");
+    assert!(
+        e.ape_translation.rmse <= 2.0 * clean,
+        "ATE {} m, without the black frames {clean} m",
+        e.ape_translation.rmse
+    );
     assert!(worst < 0.5, "a frame placed {worst} m from the truth");
     check_trajectory_files(&report, FRAMES);
 }

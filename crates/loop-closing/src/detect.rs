@@ -39,7 +39,9 @@ pub struct LoopConfig {
     /// view (1.5 %), every true loop at least 7 %.
     pub min_match_fraction: f64,
     /// How far the loop may move the current keyframe, as a fraction of the path its map
-    /// travelled since the matched keyframe (keyframe to keyframe). Not in ORB-SLAM2: a loop is
+    /// travelled since the matched keyframe (keyframe to keyframe), when both are in one map of
+    /// the atlas (a loop between two maps merges them, and moves the newer one by wherever its
+    /// start put it). Not in ORB-SLAM2: a loop is
     /// a correction of drift, and drift is a few percent of the path, while a false loop between
     /// two look-alike places of one street moves the keyframe by about the whole path (the
     /// paced KITTI 04 replay: 340 m over 340 m). Scale-free, so it holds for monocular maps too.
@@ -244,7 +246,12 @@ impl LoopDetector {
         let correction =
             (centre(&kc.camera_from_world) - corrected.inverse().transform_point(&Point3::origin())).norm();
         let path_length = path_length(map, candidate, current);
-        if correction > self.config.max_correction_fraction * path_length {
+        // Between two maps of the atlas the correction is where the newer map's dead-reckoned
+        // start put it, not drift: no bound.
+        let same_map = map.map_of(current) == map.map_of(candidate);
+        let too_far =
+            |correction: f64| same_map && correction > self.config.max_correction_fraction * path_length;
+        if too_far(correction) {
             return None;
         }
         // The matched keyframe's neighbourhood, projected into the current keyframe.
@@ -273,7 +280,7 @@ impl LoopDetector {
         let current_from_matched = corrected.compose(&Sim3::from_se3(&km.camera_from_world.inverse()));
         let correction =
             (centre(&kc.camera_from_world) - corrected.inverse().transform_point(&Point3::origin())).norm();
-        if correction > self.config.max_correction_fraction * path_length {
+        if too_far(correction) {
             return None;
         }
         let refused = |confirmed| {

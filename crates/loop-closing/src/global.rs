@@ -2,8 +2,9 @@
 //! (`LoopClosing::RunGlobalBundleAdjustment`), on its own thread.
 //!
 //! [`GlobalBa::start`] copies the whole map into a [`map::Window`] (the caller holds the map
-//! only for that) and optimizes it on a thread named `global-ba`: 10 plain Levenberg–Marquardt
-//! iterations, the first keyframe fixed. Tracking and local mapping go on meanwhile, adding
+//! only for that) and optimizes it on a thread named `global-ba`: plain Levenberg–Marquardt, at
+//! most [`GLOBAL_BA_ITERATIONS`] iterations after a loop (ORB-SLAM2's 10) and
+//! [`crate::seam::SEAM_BA_ITERATIONS`] after a seam is crossed, the first keyframe fixed. Tracking and local mapping go on meanwhile, adding
 //! keyframes and points the copy does not have. [`GlobalBa::join`] waits for it, and
 //! [`OptimizedMap::apply`] writes the result back as ORB-SLAM2 does: optimized keyframes take their new poses, keyframes made since follow
 //! their spanning-tree parent's correction, optimized points take their new positions, and
@@ -28,7 +29,7 @@ pub const GLOBAL_BA_ITERATIONS: usize = 10;
 /// What a global BA did.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct GlobalBaReport {
-    /// The keyframe whose loop started it.
+    /// The keyframe whose loop (or seam crossing) started it.
     pub loop_keyframe: KeyFrameId,
     /// Keyframes and points of the optimized copy.
     pub keyframes: usize,
@@ -55,7 +56,8 @@ pub struct GlobalBa {
 }
 
 impl GlobalBa {
-    /// Copies `map` and starts optimizing the copy on a new thread. `camera` is the rectified
+    /// Copies `map` and starts optimizing the copy on a new thread, at most `iterations`
+    /// Levenberg–Marquardt iterations (it stops sooner once converged). `camera` is the rectified
     /// left camera, `bf` the stereo baseline times fx (pixel·metres), `scales` the pyramid's
     /// level scales. `None` when the map has nothing to move, or when the thread cannot be made.
     pub fn start(
@@ -64,6 +66,7 @@ impl GlobalBa {
         camera: Pinhole,
         bf: f64,
         scales: &[f32],
+        iterations: usize,
     ) -> Option<Self> {
         let mut window = Window::global(map, scales)?;
         let stop = Arc::new(AtomicBool::new(false));
@@ -89,7 +92,7 @@ impl GlobalBa {
                 }
                 let stop = || flag.load(Ordering::Relaxed);
                 // One thread, as ORB-SLAM2's: it runs beside tracking and local mapping.
-                let summary = solve_until(&mut problem, &camera, bf, GLOBAL_BA_ITERATIONS, false, 1, &stop);
+                let summary = solve_until(&mut problem, &camera, bf, iterations, false, 1, &stop);
                 window.poses = problem.poses;
                 window.positions = problem.points;
                 (window, (summary.initial_cost, summary.final_cost), start.elapsed().as_secs_f64() * 1e3)
@@ -278,7 +281,8 @@ mod tests {
             let (_, observed) = add_keyframe(&mut map, i, pose, &seen);
             ids.extend_from_slice(&observed[ids.len() - 20 * i..]);
         }
-        let running = GlobalBa::start(&map, 5, CAMERA, BF, &[1.0]).expect("something moves");
+        let running =
+            GlobalBa::start(&map, 5, CAMERA, BF, &[1.0], GLOBAL_BA_ITERATIONS).expect("something moves");
         // Keyframe 6, tracked against keyframe 5's wrong pose, sees 80 old points and makes 20.
         let pose6 = truth(6) * truth(5).inverse() * poses[5];
         let seen: Vec<_> = (120..220)

@@ -13,17 +13,22 @@
 //! loop's neighbourhood fused into the moved keyframes, the essential graph optimized
 //! (`bundle_adjust::pose_graph`) without the map, points following their keyframes.
 //!
+//! Built: finding where the route crosses the [`seam`] a merge of two maps leaves open (away from
+//! the merge place), where a global BA then closes it.
+//!
 //! Built: the [`global`] bundle adjustment after a loop, on its own thread, its result carried
 //! to the keyframes and points made meanwhile.
 
 pub mod correct;
 pub mod detect;
 pub mod global;
+pub mod seam;
 #[cfg(test)]
 mod test_support;
 pub mod vocabulary;
 
 pub use correct::{LoopCorrection, LoopCorrector, PendingCorrection};
 pub use detect::{DetectedLoop, LoopConfig, LoopDetector, LoopSearch, NEIGHBOURS_CHECKED, RefusedLoop};
-pub use global::{GlobalBa, GlobalBaReport, OptimizedMap};
+pub use global::{GLOBAL_BA_ITERATIONS, GlobalBa, GlobalBaReport, OptimizedMap};
+pub use seam::{OpenSeam, SEAM_BA_ITERATIONS, SEAM_POINTS, SeamCrossing, SeamWatch, find_crossing};
 pub use vocabulary::{TrainParams, Vocabulary, VocabularyError, Weighting};

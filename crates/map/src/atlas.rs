@@ -40,8 +40,13 @@ impl Map {
     /// The map keyframe `keyframe` belongs to now: the one its root's map was merged into, if it
     /// was (`None` for an id before the first root).
     pub fn map_of(&self, keyframe: KeyFrameId) -> Option<MapIndex> {
-        let started = self.maps.partition_point(|m| m.root <= keyframe).checked_sub(1)?;
-        Some(self.representative(started))
+        self.started_in(keyframe).map(|m| self.representative(m))
+    }
+
+    /// The map keyframe `keyframe` was made in, merged since or not (`None` for an id before the
+    /// first root).
+    pub fn started_in(&self, keyframe: KeyFrameId) -> Option<MapIndex> {
+        self.maps.partition_point(|m| m.root <= keyframe).checked_sub(1)
     }
 
     /// The map `map` is part of after every merge (itself if never merged).

@@ -1,5 +1,6 @@
 //! `slam run`: SLAM on a dataset folder, or on the built-in synthetic sequence.
 
+use std::collections::BTreeSet;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -669,6 +670,15 @@ fn summary_json(
         "refused_loops": report.refused_loops().map(|l| json!({
             "frame": l.frames.0, "matched_frame": l.frames.1, "neighbours_confirmed": l.confirmed,
         })).collect::<Vec<_>>(),
+        // Seams of merges crossed again away from the merge place, each closed by a global BA:
+        // the crossing keyframe's frame, the two maps, the frame of the best keyframe of each
+        // side, the points it saw of each.
+        "seams": report.seams().map(|s| json!({
+            "frame": s.frame_index,
+            "maps": [s.seam.into, s.seam.merged],
+            "side_frames": [s.side_frames.0, s.side_frames.1],
+            "points": [s.points.0, s.points.1],
+        })).collect::<Vec<_>>(),
         "loop_corrections": report.loop_corrections().map(|c| json!({
             "keyframes_moved": c.corrected_keyframes, "fused_points": c.fused_points,
             "neighbourhood_fused": c.neighbourhood_fused,
@@ -825,11 +835,19 @@ fn table(report: &RunReport, evaluation: Option<&Evaluation>, mode: Mode) -> Str
             })
             .collect();
         out += &format!("maps   {}: {}\n", described.len(), described.join("; "));
+        for s in report.seams() {
+            out += &format!(
+                "       seam of maps {} and {} crossed at frame {} ({} and {} points seen), closed by a global BA\n",
+                s.seam.into, s.seam.merged, s.frame_index, s.points.0, s.points.1
+            );
+        }
     }
     drop(map);
+    let seam_keyframes: BTreeSet<_> = report.seams().map(|s| s.keyframe).collect();
     for g in report.global_bas() {
         out += &format!(
-            "global BA after the loop at keyframe {}: {} keyframes, {} points in {:.0} ms ({} keyframe{}, {} points made meanwhile followed)\n",
+            "global BA after the {} at keyframe {}: {} keyframes, {} points in {:.0} ms ({} keyframe{}, {} points made meanwhile followed)\n",
+            if seam_keyframes.contains(&g.loop_keyframe) { "seam crossing" } else { "loop" },
             g.loop_keyframe,
             g.keyframes,
             g.points,

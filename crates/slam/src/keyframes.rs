@@ -1,5 +1,7 @@
 //! What happens to each new keyframe after tracking made it, in ORB-SLAM2's order: local mapping,
-//! loop detection, loop correction, and the global bundle adjustment a correction starts.
+//! loop detection, loop correction, and the global bundle adjustment a correction starts; after
+//! a merge of two maps, also the global bundle adjustment that closes the merge's seam where a
+//! keyframe crosses it (`loop_closing::seam`).
 //!
 //! One [`KeyframeWorker`] does it all, called after each keyframe in lock-step mode or on the
 //! mapping thread. The global BA always runs on its own thread (`loop_closing::global`); when
@@ -8,8 +10,8 @@
 //! so that a run repeats exactly; on the mapping thread as soon as it is done.
 
 use loop_closing::{
-    DetectedLoop, GlobalBa, GlobalBaReport, LoopConfig, LoopCorrection, LoopCorrector, LoopDetector,
-    RefusedLoop,
+    DetectedLoop, GLOBAL_BA_ITERATIONS, GlobalBa, GlobalBaReport, LoopConfig, LoopCorrection, LoopCorrector,
+    LoopDetector, OpenSeam, RefusedLoop, SEAM_BA_ITERATIONS, SeamCrossing, SeamWatch,
 };
 use map::{KeyFrameId, MapIndex, SharedMap};
 use mapping::{LocalMapper, MapperCamera, MappingReport};
@@ -33,7 +35,10 @@ pub struct KeyframeReport {
     pub loop_correction: Option<LoopCorrection>,
     /// When the corrected loop joined two maps of the atlas: `(merged map, map it joined)`.
     pub merged_maps: Option<(MapIndex, MapIndex)>,
-    /// A global BA (started by an earlier loop) written back after this keyframe.
+    /// The seam of an earlier merge that the route passed over with this keyframe: a global BA
+    /// started after its mapping to close it.
+    pub seam: Option<SeamCrossing>,
+    /// A global BA (started by an earlier loop or seam crossing) written back after this keyframe.
     pub global_ba: Option<GlobalBaReport>,
 }
 
@@ -61,6 +66,8 @@ pub(crate) struct KeyframeWorker {
     corrector: LoopCorrector,
     /// The running global BA and the count of keyframes mapped when it started.
     global_ba: Option<(GlobalBa, usize)>,
+    /// Merges whose seam the route has not passed over yet (stereo and RGB-D).
+    open_seams: Vec<SeamWatch>,
     processed: usize,
 }
 
@@ -85,6 +92,7 @@ impl KeyframeWorker {
             camera,
             mapper,
             global_ba: None,
+            open_seams: Vec::new(),
             processed: 0,
         }
     }
@@ -105,6 +113,7 @@ impl KeyframeWorker {
         if due {
             report.global_ba = self.finish(map);
         }
+        report.seam = self.crossed_seam(map, keyframe);
         if !self.config.detect_loops {
             return report;
         }
@@ -145,16 +154,44 @@ impl KeyframeWorker {
             if let Some((current, matched)) = merging {
                 map_now.merge(current, matched, found.current);
                 report.merged_maps = Some((current, matched));
+                if !self.camera.monocular {
+                    let seam = OpenSeam { merged: current, into: matched, at: found.current };
+                    self.open_seams.push(SeamWatch::new(seam));
+                }
             }
             drop(map_now);
-            if self.config.global_ba {
-                let camera = &self.camera;
-                self.global_ba =
-                    GlobalBa::start(&map.read(), keyframe, camera.camera, camera.bf, &camera.scales)
-                        .map(|ba| (ba, self.processed));
-            }
+            self.start_global_ba(map, keyframe, GLOBAL_BA_ITERATIONS);
         }
         report
+    }
+
+    /// Whether the route has passed over an open seam with `keyframe`, just mapped; if so the
+    /// seam is closed by a global BA started now (it replaces a running one, whose map lacked
+    /// the crossing).
+    fn crossed_seam(&mut self, map: &SharedMap, keyframe: KeyFrameId) -> Option<SeamCrossing> {
+        if !self.config.correct_loops {
+            return None;
+        }
+        let crossing = {
+            let m = map.read();
+            self.open_seams.iter_mut().find_map(|s| s.passed(&m, keyframe))?
+        };
+        self.open_seams.retain(|s| s.seam != crossing.seam);
+        if let Some((ba, _)) = self.global_ba.take() {
+            ba.cancel();
+        }
+        self.start_global_ba(map, keyframe, SEAM_BA_ITERATIONS);
+        Some(crossing)
+    }
+
+    /// Starts a global BA of at most `iterations` from `keyframe`'s correction, when configured.
+    fn start_global_ba(&mut self, map: &SharedMap, keyframe: KeyFrameId, iterations: usize) {
+        if self.config.global_ba {
+            let camera = &self.camera;
+            self.global_ba =
+                GlobalBa::start(&map.read(), keyframe, camera.camera, camera.bf, &camera.scales, iterations)
+                    .map(|ba| (ba, self.processed));
+        }
     }
 
     /// Abandons a running global BA (it stops at its next iteration); returns `None` for the

@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use dataset_io::{Calibration, DatasetFormat, Sequence, Settings};
 use geometry::{CalibratedCamera, Pinhole, RadTan, Se3, StereoRectification, StereoRig, Trajectory};
-use loop_closing::{DetectedLoop, GlobalBaReport, LoopCorrection, RefusedLoop, Vocabulary};
+use loop_closing::{DetectedLoop, GlobalBaReport, LoopCorrection, RefusedLoop, SeamCrossing, Vocabulary};
 use map::{KeyFrameId, Map, MapIndex, MapPointId, SharedMap};
 use mapping::{LocalMapper, MapperCamera, MappingConfig, MappingReport};
 
@@ -390,6 +390,12 @@ impl RunReport {
     /// order.
     pub fn refused_loops(&self) -> impl Iterator<Item = &RefusedLoop> {
         self.keyframe_reports().flat_map(|k| &k.refused_loops)
+    }
+
+    /// Seams of merges crossed again by the route away from the merge place (each closed by a
+    /// global BA), in order.
+    pub fn seams(&self) -> impl Iterator<Item = &SeamCrossing> {
+        self.keyframe_reports().filter_map(|k| k.seam.as_ref())
     }
 
     /// Loop corrections, in order.
