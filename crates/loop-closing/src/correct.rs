@@ -75,6 +75,58 @@ impl LoopCorrector {
         pending.apply(map)
     }
 
+    /// ORB-SLAM2's `SearchAndFuse`: the points of `matched`'s neighbourhood, projected into each
+    /// keyframe of `group` at `pose(keyframe)` (`camera_from_world`), replace the points they land
+    /// on and become observations where there are none. Returns how many did.
+    fn search_and_fuse(
+        &self,
+        map: &mut Map,
+        matched: KeyFrameId,
+        group: &[KeyFrameId],
+        pose: impl Fn(&map::KeyFrame) -> Se3,
+    ) -> usize {
+        let mut region: Vec<KeyFrameId> = map.covisible(matched, usize::MAX);
+        region.push(matched);
+        let loop_points: BTreeSet<MapPointId> = region
+            .iter()
+            .filter_map(|&k| map.keyframe(k))
+            .flat_map(|kf| kf.points().map(|(_, p)| p))
+            .collect();
+        let loop_points = search_points(map, loop_points.into_iter(), &self.scales);
+        let mut fused_count = 0;
+        for &k in group {
+            let Some(kf) = map.keyframe(k) else { continue };
+            let own: BTreeSet<MapPointId> = kf.points().map(|(_, p)| p).collect();
+            let mut taken = vec![false; kf.features.len()];
+            let at = pose(kf);
+            let matches = project_and_match(
+                map,
+                kf,
+                &at,
+                loop_points.iter().filter(|sp| !own.contains(&sp.id)),
+                &self.camera,
+                &self.scales,
+                FUSE_RADIUS_PX,
+                &mut taken,
+                &mut 0,
+            );
+            for (i, loop_point) in matches {
+                if map.point(loop_point).is_none() {
+                    continue;
+                }
+                let fused = match map.keyframe(k).and_then(|kf| kf.point(i)) {
+                    Some(existing) if existing != loop_point => {
+                        map.replace_point(existing, loop_point).is_ok()
+                    }
+                    Some(_) => false,
+                    None => map.add_observation(loop_point, k, i).is_ok(),
+                };
+                fused_count += usize::from(fused);
+            }
+        }
+        fused_count
+    }
+
     /// The correction's edits up to the essential graph (steps 1–3 of the module documentation:
     /// the current keyframe's group moved, the loop's points fused, the new connections), and
     /// the graph itself, to be optimized without the map ([`PendingCorrection::optimize`]) and
@@ -133,64 +185,11 @@ impl LoopCorrector {
         }
         report.corrected_keyframes = corrected.len();
         // 2. The loop's points replace the current keyframe's duplicates of them.
-        for &(index, loop_point) in &found.matched_points {
-            if map.point(loop_point).is_none() {
-                continue;
-            }
-            match map.keyframe(current).and_then(|kf| kf.point(index)) {
-                Some(own) if own != loop_point => {
-                    if map.replace_point(own, loop_point).is_ok() {
-                        report.fused_points += 1;
-                    }
-                }
-                Some(_) => {}
-                None => {
-                    if map.add_observation(loop_point, current, index).is_ok() {
-                        report.fused_points += 1;
-                    }
-                }
-            }
-        }
+        report.fused_points = fuse_loop_matches(map, found);
         // 2b. SearchAndFuse: the loop keyframe's neighbourhood, projected into each moved
         // keyframe, replaces the points it lands on and adds observations where there are none.
-        let mut region: Vec<KeyFrameId> = map.covisible(found.matched, usize::MAX);
-        region.push(found.matched);
-        let loop_points: BTreeSet<MapPointId> = region
-            .iter()
-            .filter_map(|&k| map.keyframe(k))
-            .flat_map(|kf| kf.points().map(|(_, p)| p))
-            .collect();
-        let loop_points = search_points(map, loop_points.into_iter(), &self.scales);
-        for &k in &group {
-            let Some(kf) = map.keyframe(k) else { continue };
-            let own: BTreeSet<MapPointId> = kf.points().map(|(_, p)| p).collect();
-            let mut taken = vec![false; kf.features.len()];
-            let pose = kf.camera_from_world;
-            let matches = project_and_match(
-                map,
-                kf,
-                &pose,
-                loop_points.iter().filter(|sp| !own.contains(&sp.id)),
-                &self.camera,
-                &self.scales,
-                FUSE_RADIUS_PX,
-                &mut taken,
-                &mut 0,
-            );
-            for (i, loop_point) in matches {
-                if map.point(loop_point).is_none() {
-                    continue;
-                }
-                let fused = match map.keyframe(k).and_then(|kf| kf.point(i)) {
-                    Some(existing) if existing != loop_point => {
-                        map.replace_point(existing, loop_point).is_ok()
-                    }
-                    Some(_) => false,
-                    None => map.add_observation(loop_point, k, i).is_ok(),
-                };
-                report.neighbourhood_fused += usize::from(fused);
-            }
-        }
+        report.neighbourhood_fused =
+            self.search_and_fuse(map, found.matched, &group, |kf| kf.camera_from_world);
         // 3. New connections made by the loop (the group's links to outside it).
         let group_set: BTreeSet<KeyFrameId> = group.iter().copied().collect();
         let mut loop_connections: BTreeSet<(KeyFrameId, KeyFrameId)> = BTreeSet::new();
@@ -267,6 +266,24 @@ impl LoopCorrector {
         report.graph_edges = graph.edges.len();
         PendingCorrection { report, start, ids, before_graph, graph, moved }
     }
+}
+
+/// Step 2 of a correction: the loop's matched points replace the current keyframe's duplicates
+/// of them, or become its observations where it had none. Returns how many did.
+pub fn fuse_loop_matches(map: &mut Map, found: &DetectedLoop) -> usize {
+    let mut fused = 0;
+    for &(index, loop_point) in &found.matched_points {
+        if map.point(loop_point).is_none() {
+            continue;
+        }
+        let done = match map.keyframe(found.current).and_then(|kf| kf.point(index)) {
+            Some(own) if own != loop_point => map.replace_point(own, loop_point).is_ok(),
+            Some(_) => false,
+            None => map.add_observation(loop_point, found.current, index).is_ok(),
+        };
+        fused += usize::from(done);
+    }
+    fused
 }
 
 /// A loop correction between its edits and its essential graph's result (see

@@ -27,8 +27,10 @@ pub mod seam;
 mod test_support;
 pub mod vocabulary;
 
-pub use correct::{LoopCorrection, LoopCorrector, PendingCorrection};
+pub use correct::{LoopCorrection, LoopCorrector, PendingCorrection, fuse_loop_matches};
 pub use detect::{DetectedLoop, LoopConfig, LoopDetector, LoopSearch, NEIGHBOURS_CHECKED, RefusedLoop};
 pub use global::{GLOBAL_BA_ITERATIONS, GlobalBa, GlobalBaReport, OptimizedMap};
-pub use seam::{OpenSeam, SEAM_BA_ITERATIONS, SEAM_POINTS, SeamCrossing, SeamWatch, find_crossing};
+pub use seam::{
+    OpenSeam, SEAM_BA_ITERATIONS, SEAM_POINTS, SeamCrossing, SeamWatch, find_crossing, loop_crossing,
+};
 pub use vocabulary::{TrainParams, Vocabulary, VocabularyError, Weighting};

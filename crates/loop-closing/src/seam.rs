@@ -13,13 +13,17 @@
 //! former map away from the merge place; [`SeamWatch`] follows the keyframes that do, from the
 //! first (which sees more of the side the route comes from) to the first that sees more of the
 //! other side: the route has then passed over the seam, and the keyframes mapped on the way are
-//! the constraint across it that the merged map lacked. A global bundle adjustment of at most
-//! [`SEAM_BA_ITERATIONS`] then bends both former maps to them (`slam`'s keyframe worker starts
-//! it once that keyframe is mapped).
+//! the constraint across it that the merged map lacked. When tracking finds only its own side,
+//! the loop that finds the other is the crossing instead ([`loop_crossing`]): its matched points,
+//! fused into its keyframe, are the constraint. Either way a global bundle adjustment of at most
+//! [`SEAM_BA_ITERATIONS`] then bends both former maps to it (`slam`'s keyframe worker starts it
+//! once that keyframe is mapped).
 
 use std::collections::BTreeMap;
 
 use map::{KeyFrameId, Map, MapIndex};
+
+use crate::detect::DetectedLoop;
 
 /// Points of each former map a keyframe must observe to cross the seam.
 pub const SEAM_POINTS: usize = 50;
@@ -93,56 +97,113 @@ impl SeamWatch {
     }
 }
 
+/// The side of `seam` keyframe `k` was made on: 0 in map `into`, 1 in the merged map before the
+/// merge, `None` after the merge (or in another map).
+fn side(map: &Map, seam: &OpenSeam, k: KeyFrameId) -> Option<usize> {
+    match map.started_in(k)? {
+        m if m == seam.into => Some(0),
+        m if m == seam.merged && k <= seam.at => Some(1),
+        _ => None,
+    }
+}
+
+/// Points of each side of `seam` that `keyframe` observes, and per side the other keyframes of
+/// that side sharing them, with how many.
+fn sides_seen(
+    map: &Map,
+    seam: &OpenSeam,
+    keyframe: KeyFrameId,
+) -> ([usize; 2], [BTreeMap<KeyFrameId, usize>; 2]) {
+    let mut points = [0usize; 2];
+    let mut sharing: [BTreeMap<KeyFrameId, usize>; 2] = [BTreeMap::new(), BTreeMap::new()];
+    let Some(kf) = map.keyframe(keyframe) else { return (points, sharing) };
+    for (_, p) in kf.points() {
+        let Some(mp) = map.point(p) else { continue };
+        let Some(s) = side(map, seam, mp.reference) else { continue };
+        points[s] += 1;
+        for &other in mp.observations().keys() {
+            if other != keyframe && side(map, seam, other) == Some(s) {
+                *sharing[s].entry(other).or_default() += 1;
+            }
+        }
+    }
+    (points, sharing)
+}
+
+/// The keyframe sharing most points (the oldest of a tie).
+fn best(shared: &BTreeMap<KeyFrameId, usize>) -> Option<KeyFrameId> {
+    shared.iter().max_by_key(|&(k, c)| (*c, std::cmp::Reverse(*k))).map(|(k, _)| *k)
+}
+
+/// Whether `keyframe` of the merged side is where the merge tied the maps (they agree there by
+/// construction).
+fn at_merge_place(map: &Map, seam: &OpenSeam, keyframe: KeyFrameId) -> bool {
+    keyframe == seam.at || map.covisible(seam.at, usize::MAX).contains(&keyframe)
+}
+
+/// The crossing `(into_keyframe, merged_keyframe)` of `keyframe` that sees `points` of each side.
+fn crossing(
+    map: &Map,
+    seam: &OpenSeam,
+    keyframe: KeyFrameId,
+    sides: (KeyFrameId, KeyFrameId),
+    points: [usize; 2],
+) -> Option<SeamCrossing> {
+    let frame = |k| map.keyframe(k).map(|kf| kf.frame_index);
+    Some(SeamCrossing {
+        seam: *seam,
+        keyframe,
+        frame_index: frame(keyframe)?,
+        into_keyframe: sides.0,
+        merged_keyframe: sides.1,
+        side_frames: (frame(sides.0)?, frame(sides.1)?),
+        points: (points[0], points[1]),
+    })
+}
+
 /// Whether keyframe `keyframe` of `map` crosses `seam` away from where it was merged: it observes
 /// at least [`SEAM_POINTS`] points made in map `into` and as many made in the merged map before
 /// the merge, and the merged map's keyframe it shares most with is neither the merge's keyframe
 /// nor covisible with it.
 pub fn find_crossing(map: &Map, seam: &OpenSeam, keyframe: KeyFrameId) -> Option<SeamCrossing> {
-    let kf = map.keyframe(keyframe)?;
-    // 0: made in map `into`; 1: made in the merged map before the merge; others count for neither.
-    let side = |k: KeyFrameId| match map.started_in(k)? {
-        m if m == seam.into => Some(0),
-        m if m == seam.merged && k <= seam.at => Some(1),
-        _ => None,
-    };
-    let mut points = [0usize; 2];
-    let mut sharing: [BTreeMap<KeyFrameId, usize>; 2] = [BTreeMap::new(), BTreeMap::new()];
-    for (_, p) in kf.points() {
-        let Some(mp) = map.point(p) else { continue };
-        let Some(s) = side(mp.reference) else { continue };
-        points[s] += 1;
-        for &other in mp.observations().keys() {
-            if other != keyframe && side(other) == Some(s) {
-                *sharing[s].entry(other).or_default() += 1;
-            }
-        }
-    }
+    let (points, sharing) = sides_seen(map, seam, keyframe);
     if points.iter().any(|&n| n < SEAM_POINTS) {
         return None;
     }
-    let best = |shared: &BTreeMap<KeyFrameId, usize>| {
-        shared.iter().max_by_key(|&(k, c)| (*c, std::cmp::Reverse(*k))).map(|(k, _)| *k)
-    };
-    let (into_keyframe, merged_keyframe) = (best(&sharing[0])?, best(&sharing[1])?);
-    let frame = |k| map.keyframe(k).map(|kf| kf.frame_index);
-    // Where the merge tied the maps, they agree by construction.
-    if merged_keyframe == seam.at || map.covisible(seam.at, usize::MAX).contains(&merged_keyframe) {
+    let sides = (best(&sharing[0])?, best(&sharing[1])?);
+    if at_merge_place(map, seam, sides.1) {
         return None;
     }
-    Some(SeamCrossing {
-        seam: *seam,
-        keyframe,
-        frame_index: kf.frame_index,
-        into_keyframe,
-        merged_keyframe,
-        side_frames: (frame(into_keyframe)?, frame(merged_keyframe)?),
-        points: (points[0], points[1]),
-    })
+    crossing(map, seam, keyframe, sides, points)
+}
+
+/// Whether loop `found`, between two keyframes of the merged map, joins the two sides of `seam`
+/// away from the merge place: its matched keyframe was made on one side, and its current one sees
+/// more points of the other side than of the matched one's (a loop's matched side is the one
+/// tracking did not find, so the current keyframe may see few of either). Such a
+/// loop crosses the seam (the crossing's keyframe is the current one, its side keyframes the
+/// matched one and the one the current shares most with), and correcting it as a loop would
+/// move the current keyframe's side, which is right, onto the matched side, which was tied to
+/// the other only at the merge place.
+pub fn loop_crossing(map: &Map, seam: &OpenSeam, found: &DetectedLoop) -> Option<SeamCrossing> {
+    let matched_side = side(map, seam, found.matched)?;
+    let (points, sharing) = sides_seen(map, seam, found.current);
+    let other = 1 - matched_side;
+    if points[other] <= points[matched_side] {
+        return None;
+    }
+    let seen = best(&sharing[other])?;
+    let sides = if matched_side == 1 { (seen, found.matched) } else { (found.matched, seen) };
+    if at_merge_place(map, seam, sides.1) {
+        return None;
+    }
+    crossing(map, seam, found.current, sides, points)
 }
 
 #[cfg(test)]
 mod tests {
     use geometry::nalgebra::Point3;
+    use geometry::sim3::Sim3;
     use map::{Feature, KeyFrame, MapPointId};
 
     use super::*;
@@ -224,5 +285,41 @@ mod tests {
         assert!(watch.passed(&map, k).is_none());
         let (k, _) = keyframe(&mut map, 10, &[&a[..90], &b[..50]], 0);
         assert!(watch.passed(&map, k).is_some());
+    }
+
+    /// A loop from `current` to `matched` (only the two keyframes matter here).
+    fn found(current: KeyFrameId, matched: KeyFrameId) -> DetectedLoop {
+        DetectedLoop {
+            current,
+            matched,
+            frames: (current as usize, matched as usize),
+            current_from_matched: Sim3::identity(),
+            corrected_camera_from_world: Sim3::identity(),
+            correction: 0.0,
+            path_length: 0.0,
+            inliers: 0,
+            matches: 0,
+            matched_points: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn a_loop_from_one_side_to_the_other_away_from_the_merge_crosses_the_seam() {
+        let (mut map, seam, [a, _, c]) = merged();
+        // Keyframe 5 tracks the first map (20 of its points) and closes a loop with keyframe 2,
+        // where the merged map started.
+        let (k, _) = keyframe(&mut map, 5, &[&a[..20]], 30);
+        let crossing = loop_crossing(&map, &seam, &found(k, 2)).expect("a crossing");
+        assert_eq!((crossing.into_keyframe, crossing.merged_keyframe), (0, 2));
+        assert_eq!((crossing.keyframe, crossing.points, crossing.side_frames), (k, (20, 0), (0, 2)));
+        // A loop onto its own side is an ordinary loop, and so is one to the merge place.
+        assert_eq!(loop_crossing(&map, &seam, &found(k, 1)), None);
+        assert_eq!(loop_crossing(&map, &seam, &found(k, seam.at)), None);
+        // A keyframe that sees as much of the matched side as of the other is not on the other.
+        let (k, _) = keyframe(&mut map, 6, &[&a[..20], &c[..20]], 0);
+        assert_eq!(loop_crossing(&map, &seam, &found(k, 2)), None);
+        // Nor one that sees neither.
+        let (k, _) = keyframe(&mut map, 7, &[], 30);
+        assert_eq!(loop_crossing(&map, &seam, &found(k, 2)), None);
     }
 }

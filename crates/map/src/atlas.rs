@@ -9,7 +9,8 @@
 //! merged into another anchors that map's world: it is never erased, gets no spanning-tree
 //! parent, and stays fixed in bundle adjustment ([`Map::is_anchor`]).
 
-use geometry::Se3;
+use geometry::nalgebra::{UnitQuaternion, Vector3};
+use geometry::sim3::Sim3;
 
 use crate::{KeyFrameId, Map};
 
@@ -49,6 +50,17 @@ impl Map {
         self.maps.partition_point(|m| m.root <= keyframe).checked_sub(1)
     }
 
+    /// Keyframes of the map `keyframe` belongs to now ([`Self::map_of`]; every keyframe for an
+    /// id before the first root): what ORB-SLAM3 counts in its active map where ORB-SLAM2
+    /// counts the whole map.
+    pub fn keyframes_in_map_of(&self, keyframe: KeyFrameId) -> usize {
+        if self.maps.len() <= 1 {
+            return self.keyframes.len();
+        }
+        let map = self.map_of(keyframe);
+        self.keyframes.keys().filter(|&&k| self.map_of(k) == map).count()
+    }
+
     /// The map `map` is part of after every merge (itself if never merged).
     pub fn representative(&self, mut map: MapIndex) -> MapIndex {
         while let Some((into, _)) = self.maps.get(map).and_then(|m| m.merged_into) {
@@ -80,24 +92,28 @@ impl Map {
         }
     }
 
-    /// Moves map `map` (every keyframe and point in it now) rigidly by `new_from_old`, a
-    /// transform of its world: a keyframe's `camera_from_world` becomes
-    /// `camera_from_world · new_from_old⁻¹`, a point `p` becomes `new_from_old · p`. What a merge
-    /// does first, so that the loop correction after it only removes the residual error.
-    pub fn move_map(&mut self, map: MapIndex, new_from_old: &Se3) {
+    /// Moves map `map` (every keyframe and point in it now) by `new_from_old`, a similarity of
+    /// its world (scale 1 for a stereo or RGB-D map, a monocular one's scale otherwise): a point
+    /// `p` becomes `new_from_old · p`, and a keyframe keeps a rigid `camera_from_world` in the
+    /// new world's units, `s · camera_from_world · new_from_old⁻¹` (`s` the scale, so the
+    /// product's is 1). What a merge does first, so that the loop correction after it only
+    /// removes the residual error.
+    pub fn move_map(&mut self, map: MapIndex, new_from_old: &Sim3) {
         let old_from_new = new_from_old.inverse();
+        let rescale = Sim3::new(UnitQuaternion::identity(), Vector3::zeros(), new_from_old.scale);
         let ids: Vec<KeyFrameId> =
             self.keyframes.keys().copied().filter(|&k| self.map_of(k) == Some(map)).collect();
         for k in ids {
             if let Some(kf) = self.keyframes.get_mut(&k) {
-                kf.camera_from_world *= old_from_new;
+                let moved = rescale.compose(&Sim3::from_se3(&kf.camera_from_world)).compose(&old_from_new);
+                kf.camera_from_world = moved.to_se3();
                 kf.camera_from_world.rotation.renormalize();
             }
         }
         let maps: Vec<Option<MapIndex>> = self.points.values().map(|p| self.map_of(p.reference)).collect();
         for (point, m) in self.points.values_mut().zip(maps) {
             if m == Some(map) {
-                point.position = new_from_old * point.position;
+                point.position = new_from_old.transform_point(&point.position);
             }
         }
     }
@@ -112,6 +128,7 @@ impl Map {
 
 #[cfg(test)]
 mod tests {
+    use geometry::Se3;
     use geometry::nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
 
     use super::*;
@@ -149,6 +166,8 @@ mod tests {
         let of: Vec<Option<MapIndex>> = (0..6).map(|k| map.map_of(k)).collect();
         assert_eq!(of, [Some(0), Some(0), Some(0), Some(1), Some(1), Some(2)]);
         assert!((0..6).filter(|&k| map.is_anchor(k)).eq([0, 3, 5]));
+        let counts: Vec<usize> = (0..6).map(|k| map.keyframes_in_map_of(k)).collect();
+        assert_eq!(counts, [3, 3, 3, 2, 2, 1]);
         // A root is never culled, nor given a parent.
         map.erase_keyframe(3).expect("erase");
         assert!(map.keyframe(3).is_some());
@@ -162,6 +181,7 @@ mod tests {
         map.merge(2, 1, 5);
         map.merge(1, 0, 4);
         assert!((0..6).all(|k| map.map_of(k) == Some(0)), "one map");
+        assert_eq!(map.keyframes_in_map_of(5), 6);
         assert!((0..6).filter(|&k| map.is_anchor(k)).eq([0]));
         assert_eq!(map.maps()[2].merged_into, Some((1, 5)));
         // Merging a map into itself does nothing.
@@ -172,23 +192,32 @@ mod tests {
     #[test]
     fn moving_a_map_moves_its_keyframes_and_points_only() {
         let (mut map, points) = atlas();
-        let new_from_old = Se3::from_parts(
-            Translation3::new(1.0, 2.0, 3.0),
+        // A monocular map's move: rotated, shifted and twice as large.
+        let new_from_old = Sim3::new(
             UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.3, 0.0)),
+            Vector3::new(1.0, 2.0, 3.0),
+            2.0,
         );
         let before: Vec<Se3> = (0..6).filter_map(|k| map.keyframe_pose(k)).collect();
         map.move_map(1, &new_from_old);
         for k in 0..6u64 {
             let pose = map.keyframe_pose(k).expect("keyframe");
-            let expected = if (3..5).contains(&k) {
-                before[k as usize] * new_from_old.inverse()
+            let old = before[k as usize];
+            let moved = (3..5).contains(&k);
+            let (centre, rotation, depth) = if moved {
+                let centre = new_from_old.transform_point(&Point3::from(old.inverse().translation.vector));
+                (centre, old.rotation * new_from_old.rotation.inverse(), 20.0)
             } else {
-                before[k as usize]
+                (Point3::from(old.inverse().translation.vector), old.rotation, 10.0)
             };
-            assert!((pose.inverse() * expected).translation.vector.norm() < 1e-12, "keyframe {k}");
-            // Each keyframe still sees its point where it saw it.
+            assert!(
+                (pose.inverse().translation.vector - centre.coords).norm() < 1e-12,
+                "keyframe {k}'s centre"
+            );
+            assert!(pose.rotation.angle_to(&rotation) < 1e-12, "keyframe {k}'s rotation");
+            // Each keyframe still sees its point where it saw it, at the new scale.
             let p = map.point(points[k as usize]).expect("point").position;
-            assert!(((pose * p) - Point3::new(0.0, 0.0, 10.0)).norm() < 1e-9, "point of keyframe {k}");
+            assert!(((pose * p) - Point3::new(0.0, 0.0, depth)).norm() < 1e-9, "point of keyframe {k}");
         }
     }
 }

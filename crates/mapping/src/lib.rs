@@ -174,7 +174,7 @@ impl LocalMapper {
             report.total_ms = start.elapsed().as_secs_f64() * 1e3;
             return report;
         }
-        if self.config.local_ba && map.keyframe_count() > 2 {
+        if self.config.local_ba && map.keyframes_in_map_of(keyframe) > 2 {
             let ba_start = Instant::now();
             (report.ba_keyframes, report.ba_points, report.ba_outliers) = self.local_ba(map, keyframe);
             report.ba_ms = ba_start.elapsed().as_secs_f64() * 1e3;
@@ -200,7 +200,7 @@ impl LocalMapper {
                 report.total_ms = start.elapsed().as_secs_f64() * 1e3;
                 return report;
             }
-            if self.config.local_ba && m.keyframe_count() > 2 {
+            if self.config.local_ba && m.keyframes_in_map_of(keyframe) > 2 {
                 Window::local(&m, keyframe, &self.camera.scales)
             } else {
                 None
@@ -285,13 +285,17 @@ impl LocalMapper {
         culled
     }
 
-    /// The neighbours to search: the best covisible keyframes, or the latest ones while the
-    /// covisibility graph is still thin.
+    /// The neighbours to search: the best covisible keyframes, or the latest ones of the same map
+    /// of the atlas while the covisibility graph is still thin.
     fn neighbours(&self, map: &Map, keyframe: KeyFrameId) -> Vec<KeyFrameId> {
         let n = if self.camera.monocular { self.config.monocular_neighbours } else { self.config.neighbours };
         let mut out = map.covisible(keyframe, n);
         if out.len() < n {
-            for k in map.keyframe_ids().filter(|&k| k < keyframe).collect::<Vec<_>>().into_iter().rev() {
+            // The newest keyframes before it, of its own map of the atlas only.
+            let own = map.map_of(keyframe);
+            let earlier: Vec<KeyFrameId> =
+                map.keyframe_ids().filter(|&k| k < keyframe && map.map_of(k) == own).collect();
+            for k in earlier.into_iter().rev() {
                 if out.len() >= n {
                     break;
                 }

@@ -571,7 +571,7 @@ fn maps_json(report: &RunReport) -> Value {
                 "first_frame": frame_of(m.root),
                 "frames": report.frames.iter().filter(|f| f.map == Some(i) && f.camera_from_world.is_some()).count(),
                 "merged_into": m.merged_into.map(|(into, _)| into),
-                "merged_at_frame": m.merged_into.and_then(|(_, at)| frame_of(at)),
+                "merged_at_frame": m.merged_into.and(report.merged_at_frame(i)),
             })
         })
         .collect()
@@ -828,8 +828,9 @@ fn table(report: &RunReport, evaluation: Option<&Evaluation>, mode: Mode) -> Str
             .iter()
             .enumerate()
             .map(|(i, m)| {
-                let merged = m.merged_into.map_or(String::new(), |(into, at)| {
-                    format!(", merged into map {into} at frame {}", frame_of(at))
+                let merged = m.merged_into.map_or(String::new(), |(into, _)| {
+                    let at = report.merged_at_frame(i).map_or(String::from("?"), |f| f.to_string());
+                    format!(", merged into map {into} at frame {at}")
                 });
                 format!("{i} from frame {}{merged}", frame_of(m.root))
             })

@@ -9,9 +9,11 @@
 //! at a fixed point (when [`GLOBAL_BA_JOIN_KEYFRAMES`] more keyframes are mapped, or at the end),
 //! so that a run repeats exactly; on the mapping thread as soon as it is done.
 
+use geometry::sim3::Sim3;
 use loop_closing::{
     DetectedLoop, GLOBAL_BA_ITERATIONS, GlobalBa, GlobalBaReport, LoopConfig, LoopCorrection, LoopCorrector,
-    LoopDetector, OpenSeam, RefusedLoop, SEAM_BA_ITERATIONS, SeamCrossing, SeamWatch,
+    LoopDetector, OpenSeam, RefusedLoop, SEAM_BA_ITERATIONS, SeamCrossing, SeamWatch, fuse_loop_matches,
+    loop_crossing,
 };
 use map::{KeyFrameId, MapIndex, SharedMap};
 use mapping::{LocalMapper, MapperCamera, MappingReport};
@@ -136,17 +138,31 @@ impl KeyframeWorker {
                 (Some(current), Some(matched)) if current != matched => Some((current, matched)),
                 _ => None,
             };
+            // A loop that joins the two sides of a merge's seam crosses it.
+            if merging.is_none()
+                && let Some(crossing) = self.loop_crosses_seam(map, found)
+            {
+                report.seam = Some(crossing);
+                return report;
+            }
+            let mut found = found.clone();
             if let Some((current, _)) = merging {
                 // The current keyframe's whole map first moves to where the loop puts the
-                // current keyframe (ORB-SLAM3's merge), so that the correction below starts
-                // from it: `world_matched_from_world_current`.
+                // current keyframe (ORB-SLAM3's merge; a similarity for a monocular map, whose
+                // scale is its own), so that the correction below starts from it:
+                // `world_matched_from_world_current`. The current keyframe is then where the
+                // loop puts it.
                 let mut m = map.write();
                 if let Some(pose) = m.keyframe_pose(found.current) {
-                    let new_from_old = found.corrected_camera_from_world.to_se3().inverse() * pose;
+                    let new_from_old =
+                        found.corrected_camera_from_world.inverse().compose(&Sim3::from_se3(&pose));
                     m.move_map(current, &new_from_old);
                 }
+                if let Some(pose) = m.keyframe_pose(found.current) {
+                    found.corrected_camera_from_world = Sim3::from_se3(&pose);
+                }
             }
-            let mut pending = self.corrector.prepare(&mut map.write(), found);
+            let mut pending = self.corrector.prepare(&mut map.write(), &found);
             pending.optimize();
             let mut map_now = map.write();
             report.loop_correction = Some(pending.apply(&mut map_now));
@@ -154,10 +170,8 @@ impl KeyframeWorker {
             if let Some((current, matched)) = merging {
                 map_now.merge(current, matched, found.current);
                 report.merged_maps = Some((current, matched));
-                if !self.camera.monocular {
-                    let seam = OpenSeam { merged: current, into: matched, at: found.current };
-                    self.open_seams.push(SeamWatch::new(seam));
-                }
+                let seam = OpenSeam { merged: current, into: matched, at: found.current };
+                self.open_seams.push(SeamWatch::new(seam));
             }
             drop(map_now);
             self.start_global_ba(map, keyframe, GLOBAL_BA_ITERATIONS);
@@ -181,6 +195,28 @@ impl KeyframeWorker {
             ba.cancel();
         }
         self.start_global_ba(map, keyframe, SEAM_BA_ITERATIONS);
+        Some(crossing)
+    }
+
+    /// Whether loop `found` joins the two sides of an open seam ([`loop_crossing`]); if so it is
+    /// the seam's crossing, not drift to correct: its matched points are fused into its keyframe
+    /// (which then sees both sides), nothing is moved, and a global BA of at most
+    /// [`SEAM_BA_ITERATIONS`] started now closes the seam, as [`Self::crossed_seam`] does.
+    fn loop_crosses_seam(&mut self, map: &SharedMap, found: &DetectedLoop) -> Option<SeamCrossing> {
+        let crossing = {
+            let m = map.read();
+            self.open_seams.iter().find_map(|w| loop_crossing(&m, &w.seam, found))?
+        };
+        {
+            let mut m = map.write();
+            fuse_loop_matches(&mut m, found);
+            let _ = m.update_connections(found.current);
+        }
+        self.open_seams.retain(|w| w.seam != crossing.seam);
+        if let Some((ba, _)) = self.global_ba.take() {
+            ba.cancel();
+        }
+        self.start_global_ba(map, found.current, SEAM_BA_ITERATIONS);
         Some(crossing)
     }
 

@@ -398,6 +398,15 @@ impl RunReport {
         self.keyframe_reports().filter_map(|k| k.seam.as_ref())
     }
 
+    /// The frame of the keyframe whose loop merged map `map` of the atlas into another (that
+    /// keyframe may have been culled since), if it was merged.
+    pub fn merged_at_frame(&self, map: usize) -> Option<usize> {
+        self.keyframe_reports()
+            .find(|k| k.merged_maps.is_some_and(|(merged, _)| merged == map))
+            .and_then(|k| k.loop_closure.as_ref())
+            .map(|l| l.frames.0)
+    }
+
     /// Loop corrections, in order.
     pub fn loop_corrections(&self) -> impl Iterator<Item = &LoopCorrection> {
         self.keyframe_reports().filter_map(|k| k.loop_correction.as_ref())

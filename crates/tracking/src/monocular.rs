@@ -8,6 +8,7 @@
 //! [`Initializer::push`] hands back the two frames' matches and their triangulated points; the
 //! tracker builds the initial map from them ([`crate::tracker::Tracker`]).
 
+use bundle_adjust::ba::{BaObservation, Problem};
 use geometry::Se3;
 use geometry::nalgebra::{Point3, Vector2};
 use geometry::two_view::{TwoViewConfig, reconstruct};
@@ -31,6 +32,58 @@ pub struct Reconstruction {
     /// `(keypoint of the first frame, keypoint of the second, point in the first camera's
     /// frame)` for every match that triangulated.
     pub points: Vec<(usize, usize, Point3<f64>)>,
+}
+
+impl Reconstruction {
+    /// Refines the two poses and the points by a bundle adjustment of `iterations` (Huber
+    /// kernel) with the first frame held still, as ORB-SLAM2 does before the map is built;
+    /// `second` is the pair's second frame.
+    pub fn refine(&mut self, second: &Frame, iterations: usize) {
+        let information = |frame: &Frame, i: usize| {
+            let scale = frame
+                .features
+                .keypoints
+                .get(i)
+                .map_or(1.0, |k| f64::from(frame.scales.get(k.octave as usize).copied().unwrap_or(1.0)));
+            1.0 / (scale * scale)
+        };
+        let uv = |frame: &Frame, i: usize| {
+            frame
+                .features
+                .keypoints
+                .get(i)
+                .map_or(Vector2::zeros(), |k| Vector2::new(f64::from(k.x), f64::from(k.y)))
+        };
+        let mut observations = Vec::with_capacity(2 * self.points.len());
+        for (n, &(i, j, _)) in self.points.iter().enumerate() {
+            observations.push(BaObservation::new(
+                0,
+                n,
+                uv(&self.initial, i),
+                None,
+                information(&self.initial, i),
+            ));
+            observations.push(BaObservation::new(1, n, uv(second, j), None, information(second, j)));
+        }
+        let mut problem = Problem::new(
+            vec![Se3::identity(), self.second_from_first],
+            vec![true, false],
+            self.points.iter().map(|p| p.2).collect(),
+            observations,
+        );
+        bundle_adjust::ba::solve(&mut problem, second.camera(), second.setup.rig.bf(), iterations, true);
+        self.second_from_first = problem.poses[1];
+        for (point, refined) in self.points.iter_mut().zip(problem.points) {
+            point.2 = refined;
+        }
+    }
+
+    /// Median depth of the points in the first camera (`None` without points).
+    pub fn median_depth(&self) -> Option<f64> {
+        let mut depths: Vec<f64> = self.points.iter().map(|p| p.2.z).collect();
+        depths.sort_by(f64::total_cmp);
+        depths.get(depths.len() / 2).copied()
+    }
 }
 
 /// The state of a monocular start between frames.

@@ -26,11 +26,13 @@
 //! good: a relocalization gives no pose until the frames after it confirm it
 //! ([`TrackerConfig::confirm_relocalization`], [`TrackingState::Relocalizing`]) and searches only
 //! the map tracking was lost in; and a tracker lost for [`TrackerConfig::new_map_after`] frames
-//! starts a new map of the atlas ([`map::atlas`]) from the next frame with enough stereo points,
-//! which loop closing later merges with the others where the route meets them. Each is off at
+//! starts a new map of the atlas ([`map::atlas`]) from the next frame with enough stereo points
+//! (monocular: from the next two views that reconstruct), which loop closing later merges with
+//! the others where the route meets them. The counts ORB-SLAM2's rules read (keyframes in the
+//! map) are those of the map being tracked. Each is off at
 //! ORB-SLAM2's setting (1 and 0).
 //!
-//! Known limits of this version (tests pin what works): without local mapping, keyframes are
+//! Known limits (tests pin what works): without local mapping, keyframes are
 //! inserted almost every frame and the points of a keyframe keep the noise of its single stereo
 //! measurement; on the first 150 frames of the built-in route (two turns) the ATE is 0.28 % of
 //! the path (`tests/track_sequence.rs`).
@@ -38,14 +40,13 @@
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use bundle_adjust::ba::{BaObservation, Problem};
 use bundle_adjust::pose::{Observation, optimize_pose};
 use geometry::nalgebra::{Point3, Vector2};
 use geometry::pnp::{Correspondence, PnpRansac, RansacParams};
 use geometry::two_view::TwoViewConfig;
 use geometry::{Se3, se3_exp, se3_log};
 use map::bow::BowEncoder;
-use map::{Feature, IdMap, IdSet, KeyFrame, KeyFrameId, Map, MapPointId, SharedMap, Window};
+use map::{Feature, IdMap, IdSet, KeyFrame, KeyFrameId, Map, MapPointId, SharedMap};
 use orb_features::matching::TH_HIGH;
 use parking_lot::{RwLockReadGuard, RwLockWriteGuard};
 
@@ -151,8 +152,9 @@ pub struct TrackerConfig {
     pub confirm_relocalization: usize,
     /// Frames lost, relocalization failing, after which the next frame with enough stereo
     /// points starts a new map beside the old ones ([`map::atlas`]), which place recognition can
-    /// later merge with them; 0 stays lost until a relocalization, as ORB-SLAM2 does. Stereo and
-    /// RGB-D only, and never in [`TrackerConfig::localization_only`].
+    /// later merge with them; 0 stays lost until a relocalization, as ORB-SLAM2 does. A
+    /// monocular tracker offers the frames from then on to a new two-view start instead (and
+    /// stops relocalizing). Never in [`TrackerConfig::localization_only`].
     pub new_map_after: usize,
     /// Frames have no depth: the map starts from two views ([`crate::monocular`]), the
     /// motion-model search window is 15 px (not 7), a keyframe is inserted below 90 % of the
@@ -245,7 +247,7 @@ pub struct Tracker {
     /// Maps started after the first.
     maps_started: usize,
     refused_relocalizations: usize,
-    /// The monocular start, while the map has none.
+    /// The monocular start, while the map (or, after a loss, a new map) has none.
     initializer: Initializer,
     resets: usize,
     /// Local mapping's state when it runs on its own thread; `None`: lock-step (always idle).
@@ -583,6 +585,9 @@ impl Tracker {
         let Some((mut pose, mut inliers)) = found else {
             if self.starts_new_map(&frame) {
                 self.last = last;
+                if self.config.monocular {
+                    return self.begin_monocular_map(frame);
+                }
                 let pose = self.dead_reckoned(&frame);
                 return self.start_map(frame, pose);
             }
@@ -660,13 +665,14 @@ impl Tracker {
         let need_close = tracked_close < 100 && untracked_close > 70;
         // ORB-SLAM2 counts the reference keyframe's points with ≥ 3 observations (2 while the map
         // has at most two keyframes), a stereo observation counting twice.
-        let min_obs = if self.map.keyframe_count() <= 2 { 2 } else { 3 };
+        let keyframes = self.active_keyframes();
+        let min_obs = if keyframes <= 2 { 2 } else { 3 };
         let reference_matches = self.reference.and_then(|r| self.map.keyframe(r)).map_or(0, |kf| {
             kf.points().filter(|(_, p)| self.map.weighted_observations(*p) >= min_obs).count()
         });
         let ratio = if self.config.monocular {
             0.9
-        } else if self.map.keyframe_count() < 2 {
+        } else if keyframes < 2 {
             0.4
         } else {
             0.75
@@ -675,7 +681,7 @@ impl Tracker {
         // ORB-SLAM2 inserts when (c1a: max frames passed ∨ c1b: local mapping idle ∨ c1c: weak
         // tracking) ∧ c2. In lock-step local mapping is always idle, so c1 holds. No keyframe
         // right after a relocalization (once the map has more than that many).
-        let blocked = (recently_relocalized && self.map.keyframe_count() > self.config.relocalization_frames)
+        let blocked = (recently_relocalized && keyframes > self.config.relocalization_frames)
             || self.probation.is_some();
         let c2 = (n < reference_matches as f64 * ratio || need_close) && n > 15.0;
         let wanted = c2 && !blocked && !self.config.localization_only;
@@ -758,6 +764,12 @@ impl Tracker {
         let mut pose = se3_exp(&(se3_log(&velocity) * (gap / dt))) * last_pose;
         pose.rotation.renormalize();
         pose
+    }
+
+    /// Keyframes of the map tracking is in (the reference keyframe's, [`Map::keyframes_in_map_of`]):
+    /// the counts ORB-SLAM2's rules read are those of the map being tracked, not of the atlas.
+    fn active_keyframes(&self) -> usize {
+        self.reference.map_or(self.map.keyframe_count(), |r| self.map.keyframes_in_map_of(r))
     }
 
     /// ORB-SLAM2's c1 and its answer to a busy local mapping, for a frame whose c2 holds:
@@ -1097,75 +1109,83 @@ impl Tracker {
         self.search_and_optimize(frame, pose, &points, &ids, params, already)
     }
 
-    /// ORB-SLAM2's monocular start: the [`Initializer`] finds two views that reconstruct, they
-    /// become the first two keyframes with the triangulated matches as points, a global BA of
-    /// 20 iterations refines them, and the map is scaled to a median depth of 1 in the first
-    /// keyframe. A map whose second keyframe keeps fewer than 100 points is thrown away.
+    /// ORB-SLAM2's monocular start: the [`Initializer`] finds two views that reconstruct, a
+    /// bundle adjustment of 20 iterations refines them, the reconstruction is scaled to a median
+    /// depth of 1 in the first view, and the two views become a map's first two keyframes with
+    /// the triangulated matches as points. A pair with fewer than 100 points (or a median depth
+    /// that is not positive) is refused: the run's first map starts over, a later one waits for
+    /// the next pair. The run's first map starts at the identity; a new map after a loss
+    /// ([`TrackerConfig::new_map_after`]) starts where the motion before the loss puts its first
+    /// view, at the scale that motion gives the pair's baseline when it is known.
     fn initialize_monocular(&mut self, mut frame: Frame) -> TrackResult {
         let waiting = TrackResult::unplaced(TrackingState::NotInitialized);
         if self.config.localization_only {
             return waiting;
         }
         let Some(mut start) = self.initializer.push(&frame) else { return waiting };
+        start.refine(&frame, 20);
+        let median = start.median_depth().unwrap_or(-1.0);
+        if median <= 0.0 || start.points.len() < MIN_INITIAL_MATCHES {
+            if self.map.keyframe_count() == 0 {
+                self.reset();
+            } else {
+                self.initializer.reset();
+            }
+            return waiting;
+        }
+        let new_map = self.map.keyframe_count() > 0;
+        let (origin, scale) = if new_map {
+            let origin = self.dead_reckoned(&start.initial);
+            let baseline = start.second_from_first.translation.vector.norm();
+            let travelled =
+                self.dead_reckoned(&frame).inverse().translation.vector - origin.inverse().translation.vector;
+            let scale = if self.velocity_at_loss.is_some() && baseline > 0.0 && travelled.norm() > 0.0 {
+                travelled.norm() / baseline
+            } else {
+                1.0 / median
+            };
+            self.map.start_map();
+            self.maps_started += 1;
+            (origin, scale)
+        } else {
+            (Se3::identity(), 1.0 / median)
+        };
         self.compute_bow(&mut start.initial);
         self.compute_bow(&mut frame);
-        let first = self.insert_keyframe(&start.initial, Se3::identity(), &[], false);
-        let second = self.insert_keyframe(&frame, start.second_from_first, &[], false);
+        let mut second_from_first = start.second_from_first;
+        second_from_first.translation.vector *= scale;
+        let pose = second_from_first * origin;
+        let first = self.insert_keyframe(&start.initial, origin, &[], false);
+        let second = self.insert_keyframe(&frame, pose, &[], false);
+        let world_from_first = origin.inverse();
         for &(i, j, position) in &start.points {
             let descriptor = start.initial.features.descriptors[i];
+            let position = world_from_first * Point3::from(position.coords * scale);
             let Ok(point) = self.map.add_point(position, descriptor, first) else { continue };
             let _ = self.map.add_observation(point, first, i);
             let _ = self.map.add_observation(point, second, j);
         }
         let _ = self.map.update_connections(first);
         let _ = self.map.update_connections(second);
-        if let Some(mut window) = Window::global(&self.map, &frame.scales) {
-            let observations = window.observations.iter();
-            let mut problem = Problem::new(
-                window.poses.clone(),
-                window.fixed.clone(),
-                window.positions.clone(),
-                observations
-                    .map(|o| BaObservation::new(o.pose, o.point, o.uv, o.u_right, o.information))
-                    .collect(),
-            );
-            bundle_adjust::ba::solve(&mut problem, frame.camera(), frame.setup.rig.bf(), 20, true);
-            (window.poses, window.positions) = (problem.poses, problem.points);
-            window.apply(&mut self.map, &[]);
-        }
-        let Some(kf) = self.map.keyframe(first) else { return waiting };
-        let mut depths: Vec<f64> = kf
-            .points()
-            .filter_map(|(_, p)| self.map.point(p).map(|mp| (kf.camera_from_world * mp.position).z))
-            .collect();
-        depths.sort_by(f64::total_cmp);
-        let median = depths.get(depths.len() / 2).copied().unwrap_or(-1.0);
-        let tracked = self.map.keyframe(second).map_or(0, |k| k.points().count());
-        if median <= 0.0 || tracked < MIN_INITIAL_MATCHES {
-            self.reset();
-            return waiting;
-        }
-        let scale = 1.0 / median;
-        let ids: Vec<MapPointId> = self.map.point_ids().collect();
-        for p in ids {
-            if let Some(position) = self.map.point(p).map(|mp| mp.position) {
-                let _ = self.map.set_position(p, Point3::from(position.coords * scale));
-            }
-        }
-        let mut pose = Se3::identity();
-        if let Some(kf) = self.map.keyframe_mut(second) {
-            kf.camera_from_world.translation.vector *= scale;
-            pose = kf.camera_from_world;
-        }
         let matched: Vec<(usize, MapPointId)> =
             self.map.keyframe(second).map(|k| k.points().collect()).unwrap_or_default();
+        let tracked = matched.len();
         frame.camera_from_world = Some(pose);
         self.last = Some((frame, matched));
         self.last_relative = Some((second, Se3::identity()));
         self.reference = Some(second);
-        self.velocity = None;
         self.state = TrackingState::Ok;
+        (self.velocity, self.lost_since, self.probation, self.last_relocalization) = (None, None, None, None);
         TrackResult::map_started(pose, tracked)
+    }
+
+    /// A monocular tracker lost for [`TrackerConfig::new_map_after`] frames: the map is kept and
+    /// the next two views that reconstruct start a new one ([`Self::initialize_monocular`]),
+    /// `frame` being the first offered.
+    fn begin_monocular_map(&mut self, frame: Frame) -> TrackResult {
+        self.initializer.reset();
+        self.state = TrackingState::NotInitialized;
+        self.initialize_monocular(frame)
     }
 
     /// Throws the map away and waits for a new monocular start.
@@ -1190,7 +1210,6 @@ impl Tracker {
         let n = self.config.new_map_after;
         n > 0
             && self.probation.is_none()
-            && !self.config.monocular
             && !self.config.localization_only
             && self.lost_since.is_some_and(|since| frame.index >= since + n)
     }
