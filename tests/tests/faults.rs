@@ -481,9 +481,10 @@ fn check_blackout(
 /// tracked, and when the route comes back to its start the loop merges the new map into the
 /// first. The merged map is tied to the first only where the loop fused them until the second
 /// lap comes back to the gap: the loop that finds the new map's first keyframes there crosses
-/// the seam, and the global BA it starts closes it. One world for the whole run, whose ATE is
-/// within 3× that of the same run without the black frames (docs/RELIABILITY.md: the issue asks
-/// 2×), and no frame more than 0.5 m from the truth (one SE(3) alignment of the run).
+/// the seam, bends the new map onto the first (it is the side that drifted) and starts the
+/// global BA that closes it. One world for the whole run, whose ATE is within twice that of the
+/// same run without the black frames, and no frame more than 0.5 m from the truth (one SE(3)
+/// alignment of the run).
 #[test]
 fn a_blackout_on_a_first_pass_starts_a_new_map_that_the_loop_merges() {
     const FRAMES: usize = 700;
@@ -491,7 +492,7 @@ fn a_blackout_on_a_first_pass_starts_a_new_map_that_the_loop_merges() {
     let e = check_blackout(&sequence, &report, Mode::Stereo, clean, BLACK.end + 2);
     assert_eq!(report.tracked(), FRAMES - BLACK.len());
     let ate = e.ape_translation.rmse;
-    assert!(ate <= 3.0 * clean, "ATE {ate} m, without the black frames {clean} m");
+    assert!(ate <= 2.0 * clean, "ATE {ate} m, without the black frames {clean} m");
     assert!(e.ape_translation.max < 0.5, "a frame placed {} m from the truth", e.ape_translation.max);
 }
 

@@ -133,6 +133,24 @@ impl LoopCorrector {
     /// written back ([`PendingCorrection::apply`]). Nothing is done when the current keyframe
     /// is gone.
     pub fn prepare(&mut self, map: &mut Map, found: &DetectedLoop) -> PendingCorrection {
+        self.prepare_with(map, found, true)
+    }
+
+    /// [`Self::prepare`] for a loop that crosses a merge's seam, seen from its side to move
+    /// ([`DetectedLoop::reversed`]): the same steps without `SearchAndFuse` (step 2b), which
+    /// fuses the moved side's points with the other's before the essential graph and the global
+    /// BA have bent the rest of the moved side to them (docs/RELIABILITY.md has the measured
+    /// effect).
+    pub fn prepare_crossing(&mut self, map: &mut Map, found: &DetectedLoop) -> PendingCorrection {
+        self.prepare_with(map, found, false)
+    }
+
+    fn prepare_with(
+        &mut self,
+        map: &mut Map,
+        found: &DetectedLoop,
+        fuse_neighbourhood: bool,
+    ) -> PendingCorrection {
         let start = Instant::now();
         let mut report = LoopCorrection::default();
         let current = found.current;
@@ -188,8 +206,10 @@ impl LoopCorrector {
         report.fused_points = fuse_loop_matches(map, found);
         // 2b. SearchAndFuse: the loop keyframe's neighbourhood, projected into each moved
         // keyframe, replaces the points it lands on and adds observations where there are none.
-        report.neighbourhood_fused =
-            self.search_and_fuse(map, found.matched, &group, |kf| kf.camera_from_world);
+        if fuse_neighbourhood {
+            report.neighbourhood_fused =
+                self.search_and_fuse(map, found.matched, &group, |kf| kf.camera_from_world);
+        }
         // 3. New connections made by the loop (the group's links to outside it).
         let group_set: BTreeSet<KeyFrameId> = group.iter().copied().collect();
         let mut loop_connections: BTreeSet<(KeyFrameId, KeyFrameId)> = BTreeSet::new();
@@ -270,7 +290,7 @@ impl LoopCorrector {
 
 /// Step 2 of a correction: the loop's matched points replace the current keyframe's duplicates
 /// of them, or become its observations where it had none. Returns how many did.
-pub fn fuse_loop_matches(map: &mut Map, found: &DetectedLoop) -> usize {
+fn fuse_loop_matches(map: &mut Map, found: &DetectedLoop) -> usize {
     let mut fused = 0;
     for &(index, loop_point) in &found.matched_points {
         if map.point(loop_point).is_none() {

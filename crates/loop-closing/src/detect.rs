@@ -107,6 +107,41 @@ pub struct DetectedLoop {
     pub matched_points: Vec<(usize, MapPointId)>,
 }
 
+impl DetectedLoop {
+    /// The same loop seen from its matched keyframe, so that correcting it moves the matched
+    /// keyframe's side onto the current one's (a merge's seam crossed by a loop,
+    /// [`crate::seam::loop_crossing`]): its matched points are the matched keyframe's keypoints
+    /// of the loop's points, with the current keyframe's points at them. `None` when either
+    /// keyframe has gone from `map`.
+    pub fn reversed(&self, map: &Map) -> Option<Self> {
+        let current_pose = map.keyframe_pose(self.current)?;
+        let matched_pose = map.keyframe_pose(self.matched)?;
+        let matched_from_current = self.current_from_matched.inverse();
+        let corrected = matched_from_current.compose(&Sim3::from_se3(&current_pose));
+        let correction =
+            (centre(&matched_pose) - corrected.inverse().transform_point(&Point3::origin())).norm();
+        let current = map.keyframe(self.current)?;
+        let matched_points = self
+            .matched_points
+            .iter()
+            .filter_map(|&(i, loop_point)| {
+                let j = *map.point(loop_point)?.observations().get(&self.matched)?;
+                Some((j, current.point(i)?))
+            })
+            .collect();
+        Some(Self {
+            current: self.matched,
+            matched: self.current,
+            frames: (self.frames.1, self.frames.0),
+            current_from_matched: matched_from_current,
+            corrected_camera_from_world: corrected,
+            correction,
+            matched_points,
+            ..self.clone()
+        })
+    }
+}
+
 /// A loop that held on the current keyframe but that its neighbours did not confirm
 /// ([`LoopConfig::neighbours_to_confirm`]).
 #[derive(Clone, Debug, PartialEq)]

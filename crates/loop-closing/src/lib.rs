@@ -27,7 +27,7 @@ pub mod seam;
 mod test_support;
 pub mod vocabulary;
 
-pub use correct::{LoopCorrection, LoopCorrector, PendingCorrection, fuse_loop_matches};
+pub use correct::{LoopCorrection, LoopCorrector, PendingCorrection};
 pub use detect::{DetectedLoop, LoopConfig, LoopDetector, LoopSearch, NEIGHBOURS_CHECKED, RefusedLoop};
 pub use global::{GLOBAL_BA_ITERATIONS, GlobalBa, GlobalBaReport, OptimizedMap};
 pub use seam::{

@@ -14,8 +14,8 @@
 //! first (which sees more of the side the route comes from) to the first that sees more of the
 //! other side: the route has then passed over the seam, and the keyframes mapped on the way are
 //! the constraint across it that the merged map lacked. When tracking finds only its own side,
-//! the loop that finds the other is the crossing instead ([`loop_crossing`]): its matched points,
-//! fused into its keyframe, are the constraint. Either way a global bundle adjustment of at most
+//! the loop that finds the other is the crossing instead ([`loop_crossing`]), corrected from its
+//! matched side, the one that drifted. Either way a global bundle adjustment of at most
 //! [`SEAM_BA_ITERATIONS`] then bends both former maps to it (`slam`'s keyframe worker starts it
 //! once that keyframe is mapped).
 
@@ -184,7 +184,8 @@ pub fn find_crossing(map: &Map, seam: &OpenSeam, keyframe: KeyFrameId) -> Option
 /// loop crosses the seam (the crossing's keyframe is the current one, its side keyframes the
 /// matched one and the one the current shares most with), and correcting it as a loop would
 /// move the current keyframe's side, which is right, onto the matched side, which was tied to
-/// the other only at the merge place.
+/// the other only at the merge place: it is corrected from the matched side instead
+/// ([`DetectedLoop::reversed`]).
 pub fn loop_crossing(map: &Map, seam: &OpenSeam, found: &DetectedLoop) -> Option<SeamCrossing> {
     let matched_side = side(map, seam, found.matched)?;
     let (points, sharing) = sides_seen(map, seam, found.current);

@@ -12,8 +12,7 @@
 use geometry::sim3::Sim3;
 use loop_closing::{
     DetectedLoop, GLOBAL_BA_ITERATIONS, GlobalBa, GlobalBaReport, LoopConfig, LoopCorrection, LoopCorrector,
-    LoopDetector, OpenSeam, RefusedLoop, SEAM_BA_ITERATIONS, SeamCrossing, SeamWatch, fuse_loop_matches,
-    loop_crossing,
+    LoopDetector, OpenSeam, RefusedLoop, SEAM_BA_ITERATIONS, SeamCrossing, SeamWatch, loop_crossing,
 };
 use map::{KeyFrameId, MapIndex, SharedMap};
 use mapping::{LocalMapper, MapperCamera, MappingReport};
@@ -140,9 +139,9 @@ impl KeyframeWorker {
             };
             // A loop that joins the two sides of a merge's seam crosses it.
             if merging.is_none()
-                && let Some(crossing) = self.loop_crosses_seam(map, found)
+                && let Some((crossing, correction)) = self.loop_crosses_seam(map, found)
             {
-                report.seam = Some(crossing);
+                (report.seam, report.loop_correction) = (Some(crossing), Some(correction));
                 return report;
             }
             let mut found = found.clone();
@@ -199,25 +198,26 @@ impl KeyframeWorker {
     }
 
     /// Whether loop `found` joins the two sides of an open seam ([`loop_crossing`]); if so it is
-    /// the seam's crossing, not drift to correct: its matched points are fused into its keyframe
-    /// (which then sees both sides), nothing is moved, and a global BA of at most
-    /// [`SEAM_BA_ITERATIONS`] started now closes the seam, as [`Self::crossed_seam`] does.
-    fn loop_crosses_seam(&mut self, map: &SharedMap, found: &DetectedLoop) -> Option<SeamCrossing> {
-        let crossing = {
+    /// the seam's crossing: the side it matched, tied to the other only at the merge place, is
+    /// the one corrected (the loop seen from there, [`DetectedLoop::reversed`], through
+    /// [`LoopCorrector::prepare_crossing`]), and a global BA of at most [`SEAM_BA_ITERATIONS`]
+    /// started now closes the seam, as [`Self::crossed_seam`] does.
+    fn loop_crosses_seam(
+        &mut self,
+        map: &SharedMap,
+        found: &DetectedLoop,
+    ) -> Option<(SeamCrossing, LoopCorrection)> {
+        let (crossing, reversed) = {
             let m = map.read();
-            self.open_seams.iter().find_map(|w| loop_crossing(&m, &w.seam, found))?
+            let crossing = self.open_seams.iter().find_map(|w| loop_crossing(&m, &w.seam, found))?;
+            (crossing, found.reversed(&m)?)
         };
-        {
-            let mut m = map.write();
-            fuse_loop_matches(&mut m, found);
-            let _ = m.update_connections(found.current);
-        }
+        let mut pending = self.corrector.prepare_crossing(&mut map.write(), &reversed);
+        pending.optimize();
+        let correction = pending.apply(&mut map.write());
         self.open_seams.retain(|w| w.seam != crossing.seam);
-        if let Some((ba, _)) = self.global_ba.take() {
-            ba.cancel();
-        }
         self.start_global_ba(map, found.current, SEAM_BA_ITERATIONS);
-        Some(crossing)
+        Some((crossing, correction))
     }
 
     /// Starts a global BA of at most `iterations` from `keyframe`'s correction, when configured.
