@@ -36,8 +36,8 @@ pub struct KeyframeReport {
     pub loop_correction: Option<LoopCorrection>,
     /// When the corrected loop joined two maps of the atlas: `(merged map, map it joined)`.
     pub merged_maps: Option<(MapIndex, MapIndex)>,
-    /// The seam of an earlier merge that the route passed over with this keyframe: a global BA
-    /// started after its mapping to close it.
+    /// The seam of an earlier merge that the route passed over with this keyframe, or whose two
+    /// sides its loop joined: a global BA started after its mapping to close it.
     pub seam: Option<SeamCrossing>,
     /// A global BA (started by an earlier loop or seam crossing) written back after this keyframe.
     pub global_ba: Option<GlobalBaReport>,
@@ -67,7 +67,7 @@ pub(crate) struct KeyframeWorker {
     corrector: LoopCorrector,
     /// The running global BA and the count of keyframes mapped when it started.
     global_ba: Option<(GlobalBa, usize)>,
-    /// Merges whose seam the route has not passed over yet (stereo and RGB-D).
+    /// Merges whose seam the route has not passed over yet.
     open_seams: Vec<SeamWatch>,
     processed: usize,
 }
