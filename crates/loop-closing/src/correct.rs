@@ -76,15 +76,9 @@ impl LoopCorrector {
     }
 
     /// ORB-SLAM2's `SearchAndFuse`: the points of `matched`'s neighbourhood, projected into each
-    /// keyframe of `group` at `pose(keyframe)` (`camera_from_world`), replace the points they land
-    /// on and become observations where there are none. Returns how many did.
-    fn search_and_fuse(
-        &self,
-        map: &mut Map,
-        matched: KeyFrameId,
-        group: &[KeyFrameId],
-        pose: impl Fn(&map::KeyFrame) -> Se3,
-    ) -> usize {
+    /// keyframe of `group` at its pose, replace the points they land on and become observations
+    /// where there are none. Returns how many did.
+    fn search_and_fuse(&self, map: &mut Map, matched: KeyFrameId, group: &[KeyFrameId]) -> usize {
         let mut region: Vec<KeyFrameId> = map.covisible(matched, usize::MAX);
         region.push(matched);
         let loop_points: BTreeSet<MapPointId> = region
@@ -98,11 +92,11 @@ impl LoopCorrector {
             let Some(kf) = map.keyframe(k) else { continue };
             let own: BTreeSet<MapPointId> = kf.points().map(|(_, p)| p).collect();
             let mut taken = vec![false; kf.features.len()];
-            let at = pose(kf);
+            let pose = kf.camera_from_world;
             let matches = project_and_match(
                 map,
                 kf,
-                &at,
+                &pose,
                 loop_points.iter().filter(|sp| !own.contains(&sp.id)),
                 &self.camera,
                 &self.scales,
@@ -207,8 +201,7 @@ impl LoopCorrector {
         // 2b. SearchAndFuse: the loop keyframe's neighbourhood, projected into each moved
         // keyframe, replaces the points it lands on and adds observations where there are none.
         if fuse_neighbourhood {
-            report.neighbourhood_fused =
-                self.search_and_fuse(map, found.matched, &group, |kf| kf.camera_from_world);
+            report.neighbourhood_fused = self.search_and_fuse(map, found.matched, &group);
         }
         // 3. New connections made by the loop (the group's links to outside it).
         let group_set: BTreeSet<KeyFrameId> = group.iter().copied().collect();

@@ -30,8 +30,8 @@ pub const SEAM_POINTS: usize = 50;
 
 /// Most iterations of the global BA after a seam is crossed. More than after a loop
 /// ([`crate::global::GLOBAL_BA_ITERATIONS`]): a loop correction has moved the map most of the way
-/// before its BA starts, while here the BA alone bends a whole former map by the seam's offset
-/// (docs/RELIABILITY.md has the measured effect of the count).
+/// before its BA starts, while a crossing that tracking found leaves the BA alone to bend a whole
+/// former map by the seam's offset (docs/RELIABILITY.md has the measured effect of the count).
 pub const SEAM_BA_ITERATIONS: usize = 20;
 
 /// A merge whose two maps are tied only where its loop matched them.

@@ -179,8 +179,7 @@ impl KeyframeWorker {
     }
 
     /// Whether the route has passed over an open seam with `keyframe`, just mapped; if so the
-    /// seam is closed by a global BA started now (it replaces a running one, whose map lacked
-    /// the crossing).
+    /// seam is closed by a global BA started now ([`Self::close_seam`]).
     fn crossed_seam(&mut self, map: &SharedMap, keyframe: KeyFrameId) -> Option<SeamCrossing> {
         if !self.config.correct_loops {
             return None;
@@ -189,11 +188,7 @@ impl KeyframeWorker {
             let m = map.read();
             self.open_seams.iter_mut().find_map(|s| s.passed(&m, keyframe))?
         };
-        self.open_seams.retain(|s| s.seam != crossing.seam);
-        if let Some((ba, _)) = self.global_ba.take() {
-            ba.cancel();
-        }
-        self.start_global_ba(map, keyframe, SEAM_BA_ITERATIONS);
+        self.close_seam(map, keyframe, &crossing);
         Some(crossing)
     }
 
@@ -215,9 +210,18 @@ impl KeyframeWorker {
         let mut pending = self.corrector.prepare_crossing(&mut map.write(), &reversed);
         pending.optimize();
         let correction = pending.apply(&mut map.write());
-        self.open_seams.retain(|w| w.seam != crossing.seam);
-        self.start_global_ba(map, found.current, SEAM_BA_ITERATIONS);
+        self.close_seam(map, found.current, &crossing);
         Some((crossing, correction))
+    }
+
+    /// Stops watching the seam `crossing` crossed and starts the global BA that closes it from
+    /// `keyframe` (it replaces a running one, whose map lacked the crossing).
+    fn close_seam(&mut self, map: &SharedMap, keyframe: KeyFrameId, crossing: &SeamCrossing) {
+        self.open_seams.retain(|w| w.seam != crossing.seam);
+        if let Some((ba, _)) = self.global_ba.take() {
+            ba.cancel();
+        }
+        self.start_global_ba(map, keyframe, SEAM_BA_ITERATIONS);
     }
 
     /// Starts a global BA of at most `iterations` from `keyframe`'s correction, when configured.

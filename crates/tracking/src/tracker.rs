@@ -1125,15 +1125,15 @@ impl Tracker {
         let Some(mut start) = self.initializer.push(&frame) else { return waiting };
         start.refine(&frame, 20);
         let median = start.median_depth().unwrap_or(-1.0);
+        let new_map = self.map.keyframe_count() > 0;
         if median <= 0.0 || start.points.len() < MIN_INITIAL_MATCHES {
-            if self.map.keyframe_count() == 0 {
-                self.reset();
-            } else {
+            if new_map {
                 self.initializer.reset();
+            } else {
+                self.reset();
             }
             return waiting;
         }
-        let new_map = self.map.keyframe_count() > 0;
         let (origin, scale) = if new_map {
             let origin = self.dead_reckoned(&start.initial);
             let baseline = start.second_from_first.translation.vector.norm();
