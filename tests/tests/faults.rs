@@ -644,3 +644,66 @@ fn dropped_frames_are_reported_and_bridged() {
     assert!(ate_percent < 0.5, "ATE {ate_percent} % of the path");
     check_trajectory_files(&report, FRAMES);
 }
+
+/// The hard tier's KITTI 06 replay starts beside traffic that keeps pace with the camera (a
+/// vehicle in the right lane holds a third of the image's right part for 110 frames): on frame
+/// 1, with no motion to predict from, more of the matches say "standing still" than "moving
+/// on", and tracking that took them for the world moved 5 m over the first 95 frames (113 m
+/// driven). Tracking and local mapping in lock-step, as the system runs them, over the first 60
+/// frames (rendered in memory from the whole replay's world): every position within 0.5 m.
+#[test]
+fn traffic_keeping_pace_at_the_start_is_not_taken_for_the_world() {
+    use slam::mapping::{LocalMapper, MapperCamera, MappingConfig};
+    use slam::orb_features::{ImageView, OrbParams};
+    use slam::synth::{Scene, SynthConfig, Tier};
+    use slam::tracking::frame::{CameraSetup, StereoExtractor};
+    use slam::tracking::tracker::{Tracker, TrackingState};
+    let Some(poses) = test_data::shared_data("kitti/poses/06.txt") else { return };
+    let truth = dataset_io::read_trajectory(&poses, TrajectoryFormat::Kitti).expect("KITTI 06 poses");
+    let mut synth = SynthConfig::kitti_like(0, 1).with_tier(Tier::Hard);
+    synth.trajectory = truth.poses().to_vec();
+    let setup = CameraSetup { rig: synth.rig(), close_depth_m: 40.0 * synth.baseline_m, size: synth.size() };
+    let scene = Scene::new(synth);
+    let mut extractor = StereoExtractor::new(OrbParams { n_features: 2000, ..OrbParams::default() }).unwrap();
+    let mut tracker = Tracker::new(TrackerConfig::default()).with_vocabulary(support::vocabulary());
+    let mut mapper = LocalMapper::new(
+        MapperCamera {
+            camera: setup.rig.camera,
+            bf: setup.rig.bf(),
+            close_depth_m: setup.close_depth_m,
+            scales: extractor.scales().to_vec(),
+            size: setup.size,
+            monocular: false,
+        },
+        MappingConfig::default(),
+    );
+    let frames = 60;
+    let (w, h) = setup.size;
+    let origin = truth.poses()[0].inverse();
+    let mut worst: f64 = 0.0;
+    for index in 0..frames {
+        let rendered = scene.render_frame(index, true);
+        let right = rendered.right.as_ref().expect("stereo rendering");
+        let left = ImageView::packed(rendered.left.as_raw(), w, h).unwrap();
+        let right = ImageView::packed(right.as_raw(), w, h).unwrap();
+        let frame = extractor.frame(index, index as f64 * 0.1, left, right, setup).unwrap();
+        let result = tracker.track(frame);
+        assert_eq!(result.state, TrackingState::Ok, "frame {index} lost");
+        if result.new_keyframe
+            && let Some(keyframe) = tracker.reference_keyframe()
+        {
+            mapper.process(&mut tracker.map_mut(), keyframe);
+        }
+        // The first camera is the world's origin: positions compare without alignment.
+        let estimated = result.camera_from_world.unwrap().inverse().translation.vector;
+        let true_position = (origin * truth.poses()[index]).translation.vector;
+        worst = worst.max((estimated - true_position).norm());
+    }
+    let driven = (origin * truth.poses()[frames - 1]).translation.vector.norm();
+    eprintln!(
+        "{frames} frames, {driven:.1} m driven, worst position error {worst:.3} m, {} rival motions",
+        tracker.rival_motions()
+    );
+    assert!(tracker.rival_motions() >= 1, "a second motion was weighed against the first");
+    assert!(worst < 0.5, "worst position error {worst:.3} m over {driven:.1} m driven");
+}

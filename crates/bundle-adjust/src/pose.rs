@@ -84,6 +84,12 @@ fn threshold(o: &Observation) -> f64 {
     ba::threshold(&o.measurement)
 }
 
+/// Whether `camera_from_world` explains `o`: its χ² below the 95 % threshold (5.991 for a
+/// monocular observation, 7.815 for a stereo one), as [`optimize_pose`] classifies inliers.
+pub fn explains(camera: &Pinhole, bf: f64, camera_from_world: &Se3, o: &Observation) -> bool {
+    chi2(camera, bf, &RigidMatrix::of(camera_from_world), o) <= threshold(o)
+}
+
 /// Total robust cost of the active observations at `pose`.
 fn cost(camera: &Pinhole, bf: f64, pose: &Se3, obs: &[Observation], active: &[bool], robust: bool) -> f64 {
     let pose = RigidMatrix::of(pose);

@@ -106,6 +106,8 @@ struct Outcome {
     relocalizations: Vec<Event>,
     /// Relocalizations the frames after them did not confirm.
     refused_relocalizations: usize,
+    /// Frames placed by a second motion among their matches (`tracking`'s rival motion).
+    rival_motions: usize,
     loops: Vec<Event>,
     /// Loop candidates the neighbourhood check refused, judged as the loops are.
     refused_loops: Vec<Event>,
@@ -160,6 +162,7 @@ fn run_one(sequence: &Arc<Sequence>, config: &SystemConfig) -> Result<Outcome> {
         lost: report.frames.iter().filter(|f| f.is_lost()).count(),
         relocalizations,
         refused_relocalizations: report.refused_relocalizations,
+        rival_motions: report.rival_motions,
         loops,
         refused_loops,
         corrected: report.loop_corrections().count(),
@@ -280,6 +283,7 @@ pub(crate) fn run(args: &RobustArgs) -> Result<()> {
                 "relocalizations": outcome.relocalizations.iter().map(|e| e.to_json(metres, degrees)).collect::<Vec<_>>(),
                 "false_relocalizations": count_false(&outcome.relocalizations),
                 "refused_relocalizations": outcome.refused_relocalizations,
+                "rival_motions": outcome.rival_motions,
                 "loops": outcome.loops.iter().map(|e| e.to_json(metres, degrees)).collect::<Vec<_>>(),
                 "false_loops": count_false(&outcome.loops),
                 "loops_corrected": outcome.corrected,

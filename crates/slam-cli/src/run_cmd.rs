@@ -112,7 +112,8 @@ pub(crate) struct RunArgs {
     /// Recover from losses as ORB-SLAM2 does, for comparison: a relocalization accepted at once
     /// (not after the frames after it confirm it), no new map when lost (wait for a
     /// relocalization), a loop accepted on the new keyframe alone (not confirmed by its
-    /// covisible keyframes).
+    /// covisible keyframes), and a frame with no motion to predict from placed by the
+    /// optimization from the last pose alone (no second motion among its matches weighed).
     #[arg(long)]
     orbslam2_recovery: bool,
     /// Write the map at the end of the run to this file (atomically; it names the vocabulary,
@@ -360,6 +361,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
             localization_only: args.localize,
             confirm_relocalization: if args.orbslam2_recovery { 1 } else { defaults.confirm_relocalization },
             new_map_after: if args.orbslam2_recovery { 0 } else { defaults.new_map_after },
+            weigh_rival_motions: !args.orbslam2_recovery,
             ..defaults
         },
         mapping: (!args.no_mapping).then(|| {
@@ -648,6 +650,9 @@ fn summary_json(
         "lost": lost,
         "relocalizations": report.relocalizations,
         "refused_relocalizations": report.refused_relocalizations,
+        // Frames placed by a second rigid motion among their matches (traffic keeping pace with
+        // the camera outvoting the street) rather than by the motion from the last pose.
+        "rival_motions": report.rival_motions,
         // The maps of the atlas: the frame each started at, the frames whose poses ended in it,
         // and the map it was merged into (at which frame's keyframe), if it was.
         "maps": maps_json(report),
@@ -819,6 +824,12 @@ fn table(report: &RunReport, evaluation: Option<&Evaluation>, mode: Mode) -> Str
             out += &format!("   refused {} (unconfirmed): {}", refused.len(), refused.join(", "));
         }
         out.push('\n');
+    }
+    if report.rival_motions > 0 {
+        out += &format!(
+            "rival motions {} (frames placed by a second motion among their matches that covered more of the image)\n",
+            report.rival_motions
+        );
     }
     let map = report.map.read();
     if map.maps().len() > 1 {

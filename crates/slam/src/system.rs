@@ -317,6 +317,9 @@ pub struct RunReport {
     /// ([`TrackerConfig::confirm_relocalization`]); the frames they placed have no pose
     /// ([`TrackingState::Relocalizing`]).
     pub refused_relocalizations: usize,
+    /// Frames whose pose came from a second rigid motion among their matches that covered more of
+    /// the image than the predicted one ([`tracking::tracker::Tracker::rival_motions`]).
+    pub rival_motions: usize,
     /// The map at the end (for [`crate::map_file::save_map`]).
     pub map: SharedMap,
     /// Whether [`SystemConfig::stop`] ended the run before the last frame.
@@ -793,6 +796,7 @@ fn run(
         backend,
         relocalizations: tracker.relocalizations(),
         refused_relocalizations: tracker.refused_relocalizations(),
+        rival_motions: tracker.rival_motions(),
         map: tracker.shared_map(),
         stopped,
     })

@@ -22,6 +22,13 @@
 //! from follows a failed relocalization, so that bad images on a first pass through a street
 //! (nothing else maps it) are resumed from, without relocalization's probation on keyframes.
 //!
+//! One more where no motion is known (the reference keyframe's step: after a map starts or a
+//! relocalization, or when the prediction failed): the pose optimized from the last one is
+//! weighed against a second rigid motion among the matches it leaves unexplained, and the one
+//! whose own matches cover more of the image is taken (the `rival` module;
+//! [`Tracker::rival_motions`], [`TrackerConfig::weigh_rival_motions`]), so that traffic keeping
+//! pace with the camera is not taken for the world.
+//!
 //! Two more, from ORB-SLAM3, so that a loss never ends in a confident wrong pose nor lasts for
 //! good: a relocalization gives no pose until the frames after it confirm it
 //! ([`TrackerConfig::confirm_relocalization`], [`TrackingState::Relocalizing`]) and searches only
@@ -30,7 +37,7 @@
 //! (monocular: from the next two views that reconstruct), which loop closing later merges with
 //! the others where the route meets them. The counts ORB-SLAM2's rules read (keyframes in the
 //! map) are those of the map being tracked. Each is off at
-//! ORB-SLAM2's setting (1 and 0).
+//! ORB-SLAM2's setting (1 and 0), as the rival motion is at `false`.
 //!
 //! Known limits (tests pin what works): without local mapping, keyframes are
 //! inserted almost every frame and the points of a keyframe keep the noise of its single stereo
@@ -53,6 +60,7 @@ use parking_lot::{RwLockReadGuard, RwLockWriteGuard};
 use crate::frame::Frame;
 use crate::mapping_status::MappingStatus;
 use crate::monocular::{Initializer, MIN_INITIAL_MATCHES};
+use crate::rival::rival_motion;
 use crate::search::{ProjectedPoint, SearchParams, search_by_bow, search_by_projection};
 
 /// Tracking state after a frame.
@@ -156,6 +164,11 @@ pub struct TrackerConfig {
     /// monocular tracker offers the frames from then on to a new two-view start instead (and
     /// stops relocalizing). Never in [`TrackerConfig::localization_only`].
     pub new_map_after: usize,
+    /// Where no motion predicts the pose (the reference keyframe's step), weigh the pose
+    /// optimized from the last one against a second rigid motion among the matches it leaves
+    /// unexplained and take the one whose own matches cover more of the image (the `rival`
+    /// module: traffic that keeps pace with the camera). Not in ORB-SLAM2 (`false`).
+    pub weigh_rival_motions: bool,
     /// Frames have no depth: the map starts from two views ([`crate::monocular`]), the
     /// motion-model search window is 15 px (not 7), a keyframe is inserted below 90 % of the
     /// reference keyframe's points (not 75 %), and a tracker lost while the map has at most five
@@ -172,6 +185,7 @@ impl Default for TrackerConfig {
             relocalization_frames: 10,
             confirm_relocalization: 3,
             new_map_after: 3,
+            weigh_rival_motions: true,
             localization_only: false,
             monocular: false,
         }
@@ -247,6 +261,8 @@ pub struct Tracker {
     /// Maps started after the first.
     maps_started: usize,
     refused_relocalizations: usize,
+    /// Frames whose pose a second motion among their matches gave ([`rival_motion`]).
+    rival_motions: usize,
     /// The monocular start, while the map (or, after a loss, a new map) has none.
     initializer: Initializer,
     resets: usize,
@@ -276,6 +292,7 @@ impl Tracker {
             velocity_at_loss: None,
             maps_started: 0,
             refused_relocalizations: 0,
+            rival_motions: 0,
             initializer: Initializer::new(TwoViewConfig::default()),
             resets: 0,
             mapping: None,
@@ -348,6 +365,13 @@ impl Tracker {
     /// ([`TrackerConfig::confirm_relocalization`]).
     pub fn refused_relocalizations(&self) -> usize {
         self.refused_relocalizations
+    }
+
+    /// How many frames took the pose of a second rigid motion among their matches, which covered
+    /// more of the image than the motion predicted from the last pose (traffic that keeps pace
+    /// with the camera; see the `rival` module).
+    pub fn rival_motions(&self) -> usize {
+        self.rival_motions
     }
 
     /// How many times a monocular map was thrown away (lost within its first
@@ -847,7 +871,7 @@ impl Tracker {
     /// Steps 1 and 2 of tracking: the motion model from the last frame, else the reference
     /// keyframe; `None` when neither gives enough matches.
     fn track_from_last(
-        &self,
+        &mut self,
         frame: &mut Frame,
         last_frame: &Frame,
         last_matches: &[(usize, MapPointId)],
@@ -868,7 +892,8 @@ impl Tracker {
         //    matches with a vocabulary (at least 15), else by exhaustive descriptor matching
         //    (ratio 0.7 and rotation consistency in both); 20 inliers accept it.
         self.compute_bow(frame);
-        let (pose, inliers) = self.track_reference_keyframe(frame, last_pose);
+        let (pose, inliers, rival) = self.track_reference_keyframe(frame, last_pose);
+        self.rival_motions += usize::from(rival && inliers.len() >= MIN_POSE_INLIERS);
         if inliers.len() >= self.config.min_motion_matches {
             return Some((pose, inliers));
         }
@@ -966,9 +991,15 @@ impl Tracker {
             .map(|(k, _)| k)
     }
 
-    fn track_reference_keyframe(&self, frame: &Frame, last_pose: Se3) -> (Se3, Vec<(usize, MapPointId)>) {
+    /// ORB-SLAM2's `TrackReferenceKeyFrame`; the flag says the pose came from a second motion
+    /// ([`rival_motion`]).
+    fn track_reference_keyframe(
+        &self,
+        frame: &Frame,
+        last_pose: Se3,
+    ) -> (Se3, Vec<(usize, MapPointId)>, bool) {
         let Some(kf) = self.reference.and_then(|r| self.map.keyframe(r)) else {
-            return (last_pose, Vec::new());
+            return (last_pose, Vec::new(), false);
         };
         if let Some((_, index)) = &frame.bow
             && !kf.feature_vector().entries().is_empty()
@@ -976,9 +1007,9 @@ impl Tracker {
             // ORB-SLAM2's `TrackReferenceKeyFrame`: at least 15 bag-of-words matches.
             let pairs = search_by_bow(&self.map, kf, frame, index, 0.7, true);
             if pairs.len() < 15 {
-                return (last_pose, Vec::new());
+                return (last_pose, Vec::new(), false);
             }
-            return self.optimize_matches(frame, last_pose, pairs);
+            return self.optimize_with_rival(frame, last_pose, pairs);
         }
         let with_points: Vec<(usize, MapPointId)> = kf.points().collect();
         let descriptors: Vec<[u8; 32]> = with_points.iter().map(|&(i, _)| kf.descriptors[i]).collect();
@@ -1009,7 +1040,35 @@ impl Tracker {
             .filter(|m| !std::mem::replace(&mut taken[m.train], true))
             .map(|m| (m.train, with_points[m.query].1))
             .collect();
-        self.optimize_matches(frame, last_pose, pairs)
+        self.optimize_with_rival(frame, last_pose, pairs)
+    }
+
+    /// The pose optimized on `pairs` from `last_pose`, unless a second rigid motion among them
+    /// covers more of the image ([`rival_motion`]): then the pose optimized from that motion on
+    /// the matches it explains, flagged.
+    fn optimize_with_rival(
+        &self,
+        frame: &Frame,
+        last_pose: Se3,
+        pairs: Vec<(usize, MapPointId)>,
+    ) -> (Se3, Vec<(usize, MapPointId)>, bool) {
+        let (pose, inliers) = self.optimize_matches(frame, last_pose, pairs.clone());
+        if !self.config.weigh_rival_motions {
+            return (pose, inliers, false);
+        }
+        let pairs: Vec<(usize, MapPointId)> =
+            pairs.into_iter().filter(|&(_, p)| self.map.point(p).is_some()).collect();
+        let matched: Vec<(usize, Point3<f64>)> =
+            pairs.iter().filter_map(|&(i, p)| self.map.point(p).map(|mp| (i, mp.position))).collect();
+        let seed = (frame.index as u64) << 32 ^ self.reference.unwrap_or_default();
+        match rival_motion(frame, &matched, &pose, seed) {
+            Some((rival, explained)) => {
+                let (pose, inliers) =
+                    self.optimize_matches(frame, rival, explained.into_iter().map(|j| pairs[j]).collect());
+                (pose, inliers, true)
+            }
+            None => (pose, inliers, false),
+        }
     }
 
     /// ORB-SLAM2's `Relocalization`: candidates from the inverted file, bag-of-words matches,
