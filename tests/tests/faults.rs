@@ -653,7 +653,7 @@ fn dropped_frames_are_reported_and_bridged() {
 /// frames (rendered in memory from the whole replay's world): every position within 0.5 m.
 #[test]
 fn traffic_keeping_pace_at_the_start_is_not_taken_for_the_world() {
-    use slam::mapping::{LocalMapper, MapperCamera, MappingConfig};
+    use slam::mapping::{LocalMapper, MappingConfig};
     use slam::orb_features::{ImageView, OrbParams};
     use slam::synth::{Scene, SynthConfig, Tier};
     use slam::tracking::frame::{CameraSetup, StereoExtractor};
@@ -666,17 +666,8 @@ fn traffic_keeping_pace_at_the_start_is_not_taken_for_the_world() {
     let scene = Scene::new(synth);
     let mut extractor = StereoExtractor::new(OrbParams { n_features: 2000, ..OrbParams::default() }).unwrap();
     let mut tracker = Tracker::new(TrackerConfig::default()).with_vocabulary(support::vocabulary());
-    let mut mapper = LocalMapper::new(
-        MapperCamera {
-            camera: setup.rig.camera,
-            bf: setup.rig.bf(),
-            close_depth_m: setup.close_depth_m,
-            scales: extractor.scales().to_vec(),
-            size: setup.size,
-            monocular: false,
-        },
-        MappingConfig::default(),
-    );
+    let camera = slam::system::mapper_camera(&setup, extractor.scales().to_vec(), false);
+    let mut mapper = LocalMapper::new(camera, MappingConfig::default());
     let frames = 60;
     let (w, h) = setup.size;
     let origin = truth.poses()[0].inverse();

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use std::sync::atomic::AtomicUsize;
 
 use slam::map::SharedMap;
-use slam::mapping::{LocalMapper, MapperCamera, MappingConfig};
+use slam::mapping::{LocalMapper, MappingConfig};
 use slam::orb_features::{ImageView, OrbParams};
 use slam::synth::{Scene, SynthConfig, builtin_trajectory};
 use slam::tracking::frame::{CameraSetup, StereoExtractor};
@@ -21,14 +21,7 @@ fn a_waiting_keyframe_leaves_out_fusion_local_ba_and_culling() {
         CameraSetup { rig: config.rig(), close_depth_m: 40.0 * config.baseline_m, size: config.size() };
     let scene = Scene::new(config);
     let mut extractor = StereoExtractor::new(OrbParams::default()).unwrap();
-    let camera = MapperCamera {
-        camera: setup.rig.camera,
-        bf: setup.rig.bf(),
-        close_depth_m: setup.close_depth_m,
-        scales: extractor.scales().to_vec(),
-        size: setup.size,
-        monocular: false,
-    };
+    let camera = slam::system::mapper_camera(&setup, extractor.scales().to_vec(), false);
     let mut tracker = Tracker::new(TrackerConfig::default());
     let mut mapper = LocalMapper::new(camera.clone(), MappingConfig::default());
     let (w, h) = setup.size;

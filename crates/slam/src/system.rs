@@ -432,6 +432,19 @@ impl RunReport {
 }
 
 /// Whether a stop flag ([`SystemConfig::stop`]) is there and up.
+/// Local mapping's view of tracking's camera: the rig, the close-depth threshold and the image
+/// size of `camera`, the pyramid's `scales`, and whether frames have no depth (`monocular`).
+pub fn mapper_camera(camera: &CameraSetup, scales: Vec<f32>, monocular: bool) -> MapperCamera {
+    MapperCamera {
+        camera: camera.rig.camera,
+        bf: camera.rig.bf(),
+        close_depth_m: camera.close_depth_m,
+        scales,
+        size: camera.size,
+        monocular,
+    }
+}
+
 fn raised(flag: Option<&Arc<AtomicBool>>) -> bool {
     flag.is_some_and(|f| f.load(Ordering::Relaxed))
 }
@@ -567,15 +580,7 @@ fn run(
     }
     // The extractor's own scales (a running product, as ORB-SLAM2's), not powers.
     let scales = setup.orb.scales();
-    let rig = setup.camera.rig;
-    let mapper_camera = MapperCamera {
-        camera: rig.camera,
-        bf: rig.bf(),
-        close_depth_m: setup.camera.close_depth_m,
-        scales,
-        size: setup.camera.size,
-        monocular,
-    };
+    let mapper_camera = mapper_camera(&setup.camera, scales, monocular);
     let mapper = config.mapping.filter(|_| !localizing).map(|c| {
         let mut mapper = LocalMapper::new(mapper_camera.clone(), c);
         if let Some(stop) = &config.stop {

@@ -12,7 +12,6 @@
 pub mod frame;
 pub mod mapping_status;
 pub mod monocular;
-mod rival;
 pub mod search;
 pub mod stereo;
 pub mod tracker;
