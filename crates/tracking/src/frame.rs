@@ -1,8 +1,9 @@
 //! A frame ready for tracking: its features, their stereo or RGB-D depth, the camera, and a
 //! feature grid for area searches — ORB-SLAM2's `Frame`.
 
-use bundle_adjust::pose::{Measurement, Observation};
+use bundle_adjust::pose::{CHI2_MONO, Measurement, Observation};
 use geometry::nalgebra::{Point3, Vector2};
+use geometry::pnp::Correspondence;
 use geometry::{Pinhole, Se3, StereoRig};
 use map::bow::{BowVector, FeatureVector};
 use orb_features::matching::FeatureGrid;
@@ -208,6 +209,18 @@ impl Frame {
         };
         let s = f64::from(self.scales[kp.octave as usize]);
         Observation { point_in_world: position, measurement, information: 1.0 / (s * s) }
+    }
+
+    /// Keypoint `i` as a PnP correspondence of a point at `position` (world, metres), for EPnP in
+    /// RANSAC: its pixel, and an inlier bound of χ² 5.991 (2 dof, 95 %) at its level's scale.
+    pub fn correspondence(&self, i: usize, position: Point3<f64>) -> Correspondence {
+        let kp = &self.features.keypoints[i];
+        let s = f64::from(self.scales[kp.octave as usize]);
+        Correspondence {
+            point_in_world: position,
+            pixel: Vector2::new(f64::from(kp.x), f64::from(kp.y)),
+            max_error2: CHI2_MONO * s * s,
+        }
     }
 
     /// Whether keypoint `i` has a depth below the close threshold.

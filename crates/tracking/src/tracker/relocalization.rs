@@ -3,8 +3,7 @@
 //! after it confirm it.
 
 use geometry::Se3;
-use geometry::nalgebra::Vector2;
-use geometry::pnp::{Correspondence, PnpRansac, RansacParams};
+use geometry::pnp::{PnpRansac, RansacParams};
 use map::{IdSet, KeyFrameId, MapPointId};
 use orb_features::matching::TH_HIGH;
 
@@ -121,15 +120,7 @@ impl Tracker {
             }
             let data = matches
                 .iter()
-                .filter_map(|&(i, p)| {
-                    let kp = &frame.features.keypoints[i];
-                    let s = f64::from(frame.scales[kp.octave as usize]);
-                    self.map.point(p).map(|mp| Correspondence {
-                        point_in_world: mp.position,
-                        pixel: Vector2::new(f64::from(kp.x), f64::from(kp.y)),
-                        max_error2: 5.991 * s * s,
-                    })
-                })
+                .filter_map(|&(i, p)| self.map.point(p).map(|mp| frame.correspondence(i, mp.position)))
                 .collect();
             // Seeded by frame and keyframe: the same run relocalizes the same way every time.
             let seed = (frame.index as u64) << 32 ^ k;

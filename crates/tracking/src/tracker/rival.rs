@@ -13,8 +13,8 @@
 
 use bundle_adjust::pose::{Observation, explains, optimize_pose};
 use geometry::Se3;
-use geometry::nalgebra::{Point3, Vector2};
-use geometry::pnp::{Correspondence, PnpRansac, RansacParams};
+use geometry::nalgebra::Point3;
+use geometry::pnp::{PnpRansac, RansacParams};
 
 use crate::frame::Frame;
 
@@ -66,19 +66,7 @@ fn second_motion(
     if rest.len() < MIN_OWN_MATCHES {
         return None;
     }
-    let data = rest
-        .iter()
-        .map(|&j| {
-            let (i, point_in_world) = matched[j];
-            let kp = &frame.features.keypoints[i];
-            let s = f64::from(frame.scales[kp.octave as usize]);
-            Correspondence {
-                point_in_world,
-                pixel: Vector2::new(f64::from(kp.x), f64::from(kp.y)),
-                max_error2: 5.991 * s * s,
-            }
-        })
-        .collect();
+    let data = rest.iter().map(|&j| frame.correspondence(matched[j].0, matched[j].1)).collect();
     let mut ransac = PnpRansac::new(camera, data, RansacParams::default(), seed);
     let found = loop {
         if let Some(found) = ransac.iterate(5) {
