@@ -38,42 +38,57 @@ fn dependencies(manifest: &str) -> Vec<String> {
     names
 }
 
-/// Which of our crates each crate may depend on (DESIGN.md's crate table).
-const ALLOWED: &[(&str, &[&str])] = &[
-    ("vx-graph", &[]),
-    ("orb-features", &["vx-graph"]),
-    ("gpu-kernels", &["vx-graph", "orb-features"]),
-    ("geometry", &[]),
-    ("map", &["geometry"]),
-    ("bundle-adjust", &["geometry"]),
-    ("tracking", &["geometry", "map", "bundle-adjust", "orb-features"]),
-    ("mapping", &["geometry", "map", "bundle-adjust"]),
-    // orb-features for its descriptor matching helpers only (ARCHITECTURE.md says why).
-    ("loop-closing", &["geometry", "map", "bundle-adjust", "orb-features"]),
-    ("dataset-io", &["geometry"]),
-    ("synth", &["geometry", "dataset-io"]),
-    ("metrics", &["geometry"]),
-    ("slam", &["*"]),
-    ("slam-cli", &["slam"]),
-    ("test-data", &[]),
-];
+/// A row of ARCHITECTURE.md's crate table.
+struct Layered {
+    layer: u32,
+    may_depend_on: Vec<String>,
+}
+
+/// ARCHITECTURE.md's crate table (`| `crate` | layer | owns | may depend on |`), by crate name.
+fn crate_table() -> BTreeMap<String, Layered> {
+    let text = std::fs::read_to_string(workspace_root().join("ARCHITECTURE.md")).expect("ARCHITECTURE.md");
+    let section = text.split("## Crates and layers").nth(1).expect("ARCHITECTURE.md has a crate table");
+    let names =
+        |cell: &str| -> Vec<String> { cell.split('`').skip(1).step_by(2).map(str::to_string).collect() };
+    let mut table = BTreeMap::new();
+    for row in section.lines().take_while(|l| !l.starts_with("## ")).filter(|l| l.starts_with("| `")) {
+        let cells: Vec<&str> = row.trim_matches('|').split('|').map(str::trim).collect();
+        assert_eq!(cells.len(), 4, "crate table row {row:?}: four cells");
+        let name = names(cells[0]).pop().unwrap_or_else(|| panic!("crate table row {row:?}: no crate"));
+        let layer =
+            cells[1].parse().unwrap_or_else(|_| panic!("crate table row {row:?}: layer {:?}", cells[1]));
+        let row = Layered { layer, may_depend_on: names(cells[3]) };
+        assert!(table.insert(name.clone(), row).is_none(), "crate {name} twice in the crate table");
+    }
+    table
+}
 
 #[test]
-fn crates_depend_only_on_what_the_design_allows() {
+fn crates_depend_on_lower_layers_exactly_as_the_crate_table_says() {
     let manifests = manifests();
-    let ours: Vec<&String> = manifests.keys().collect();
+    let table = crate_table();
+    for name in table.keys() {
+        assert!(manifests.contains_key(name), "the crate table lists {name}, which is not in crates/");
+    }
     for (name, manifest) in &manifests {
-        let allowed = ALLOWED
-            .iter()
-            .find(|(n, _)| n == name)
-            .unwrap_or_else(|| {
-                panic!("crate {name} is not in the tidy table: add it with its allowed dependencies")
-            })
-            .1;
-        for dep in dependencies(manifest) {
-            if ours.contains(&&dep) && !allowed.contains(&"*") {
-                assert!(allowed.contains(&dep.as_str()), "{name} must not depend on {dep}");
-            }
+        let row = table.get(name).unwrap_or_else(|| {
+            panic!(
+                "crate {name} is not in ARCHITECTURE.md's crate table: add it with its layer and dependencies"
+            )
+        });
+        let mut ours: Vec<String> =
+            dependencies(manifest).into_iter().filter(|d| manifests.contains_key(d)).collect();
+        let mut listed = row.may_depend_on.clone();
+        ours.sort();
+        listed.sort();
+        assert_eq!(ours, listed, "{name}: its manifest's workspace dependencies and the crate table differ");
+        for dep in &row.may_depend_on {
+            let below = table.get(dep).map(|d| d.layer);
+            assert!(
+                below.is_some_and(|l| l < row.layer),
+                "{name} (layer {}) depends on {dep} (layer {below:?}): dependencies run down the layers",
+                row.layer
+            );
         }
     }
 }
@@ -89,6 +104,68 @@ fn gpu_and_application_dependencies_stay_in_their_crate() {
                 }
                 _ => {}
             }
+        }
+    }
+}
+
+#[test]
+fn the_facade_without_default_features_builds_no_gpu_and_no_renderer() {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let out = std::process::Command::new(cargo)
+        .args([
+            "tree",
+            "--offline",
+            "-p",
+            "slam",
+            "--no-default-features",
+            "-e",
+            "normal",
+            "--prefix",
+            "none",
+        ])
+        .current_dir(workspace_root())
+        .output()
+        .expect("cargo tree runs");
+    assert!(out.status.success(), "cargo tree failed: {}", String::from_utf8_lossy(&out.stderr));
+    let tree = String::from_utf8_lossy(&out.stdout);
+    let crates: Vec<&str> = tree.lines().filter_map(|l| l.split_whitespace().next()).collect();
+    assert!(crates.contains(&"tracking"), "cargo tree lists the facade's crates:\n{tree}");
+    for heavy in ["wgpu", "naga", "gpu-kernels", "synth"] {
+        assert!(!crates.contains(&heavy), "slam --no-default-features pulls in {heavy}:\n{tree}");
+    }
+}
+
+/// The value of `key = ...` in a manifest's `[package]` section, if set there.
+fn package_field<'a>(manifest: &'a str, key: &str) -> Option<&'a str> {
+    let package = manifest.split("[package]").nth(1)?.split("\n[").next()?;
+    package.lines().find_map(|l| {
+        let (k, v) = l.split_once('=')?;
+        (k.trim() == key).then(|| v.trim())
+    })
+}
+
+#[test]
+fn every_crate_has_package_metadata_and_a_readme() {
+    for (name, manifest) in manifests() {
+        for key in ["description", "license.workspace", "repository.workspace", "keywords", "categories"] {
+            assert!(package_field(&manifest, key).is_some(), "{name}: [package] lacks {key}");
+        }
+        assert_eq!(
+            package_field(&manifest, "readme"),
+            Some("\"README.md\""),
+            "{name}: readme = \"README.md\""
+        );
+        let readme = workspace_root().join("crates").join(&name).join("README.md");
+        let text =
+            std::fs::read_to_string(&readme).unwrap_or_else(|_| panic!("{} is missing", readme.display()));
+        assert!(text.starts_with(&format!("# {name}\n")), "{}: starts with `# {name}`", readme.display());
+        if text.contains("```rust") {
+            let lib = workspace_root().join("crates").join(&name).join("src/lib.rs");
+            let lib = std::fs::read_to_string(&lib).unwrap_or_default();
+            assert!(
+                lib.contains("#[doc = include_str!(\"../README.md\")]"),
+                "{name}: its README's Rust example must run as a doctest (include it in src/lib.rs)"
+            );
         }
     }
 }

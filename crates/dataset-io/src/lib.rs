@@ -34,3 +34,8 @@ pub use sequence::{Calibration, DatasetFormat, Frame, FrameRecord, Prefetch, Seq
 pub use settings::{CameraSettings, OrbSettings, RectificationSide, Settings};
 pub use trajectory_io::{TrajectoryFormat, detect_trajectory_format, read_trajectory, write_trajectory};
 pub use tum::{MAX_RGB_DEPTH_DIFFERENCE_S, associate_one_to_one};
+
+/// The README's example, compiled and run as a doctest.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

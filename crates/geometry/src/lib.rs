@@ -8,7 +8,8 @@
 //! [`se3_log`], twists `(ω, υ)` with left perturbations as g2o) are here, and camera pose from
 //! 3-D–2-D correspondences ([`pnp`]: EPnP and its RANSAC), and the two-view reconstruction of
 //! monocular initialization ([`two_view`]: homography or fundamental matrix by RANSAC, motion by
-//! triangulation checks). Sim(3) is still to come.
+//! triangulation checks). [`Sim3`] similarities, with their exponential and logarithm, carry the
+//! scale of monocular loop correction.
 
 mod align;
 mod camera;
@@ -35,3 +36,8 @@ pub use nalgebra;
 
 /// A rigid transform (rotation and translation in metres).
 pub type Se3 = nalgebra::Isometry3<f64>;
+
+/// The README's example, compiled and run as a doctest.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

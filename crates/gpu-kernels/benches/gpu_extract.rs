@@ -80,9 +80,8 @@ where
     .elapsed()
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+fn median(v: Vec<f64>) -> f64 {
+    metrics::Stats::of(&v).map_or(f64::NAN, |s| s.median)
 }
 
 fn benches(c: &mut Criterion) {

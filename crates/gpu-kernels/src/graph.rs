@@ -13,7 +13,7 @@ use std::sync::{Arc, Mutex};
 
 use orb_features::quadtree::Quadtree;
 use orb_features::{Features, GrayFrame, ImageView, OrbParams};
-use vx_graph::{DataId, GraphBuilder, Profiler, Target};
+use vx_graph::{DataId, GraphBuilder, KernelError, Profiler, Target};
 
 use crate::context::{GpuContext, GpuError};
 use crate::extractor::{GpuOrbExtractor, GpuTimings, LevelCandidates, LevelSelection};
@@ -26,24 +26,30 @@ impl GpuSlot {
     fn with<R>(
         &self,
         f: impl FnOnce(&mut GpuOrbExtractor, &mut u64) -> Result<R, GpuError>,
-    ) -> Result<R, String> {
-        let mut guard = self.0.lock().map_err(|_| "a GPU node panicked earlier".to_string())?;
+    ) -> Result<R, KernelError> {
+        let mut guard = self.0.lock().map_err(|_| KernelError::failed(poisoned()))?;
         let (extractor, detect_end_ns) = &mut *guard;
         match extractor {
-            Ok(extractor) => f(extractor, detect_end_ns).map_err(|e| e.to_string()),
-            Err(e) => Err(format!("no GPU extractor: {e}")),
+            Ok(extractor) => f(extractor, detect_end_ns).map_err(KernelError::failed),
+            Err(e) => Err(KernelError::failed(e.clone())),
         }
     }
 
     /// Runs `f` on the frame's extractor after a run — to read its pyramid
-    /// ([`GpuOrbExtractor::levels`], with `pyramid_readback`) — or says why there is none.
-    pub fn inspect<R>(&self, f: impl FnOnce(&GpuOrbExtractor) -> R) -> Result<R, String> {
-        let guard = self.0.lock().map_err(|_| "a GPU node panicked earlier".to_string())?;
+    /// ([`GpuOrbExtractor::levels`], with `pyramid_readback`) — or says why there is none: the
+    /// error that kept the instance from opening its extractor.
+    pub fn inspect<R>(&self, f: impl FnOnce(&GpuOrbExtractor) -> R) -> Result<R, GpuError> {
+        let guard = self.0.lock().map_err(|_| poisoned())?;
         match &guard.0 {
             Ok(extractor) => Ok(f(extractor)),
-            Err(e) => Err(format!("no GPU extractor: {e}")),
+            Err(e) => Err(e.clone()),
         }
     }
+}
+
+/// The slot's lock after a node panicked while holding it.
+fn poisoned() -> GpuError {
+    GpuError::Lost("a GPU node panicked while it held the extractor".into())
 }
 
 /// The GPU extraction graph with the handles a caller feeds and reads.
@@ -109,7 +115,7 @@ pub fn gpu_orb_graph(
                 .iter()
                 .map(|f| ImageView::packed(&f.data, f.width, f.height))
                 .collect::<Result<_, _>>()
-                .map_err(|e| e.to_string())?;
+                .map_err(KernelError::failed)?;
             let slot = c.write(gpu)?;
             let mut out = c.write(found)?;
             slot.with(|e, detect_end_ns| {

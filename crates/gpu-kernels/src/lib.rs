@@ -23,3 +23,8 @@ mod staging;
 
 pub use context::{GpuContext, GpuError};
 pub use extractor::{CallTimings, GpuOrbExtractor, GpuTimings, LevelCandidates, LevelPlan, LevelSelection};
+
+/// The README's example, compiled and run as a doctest.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

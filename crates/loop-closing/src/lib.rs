@@ -34,3 +34,8 @@ pub use seam::{
     OpenSeam, SEAM_BA_ITERATIONS, SEAM_POINTS, SeamCrossing, SeamWatch, find_crossing, loop_crossing,
 };
 pub use vocabulary::{TrainParams, Vocabulary, VocabularyError, Weighting};
+
+/// The README's example, compiled and run as a doctest.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

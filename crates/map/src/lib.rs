@@ -12,7 +12,7 @@
 //! This file holds the types and the keyframe store; the map's operations are split by concern:
 //! `points` (points and their observations), `covisibility` (the covisibility graph and the
 //! spanning tree), `database` (the inverted file and its queries); [`atlas`] the maps of the
-//! atlas, [`window`] a local window for bundle adjustment, [`file`] the map file.
+//! atlas, [`window`] a local window for bundle adjustment, [`file`](mod@file) the map file.
 
 pub mod atlas;
 pub mod bow;
@@ -518,3 +518,8 @@ mod tests {
         assert_eq!(shared.read().keyframe_count(), 4);
     }
 }
+
+/// The README's example, compiled and run as a doctest.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

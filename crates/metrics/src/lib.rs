@@ -168,3 +168,8 @@ pub fn evaluate(
         aligned_estimate: aligned,
     })
 }
+
+/// The README's example, compiled and run as a doctest.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

@@ -6,7 +6,7 @@
 
 use std::sync::Arc;
 
-use vx_graph::{DataId, GraphBuilder, GraphError, Target};
+use vx_graph::{DataId, GraphBuilder, GraphError, KernelError, Target};
 
 use crate::blur::BlurScratch;
 use crate::descriptor::Descriptor;
@@ -132,7 +132,6 @@ impl OrbGraph {
         }
         let scales = params.scales();
         let per_level = params.features_per_level();
-        let (ini, min) = (params.ini_th_fast, params.min_th_fast);
         let input = g.input(&format!("{prefix}image"), GrayFrame::default);
         g.set_shape(input, &[width, height]);
         let output = g.data(&format!("{prefix}features"), Features::default);
@@ -141,157 +140,22 @@ impl OrbGraph {
         let mut merged: Vec<LevelOutputs> = Vec::new();
         for (l, &scale) in scales.iter().enumerate() {
             let inv = 1.0 / scale;
-            let (w, h) = (
+            let size = (
                 (width as f32 * inv).round_ties_even() as usize,
                 (height as f32 * inv).round_ties_even() as usize,
             );
-            let level = g.data(&format!("{prefix}level/{l}"), LevelImage::default);
-            g.set_shape(level, &[w, h]);
-            levels.push(level);
-            let scores = g.data(&format!("{prefix}scores/{l}"), ScoreMap::default);
-            let cells = g.data(&format!("{prefix}cells/{l}"), CellCorners::default);
-            let keys = g.data(&format!("{prefix}keys/{l}"), KeptKeypoints::default);
-            let oriented = g.data(&format!("{prefix}oriented/{l}"), Vec::<LevelKeypoint>::new);
-            let blurred = g.data(&format!("{prefix}blurred/{l}"), Blurred::default);
-            let descriptors = g.data(&format!("{prefix}descriptors/{l}"), Vec::<Descriptor>::new);
-            let scaled = g.data(&format!("{prefix}scaled/{l}"), Vec::<Keypoint>::new);
-
+            let level = LevelData::declare(g, prefix, l, size);
+            levels.push(level.image);
             match previous {
-                None => g
-                    .node(&format!("{prefix}resize/0"))
-                    .reads_shaped(input, &[width, height])
-                    .writes(level)
-                    .kernel(Target::Cpu, move |ctx| {
-                        let frame = ctx.read(input)?;
-                        let view = ImageView::packed(&frame.data, frame.width, frame.height)
-                            .map_err(|e| e.to_string())?;
-                        let mut out = ctx.write(level)?;
-                        out.image.reshape(frame.width, frame.height, EDGE_THRESHOLD);
-                        for y in 0..frame.height {
-                            out.image.interior_row_mut(y).copy_from_slice(view.row(y));
-                        }
-                        out.image.fill_border_reflect101();
-                        Ok(())
-                    })
-                    .add(),
-                Some(finer) => g
-                    .node(&format!("{prefix}resize/{l}"))
-                    .reads(finer)
-                    .writes(level)
-                    .kernel(Target::Cpu, move |ctx| {
-                        let src = ctx.read(finer)?;
-                        let mut out = ctx.write(level)?;
-                        let LevelImage { image, scratch } = &mut *out;
-                        image.reshape(w, h, EDGE_THRESHOLD);
-                        resize_linear(src.image.interior(), image, scratch);
-                        image.fill_border_reflect101();
-                        Ok(())
-                    })
-                    .add(),
+                None => declare_copy(g, prefix, input, (width, height), level.image),
+                Some(finer) => declare_resize(g, prefix, l, finer, level.image, size),
             }
-            g.node(&format!("{prefix}fast/{l}"))
-                .reads(level)
-                .writes(scores)
-                .kernel(Target::Cpu, move |ctx| {
-                    let level = ctx.read(level)?;
-                    let mut out = ctx.write(scores)?;
-                    fast_scores(&level.image, min, &mut out.scores);
-                    Ok(())
-                })
-                .add();
-            g.node(&format!("{prefix}cells/{l}"))
-                .reads(level)
-                .reads(scores)
-                .writes(cells)
-                .kernel(Target::Cpu, move |ctx| {
-                    let (level, map) = (ctx.read(level)?, ctx.read(scores)?);
-                    let mut out = ctx.write(cells)?;
-                    let CellCorners { candidates, scratch } = &mut *out;
-                    cell_candidates(&level.image, &map.scores, ini, min, scratch, candidates);
-                    Ok(())
-                })
-                .add();
-            let wanted = per_level[l];
-            g.node(&format!("{prefix}quadtree/{l}"))
-                .reads(level)
-                .reads(cells)
-                .writes(keys)
-                .kernel(Target::Cpu, move |ctx| {
-                    let (level, cells) = (ctx.read(level)?, ctx.read(cells)?);
-                    let mut out = ctx.write(keys)?;
-                    let KeptKeypoints { keypoints, tree } = &mut *out;
-                    distribute_candidates(&level.image, &cells.candidates, wanted, tree, keypoints);
-                    Ok(())
-                })
-                .add();
-            g.node(&format!("{prefix}angle/{l}"))
-                .reads(level)
-                .reads(keys)
-                .writes(oriented)
-                .kernel(Target::Cpu, move |ctx| {
-                    let (level, keys) = (ctx.read(level)?, ctx.read(keys)?);
-                    let mut out = ctx.write(oriented)?;
-                    out.clear();
-                    out.extend_from_slice(&keys.keypoints);
-                    compute_orientations(&level.image, &mut out);
-                    Ok(())
-                })
-                .add();
-            g.node(&format!("{prefix}gaussian/{l}"))
-                .reads(level)
-                .writes(blurred)
-                .kernel(Target::Cpu, move |ctx| {
-                    let level = ctx.read(level)?;
-                    let mut out = ctx.write(blurred)?;
-                    let Blurred { pixels, scratch } = &mut *out;
-                    blur_level(&level.image, pixels, scratch);
-                    Ok(())
-                })
-                .add();
-            g.node(&format!("{prefix}descriptor/{l}"))
-                .reads(blurred)
-                .reads(oriented)
-                .writes(descriptors)
-                .kernel(Target::Cpu, move |ctx| {
-                    let (blurred, keys) = (ctx.read(blurred)?, ctx.read(oriented)?);
-                    let mut out = ctx.write(descriptors)?;
-                    out.clear();
-                    compute_descriptors(&blurred.pixels, w, &keys, &mut out);
-                    Ok(())
-                })
-                .add();
-            g.node(&format!("{prefix}scale/{l}"))
-                .reads(oriented)
-                .writes(scaled)
-                .kernel(Target::Cpu, move |ctx| {
-                    let keys = ctx.read(oriented)?;
-                    let mut out = ctx.write(scaled)?;
-                    out.clear();
-                    scale_keypoints(&keys, l, scale, &mut out);
-                    Ok(())
-                })
-                .add();
-            merged.push((scaled, descriptors));
-            previous = Some(level);
+            level.declare_detection(g, prefix, l, (params.ini_th_fast, params.min_th_fast), per_level[l]);
+            level.declare_description(g, prefix, l, scale, size.0);
+            merged.push((level.scaled, level.descriptors));
+            previous = Some(level.image);
         }
-        let parts = Arc::new(merged);
-        let mut merge = g.node(&format!("{prefix}merge"));
-        for &(k, d) in parts.iter() {
-            merge = merge.reads(k).reads(d);
-        }
-        merge
-            .writes(output)
-            .kernel(Target::Cpu, move |ctx| {
-                let mut out = ctx.write(output)?;
-                out.keypoints.clear();
-                out.descriptors.clear();
-                for &(k, d) in parts.iter() {
-                    out.keypoints.extend_from_slice(&ctx.read(k)?);
-                    out.descriptors.extend_from_slice(&ctx.read(d)?);
-                }
-                Ok(())
-            })
-            .add();
+        declare_merge(g, prefix, merged, output);
         Ok(OrbHandles { input, output, levels })
     }
 
@@ -304,4 +168,209 @@ impl OrbGraph {
             levels: self.levels,
         })
     }
+}
+
+/// The data objects of one pyramid level's extraction.
+#[derive(Clone, Copy)]
+struct LevelData {
+    image: DataId<LevelImage>,
+    scores: DataId<ScoreMap>,
+    cells: DataId<CellCorners>,
+    keys: DataId<KeptKeypoints>,
+    oriented: DataId<Vec<LevelKeypoint>>,
+    blurred: DataId<Blurred>,
+    descriptors: DataId<Vec<Descriptor>>,
+    scaled: DataId<Vec<Keypoint>>,
+}
+
+impl LevelData {
+    /// Declares level `l`'s data objects, its image of `(w, h)` pixels.
+    fn declare(g: &mut GraphBuilder, prefix: &str, l: usize, (w, h): (usize, usize)) -> Self {
+        let image = g.data(&format!("{prefix}level/{l}"), LevelImage::default);
+        g.set_shape(image, &[w, h]);
+        Self {
+            image,
+            scores: g.data(&format!("{prefix}scores/{l}"), ScoreMap::default),
+            cells: g.data(&format!("{prefix}cells/{l}"), CellCorners::default),
+            keys: g.data(&format!("{prefix}keys/{l}"), KeptKeypoints::default),
+            oriented: g.data(&format!("{prefix}oriented/{l}"), Vec::<LevelKeypoint>::new),
+            blurred: g.data(&format!("{prefix}blurred/{l}"), Blurred::default),
+            descriptors: g.data(&format!("{prefix}descriptors/{l}"), Vec::<Descriptor>::new),
+            scaled: g.data(&format!("{prefix}scaled/{l}"), Vec::<Keypoint>::new),
+        }
+    }
+
+    /// `fast/l`, `cells/l`, `quadtree/l` and `angle/l`: FAST scores at the lower threshold,
+    /// each cell's corners at the initial threshold or the lower one (`(ini, min)`), the
+    /// quadtree keeping `wanted` of them, their orientations.
+    fn declare_detection(
+        self,
+        g: &mut GraphBuilder,
+        prefix: &str,
+        l: usize,
+        (ini, min): (u8, u8),
+        wanted: usize,
+    ) {
+        let Self { image, scores, cells, keys, oriented, .. } = self;
+        g.node(&format!("{prefix}fast/{l}"))
+            .reads(image)
+            .writes(scores)
+            .kernel(Target::Cpu, move |ctx| {
+                let level = ctx.read(image)?;
+                let mut out = ctx.write(scores)?;
+                fast_scores(&level.image, min, &mut out.scores);
+                Ok(())
+            })
+            .add();
+        g.node(&format!("{prefix}cells/{l}"))
+            .reads(image)
+            .reads(scores)
+            .writes(cells)
+            .kernel(Target::Cpu, move |ctx| {
+                let (level, map) = (ctx.read(image)?, ctx.read(scores)?);
+                let mut out = ctx.write(cells)?;
+                let CellCorners { candidates, scratch } = &mut *out;
+                cell_candidates(&level.image, &map.scores, ini, min, scratch, candidates);
+                Ok(())
+            })
+            .add();
+        g.node(&format!("{prefix}quadtree/{l}"))
+            .reads(image)
+            .reads(cells)
+            .writes(keys)
+            .kernel(Target::Cpu, move |ctx| {
+                let (level, cells) = (ctx.read(image)?, ctx.read(cells)?);
+                let mut out = ctx.write(keys)?;
+                let KeptKeypoints { keypoints, tree } = &mut *out;
+                distribute_candidates(&level.image, &cells.candidates, wanted, tree, keypoints);
+                Ok(())
+            })
+            .add();
+        g.node(&format!("{prefix}angle/{l}"))
+            .reads(image)
+            .reads(keys)
+            .writes(oriented)
+            .kernel(Target::Cpu, move |ctx| {
+                let (level, keys) = (ctx.read(image)?, ctx.read(keys)?);
+                let mut out = ctx.write(oriented)?;
+                out.clear();
+                out.extend_from_slice(&keys.keypoints);
+                compute_orientations(&level.image, &mut out);
+                Ok(())
+            })
+            .add();
+    }
+
+    /// `gaussian/l`, `descriptor/l` and `scale/l`: the blurred level, the descriptors of the
+    /// oriented keypoints on it (`width` pixels a row), the keypoints in level-0 pixels
+    /// (`scale` the level's).
+    fn declare_description(self, g: &mut GraphBuilder, prefix: &str, l: usize, scale: f32, width: usize) {
+        let Self { image, oriented, blurred, descriptors, scaled, .. } = self;
+        g.node(&format!("{prefix}gaussian/{l}"))
+            .reads(image)
+            .writes(blurred)
+            .kernel(Target::Cpu, move |ctx| {
+                let level = ctx.read(image)?;
+                let mut out = ctx.write(blurred)?;
+                let Blurred { pixels, scratch } = &mut *out;
+                blur_level(&level.image, pixels, scratch);
+                Ok(())
+            })
+            .add();
+        g.node(&format!("{prefix}descriptor/{l}"))
+            .reads(blurred)
+            .reads(oriented)
+            .writes(descriptors)
+            .kernel(Target::Cpu, move |ctx| {
+                let (blurred, keys) = (ctx.read(blurred)?, ctx.read(oriented)?);
+                let mut out = ctx.write(descriptors)?;
+                out.clear();
+                compute_descriptors(&blurred.pixels, width, &keys, &mut out);
+                Ok(())
+            })
+            .add();
+        g.node(&format!("{prefix}scale/{l}"))
+            .reads(oriented)
+            .writes(scaled)
+            .kernel(Target::Cpu, move |ctx| {
+                let keys = ctx.read(oriented)?;
+                let mut out = ctx.write(scaled)?;
+                out.clear();
+                scale_keypoints(&keys, l, scale, &mut out);
+                Ok(())
+            })
+            .add();
+    }
+}
+
+/// `resize/0`: the input image of `(width, height)` copied into level 0 with its border.
+fn declare_copy(
+    g: &mut GraphBuilder,
+    prefix: &str,
+    input: DataId<GrayFrame>,
+    (width, height): (usize, usize),
+    level: DataId<LevelImage>,
+) {
+    g.node(&format!("{prefix}resize/0"))
+        .reads_shaped(input, &[width, height])
+        .writes(level)
+        .kernel(Target::Cpu, move |ctx| {
+            let frame = ctx.read(input)?;
+            let view =
+                ImageView::packed(&frame.data, frame.width, frame.height).map_err(KernelError::failed)?;
+            let mut out = ctx.write(level)?;
+            out.image.reshape(frame.width, frame.height, EDGE_THRESHOLD);
+            for y in 0..frame.height {
+                out.image.interior_row_mut(y).copy_from_slice(view.row(y));
+            }
+            out.image.fill_border_reflect101();
+            Ok(())
+        })
+        .add();
+}
+
+/// `resize/l`: level `l` of `(w, h)` pixels, bilinear from the `finer` level, with its border.
+fn declare_resize(
+    g: &mut GraphBuilder,
+    prefix: &str,
+    l: usize,
+    finer: DataId<LevelImage>,
+    level: DataId<LevelImage>,
+    (w, h): (usize, usize),
+) {
+    g.node(&format!("{prefix}resize/{l}"))
+        .reads(finer)
+        .writes(level)
+        .kernel(Target::Cpu, move |ctx| {
+            let src = ctx.read(finer)?;
+            let mut out = ctx.write(level)?;
+            let LevelImage { image, scratch } = &mut *out;
+            image.reshape(w, h, EDGE_THRESHOLD);
+            resize_linear(src.image.interior(), image, scratch);
+            image.fill_border_reflect101();
+            Ok(())
+        })
+        .add();
+}
+
+/// `merge`: every level's keypoints and descriptors, finest first, into `output`.
+fn declare_merge(g: &mut GraphBuilder, prefix: &str, merged: Vec<LevelOutputs>, output: DataId<Features>) {
+    let parts = Arc::new(merged);
+    let mut merge = g.node(&format!("{prefix}merge"));
+    for &(k, d) in parts.iter() {
+        merge = merge.reads(k).reads(d);
+    }
+    merge
+        .writes(output)
+        .kernel(Target::Cpu, move |ctx| {
+            let mut out = ctx.write(output)?;
+            out.keypoints.clear();
+            out.descriptors.clear();
+            for &(k, d) in parts.iter() {
+                out.keypoints.extend_from_slice(&ctx.read(k)?);
+                out.descriptors.extend_from_slice(&ctx.read(d)?);
+            }
+            Ok(())
+        })
+        .add();
 }

@@ -41,3 +41,8 @@ pub use graph::{GrayFrame, OrbGraph};
 pub use image::{ImageError, ImageView, PaddedImage, reflect101};
 pub use params::{OrbParams, ParamsError};
 pub use pyramid::{EDGE_THRESHOLD, Pyramid};
+
+/// The README's example, compiled and run as a doctest.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

@@ -1,7 +1,7 @@
 //! The crate's one home for CPU-specific code: which instruction set a kernel may use, chosen at
 //! run time.
 //!
-//! Kernels are written once, as plain Rust loops the compiler vectorizes; [`multiversion!`]
+//! Kernels are written once, as plain Rust loops the compiler vectorizes; `multiversion!`
 //! compiles such a kernel twice, for the baseline target and with AVX2 enabled, and calls the
 //! AVX2 copy on processors that have it. Both copies are the same integer and (uncontracted)
 //! `f32` arithmetic, so their results are identical bit for bit; [`force_portable`] switches the

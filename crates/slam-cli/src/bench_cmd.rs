@@ -20,6 +20,7 @@ use slam::synth::{Layout, SynthConfig, builtin_trajectory, cached_sequence};
 use slam::system::{Backend, Mode, RunReport, SequenceSetup, SystemConfig, run_sequence};
 use slam::tracking::tracker::TrackerConfig;
 
+use crate::eval::median;
 use crate::progress::Progress;
 use crate::run_cmd::{default_cache, evaluate, pose_array, timings, vocabulary_from};
 
@@ -226,40 +227,8 @@ pub(crate) fn write_trajectory_plot(
     Ok(name)
 }
 
-fn median(values: &[f64]) -> f64 {
-    let mut v = values.to_vec();
-    v.sort_by(f64::total_cmp);
-    if v.is_empty() { f64::NAN } else { v[v.len() / 2] }
-}
-
 fn run_paper(args: &PaperArgs) -> Result<()> {
-    let modes: Vec<(Mode, &str)> = args
-        .modes
-        .split(',')
-        .map(|m| match m {
-            "stereo" => Ok((Mode::Stereo, "stereo")),
-            "mono" => Ok((Mode::Monocular, "mono")),
-            other => bail!("--modes {other}: the modes are stereo and mono"),
-        })
-        .collect::<Result<_>>()?;
-    let versions: Vec<Version> = args
-        .versions
-        .split(',')
-        .map(|v| {
-            VERSIONS.iter().copied().find(|x| x.name == v).with_context(|| format!("unknown version {v}"))
-        })
-        .collect::<Result<_>>()?;
-    if args.runs == 0 || args.realtime_rate.is_nan() || args.realtime_rate <= 0.0 {
-        bail!("--runs must be at least 1 and --realtime-rate positive");
-    }
-    let (mut make1, mut make2) = (false, false);
-    for t in args.tables.split(',') {
-        match t.trim() {
-            "1" => make1 = true,
-            "2" => make2 = true,
-            other => bail!("--tables {other}: the tables are 1 and 2"),
-        }
-    }
+    let plan = PaperPlan::of(args)?;
     let cache = default_cache(args.cache.as_deref());
     let (vocabulary, vocabulary_name): (Option<Arc<Vocabulary>>, String) =
         vocabulary_from(&args.vocabulary, &cache)?;
@@ -267,157 +236,45 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
     let benches = sequences(args, &cache)?;
     // One column group per mode and sequence.
     let columns: Vec<((Mode, &str), &Bench)> =
-        modes.iter().flat_map(|&m| benches.iter().map(move |b| (m, b))).collect();
+        plan.modes.iter().flat_map(|&m| benches.iter().map(move |b| (m, b))).collect();
+    let mut tables = PaperTables::new(&columns, plan.versions.len());
     let mut results = Vec::new();
-    let mut table1 = String::from("| version |");
-    let mut table2 = String::from("| version |");
-    for ((_, mode_name), b) in &columns {
-        let _ = write!(table1, " {} {mode_name} |", b.name);
-        let _ = write!(table2, " {} {mode_name} ATE (m) | RPE /100 m | frames with a pose |", b.name);
-    }
-    table1 += "\n| --- |";
-    table2 += "\n| --- |";
-    for _ in &columns {
-        table1 += " --- |";
-        table2 += " --- | --- | --- |";
-    }
-    let mut rows1 = vec![String::new(); versions.len()];
-    let mut rows2 = vec![String::new(); versions.len()];
     // Table I's medians, one group per column, for the bar chart.
     let mut fps_groups: Vec<(String, Vec<f64>)> = Vec::new();
     let mut plots = Vec::new();
-    let mut any_fallback = false;
     for &((mode, mode_name), b) in &columns {
-        let sequence = Arc::new(
-            Sequence::open(&b.dir, DatasetFormat::Kitti)
-                .with_context(|| format!("opening {}", b.dir.display()))?,
-        );
-        let settings = Settings::read(&b.dir.join("settings.yaml")).ok();
-        let setup = SequenceSetup::new(&sequence, settings.as_ref(), mode)?;
-        let mut identical: Option<Vec<[f64; 7]>> = None;
-        let mut cpu_gpu_identical = true;
-        let mut fps_medians = Vec::new();
-        // Ground truth, then each version's first run (paced when Table II is made).
-        let mut drawn: Vec<(String, Trajectory)> = Vec::new();
-        for (row, v) in versions.iter().enumerate() {
-            let base = SystemConfig {
-                mode,
-                backend: v.backend,
-                tracker: TrackerConfig::default(),
-                mapping: Some(MappingConfig::default()),
-                pipeline: v.pipeline,
-                realtime_rate_hz: None,
-                max_frames: args.frames,
-                mapping_thread: args.mapping_thread,
-                vocabulary: vocabulary.clone(),
-                loop_correction: true,
-                global_ba: true,
-                confirm_loops: true,
-                initial_map: None,
-                stop: None,
-                profiler: None,
-            };
-            let mut speed = Vec::new();
-            let mut paced = Vec::new();
-            for run in 0..args.runs {
-                eprintln!("{} {mode_name}: {} run {}/{}", b.name, v.name, run + 1, args.runs);
-                if make1 {
-                    let m = measure(&sequence, &setup, &base)?;
-                    // Every lock-step run of every version gives the same trajectory.
-                    match &identical {
-                        None => identical = Some(m.trajectory.clone()),
-                        Some(t) => cpu_gpu_identical &= *t == m.trajectory,
-                    }
-                    speed.push(m);
-                }
-                if make2 {
-                    let realtime =
-                        SystemConfig { realtime_rate_hz: Some(args.realtime_rate), ..base.clone() };
-                    paced.push(measure(&sequence, &setup, &realtime)?);
-                }
-            }
-            let fps: Vec<f64> = speed.iter().map(|m| m.fps).collect();
-            fps_medians.push(median(&fps));
-            if let Some((reference, estimate)) =
-                paced.first().or(speed.first()).and_then(|m| m.aligned.clone())
-            {
-                if drawn.is_empty() {
-                    drawn.push(("ground truth".into(), reference));
-                }
-                drawn.push((v.name.to_string(), estimate));
-            }
-            let ate: Vec<f64> = paced.iter().filter_map(|m| m.ate_m).collect();
-            let rpe: Vec<f64> = paced.iter().filter_map(|m| m.rpe_100m).collect();
-            let coverage: Vec<f64> = paced.iter().map(|m| 100.0 * m.coverage).collect();
-            // A GPU version without a GPU extracts on the CPU: its cells say so.
-            let fell_back = v.backend == Backend::Gpu
-                && speed.iter().chain(&paced).any(|m| !m.backend.starts_with("gpu"));
-            let mark = if fell_back { FALLBACK_MARK } else { "" };
-            any_fallback |= fell_back;
-            let _ = write!(rows1[row], " {:.1}{mark} |", median(&fps));
-            let cell = |values: &[f64]| {
-                if values.is_empty() { "—".to_string() } else { format!("{:.3}", median(values)) }
-            };
-            let _ =
-                write!(rows2[row], " {}{mark} | {} | {:.2} % |", cell(&ate), cell(&rpe), median(&coverage));
-            results.push(json!({
-                "sequence": b.name, "mode": mode_name, "dir": b.dir.display().to_string(), "version": v.name,
-                "backend": speed.first().or(paced.first()).map(|m| m.backend.clone()),
-                "fps": fps, "fps_median": median(&fps),
-                // Every-frame runs: median extraction and tracking ms a frame, mapping ms a
-                // keyframe, keyframes made.
-                "stage_ms": speed.iter().map(|m| m.stage_ms).collect::<Vec<_>>(),
-                "keyframes": speed.iter().map(|m| m.keyframes).collect::<Vec<_>>(),
-                "realtime_rate_hz": args.realtime_rate,
-                "ate_m": ate, "rpe_100m_m": rpe, "coverage_percent": coverage,
-                "dropped": paced.iter().map(|m| m.dropped).collect::<Vec<_>>(),
-            }));
-        }
-        results.push(json!({
-            "sequence": b.name, "mode": mode_name, "every_version_same_trajectory": (make1 && !args.mapping_thread).then_some(cpu_gpu_identical),
-        }));
-        fps_groups.push((format!("{} {mode_name}", b.name), fps_medians));
-        if !drawn.is_empty() {
+        let column = run_column(args, &plan, (mode, mode_name), b, &vocabulary, &mut tables)?;
+        results.extend(column.results);
+        let label = format!("{} {mode_name}", b.name);
+        if !column.drawn.is_empty() {
             let paced_note =
-                if make2 { format!(", frames at {} Hz", args.realtime_rate) } else { String::new() };
-            let label = format!("{} {mode_name}", b.name);
-            plots.push(write_trajectory_plot(&args.out, &format!("{label}{paced_note}"), &label, &drawn)?);
+                if plan.table2 { format!(", frames at {} Hz", args.realtime_rate) } else { String::new() };
+            plots.push(write_trajectory_plot(
+                &args.out,
+                &format!("{label}{paced_note}"),
+                &label,
+                &column.drawn,
+            )?);
         }
-    }
-    for (row, v) in versions.iter().enumerate() {
-        let _ = write!(table1, "\n| {} |{}", v.name, rows1[row]);
-        let _ = write!(table2, "\n| {} |{}", v.name, rows2[row]);
+        fps_groups.push((label, column.fps_medians));
     }
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let layout = if args.mapping_thread { "mapping thread" } else { "lock-step mapping" };
     let machine =
         format!("{cores} cores; {layout}; median of {} runs; vocabulary {vocabulary_name}", args.runs);
-    let footnote = if any_fallback {
-        format!(
-            "\n{}: no GPU extraction on this machine, so that version extracted on the CPU\n",
-            FALLBACK_MARK.trim()
-        )
-    } else {
-        String::new()
-    };
-    let table1 =
-        format!("# Table I: frames per second, every frame processed ({machine})\n\n{table1}\n{footnote}");
-    let table2 = format!(
-        "# Table II: accuracy with frames at {} Hz, late frames dropped ({machine})\n\n{table2}\n{footnote}",
-        args.realtime_rate
-    );
+    let (table1, table2) = tables.finish(&plan.versions, &machine, args.realtime_rate);
     let mut written = Vec::new();
-    for (make, name, text) in [(make1, "table1.md", &table1), (make2, "table2.md", &table2)] {
+    for (make, name, text) in [(plan.table1, "table1.md", &table1), (plan.table2, "table2.md", &table2)] {
         if make {
             dataset_io::write_atomically(&args.out.join(name), text.as_bytes())?;
             println!("{text}");
-            written.push(name);
+            written.push(name.to_string());
         }
     }
-    if make1 {
+    if plan.table1 {
         let groups: Vec<plot::BarGroup<'_>> =
             fps_groups.iter().map(|(label, values)| plot::BarGroup { label, values }).collect();
-        let names: Vec<&str> = versions.iter().map(|v| v.name).collect();
+        let names: Vec<&str> = plan.versions.iter().map(|v| v.name).collect();
         let svg = plot::bar_chart_svg(
             &format!("Table I: frames/s, every frame ({cores} cores, {layout}, median of {})", args.runs),
             "frames per second",
@@ -425,15 +282,228 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
             &groups,
         );
         dataset_io::write_atomically(&args.out.join("fps.svg"), svg.as_bytes())?;
-        written.push("fps.svg");
+        written.push("fps.svg".into());
     }
-    written.extend(plots.iter().map(String::as_str));
+    written.extend(plots);
     let json: Value = json!({ "machine": machine, "runs": results });
     dataset_io::write_atomically(
         &args.out.join("results.json"),
         format!("{}\n", serde_json::to_string_pretty(&json)?).as_bytes(),
     )?;
-    written.push("results.json");
+    written.push("results.json".into());
     println!("wrote {}/{{{}}}", args.out.display(), written.join(", "));
     Ok(())
+}
+
+/// What `bench paper` was asked for, checked: the modes, the versions, the tables.
+struct PaperPlan {
+    modes: Vec<(Mode, &'static str)>,
+    versions: Vec<Version>,
+    /// Table I: every frame, as fast as possible.
+    table1: bool,
+    /// Table II: frames at the camera rate, late ones dropped.
+    table2: bool,
+}
+
+impl PaperPlan {
+    fn of(args: &PaperArgs) -> Result<Self> {
+        let modes = args
+            .modes
+            .split(',')
+            .map(|m| match m {
+                "stereo" => Ok((Mode::Stereo, "stereo")),
+                "mono" => Ok((Mode::Monocular, "mono")),
+                other => bail!("--modes {other}: the modes are stereo and mono"),
+            })
+            .collect::<Result<_>>()?;
+        let versions = args
+            .versions
+            .split(',')
+            .map(|v| {
+                VERSIONS.iter().copied().find(|x| x.name == v).with_context(|| format!("unknown version {v}"))
+            })
+            .collect::<Result<_>>()?;
+        if args.runs == 0 || args.realtime_rate.is_nan() || args.realtime_rate <= 0.0 {
+            bail!("--runs must be at least 1 and --realtime-rate positive");
+        }
+        let (mut table1, mut table2) = (false, false);
+        for t in args.tables.split(',') {
+            match t.trim() {
+                "1" => table1 = true,
+                "2" => table2 = true,
+                other => bail!("--tables {other}: the tables are 1 and 2"),
+            }
+        }
+        Ok(Self { modes, versions, table1, table2 })
+    }
+}
+
+/// One column group (a mode on a sequence) of the tables.
+struct Column {
+    /// A `results.json` entry per version, then the column's own.
+    results: Vec<Value>,
+    /// Each version's median frames/s (Table I).
+    fps_medians: Vec<f64>,
+    /// The ground truth, then each version's first run, aligned (the paced one with Table II).
+    drawn: Vec<(String, Trajectory)>,
+}
+
+/// Runs every version of `plan` on one column, `args.runs` times each, its cells into `tables`.
+fn run_column(
+    args: &PaperArgs,
+    plan: &PaperPlan,
+    (mode, mode_name): (Mode, &str),
+    b: &Bench,
+    vocabulary: &Option<Arc<Vocabulary>>,
+    tables: &mut PaperTables,
+) -> Result<Column> {
+    let sequence = Arc::new(
+        Sequence::open(&b.dir, DatasetFormat::Kitti)
+            .with_context(|| format!("opening {}", b.dir.display()))?,
+    );
+    let settings = Settings::read(&b.dir.join("settings.yaml")).ok();
+    let setup = SequenceSetup::new(&sequence, settings.as_ref(), mode)?;
+    let mut identical: Option<Vec<[f64; 7]>> = None;
+    let mut every_version_same = true;
+    let mut column = Column { results: Vec::new(), fps_medians: Vec::new(), drawn: Vec::new() };
+    for (row, v) in plan.versions.iter().enumerate() {
+        let base = SystemConfig {
+            mode,
+            backend: v.backend,
+            tracker: TrackerConfig::default(),
+            mapping: Some(MappingConfig::default()),
+            pipeline: v.pipeline,
+            realtime_rate_hz: None,
+            max_frames: args.frames,
+            mapping_thread: args.mapping_thread,
+            vocabulary: vocabulary.clone(),
+            loop_correction: true,
+            global_ba: true,
+            confirm_loops: true,
+            initial_map: None,
+            stop: None,
+            profiler: None,
+        };
+        let mut speed = Vec::new();
+        let mut paced = Vec::new();
+        for run in 0..args.runs {
+            eprintln!("{} {mode_name}: {} run {}/{}", b.name, v.name, run + 1, args.runs);
+            if plan.table1 {
+                let m = measure(&sequence, &setup, &base)?;
+                // Every lock-step run of every version gives the same trajectory.
+                match &identical {
+                    None => identical = Some(m.trajectory.clone()),
+                    Some(t) => every_version_same &= *t == m.trajectory,
+                }
+                speed.push(m);
+            }
+            if plan.table2 {
+                let realtime = SystemConfig { realtime_rate_hz: Some(args.realtime_rate), ..base.clone() };
+                paced.push(measure(&sequence, &setup, &realtime)?);
+            }
+        }
+        let fps: Vec<f64> = speed.iter().map(|m| m.fps).collect();
+        column.fps_medians.push(median(&fps));
+        if let Some((reference, estimate)) = paced.first().or(speed.first()).and_then(|m| m.aligned.clone()) {
+            if column.drawn.is_empty() {
+                column.drawn.push(("ground truth".into(), reference));
+            }
+            column.drawn.push((v.name.to_string(), estimate));
+        }
+        let ate: Vec<f64> = paced.iter().filter_map(|m| m.ate_m).collect();
+        let rpe: Vec<f64> = paced.iter().filter_map(|m| m.rpe_100m).collect();
+        let coverage: Vec<f64> = paced.iter().map(|m| 100.0 * m.coverage).collect();
+        // A GPU version without a GPU extracts on the CPU: its cells say so.
+        let fell_back =
+            v.backend == Backend::Gpu && speed.iter().chain(&paced).any(|m| !m.backend.starts_with("gpu"));
+        tables.add(row, &fps, [&ate, &rpe, &coverage], fell_back);
+        column.results.push(json!({
+            "sequence": b.name, "mode": mode_name, "dir": b.dir.display().to_string(), "version": v.name,
+            "backend": speed.first().or(paced.first()).map(|m| m.backend.clone()),
+            "fps": fps, "fps_median": median(&fps),
+            // Every-frame runs: median extraction and tracking ms a frame, mapping ms a
+            // keyframe, keyframes made.
+            "stage_ms": speed.iter().map(|m| m.stage_ms).collect::<Vec<_>>(),
+            "keyframes": speed.iter().map(|m| m.keyframes).collect::<Vec<_>>(),
+            "realtime_rate_hz": args.realtime_rate,
+            "ate_m": ate, "rpe_100m_m": rpe, "coverage_percent": coverage,
+            "dropped": paced.iter().map(|m| m.dropped).collect::<Vec<_>>(),
+        }));
+    }
+    column.results.push(json!({
+        "sequence": b.name, "mode": mode_name,
+        "every_version_same_trajectory": (plan.table1 && !args.mapping_thread).then_some(every_version_same),
+    }));
+    Ok(column)
+}
+
+/// Tables I and II as they fill: a header per column group, a row per version.
+struct PaperTables {
+    table1: String,
+    table2: String,
+    rows1: Vec<String>,
+    rows2: Vec<String>,
+    /// A GPU version extracted on the CPU somewhere (its cells are marked).
+    any_fallback: bool,
+}
+
+impl PaperTables {
+    fn new(columns: &[((Mode, &str), &Bench)], versions: usize) -> Self {
+        let mut table1 = String::from("| version |");
+        let mut table2 = String::from("| version |");
+        for ((_, mode_name), b) in columns {
+            let _ = write!(table1, " {} {mode_name} |", b.name);
+            let _ = write!(table2, " {} {mode_name} ATE (m) | RPE /100 m | frames with a pose |", b.name);
+        }
+        table1 += "\n| --- |";
+        table2 += "\n| --- |";
+        for _ in columns {
+            table1 += " --- |";
+            table2 += " --- | --- | --- |";
+        }
+        Self {
+            table1,
+            table2,
+            rows1: vec![String::new(); versions],
+            rows2: vec![String::new(); versions],
+            any_fallback: false,
+        }
+    }
+
+    /// One version's cells in the next column: its frames/s (Table I), its ATE, RPE and
+    /// coverage in percent (Table II), marked when a GPU version `fell_back` to the CPU.
+    fn add(&mut self, row: usize, fps: &[f64], [ate, rpe, coverage]: [&[f64]; 3], fell_back: bool) {
+        let mark = if fell_back { FALLBACK_MARK } else { "" };
+        self.any_fallback |= fell_back;
+        let _ = write!(self.rows1[row], " {:.1}{mark} |", median(fps));
+        let cell = |values: &[f64]| {
+            if values.is_empty() { "—".to_string() } else { format!("{:.3}", median(values)) }
+        };
+        let _ = write!(self.rows2[row], " {}{mark} | {} | {:.2} % |", cell(ate), cell(rpe), median(coverage));
+    }
+
+    /// The two tables in Markdown, titled with `machine` and the camera rate.
+    fn finish(mut self, versions: &[Version], machine: &str, realtime_rate: f64) -> (String, String) {
+        for (row, v) in versions.iter().enumerate() {
+            let _ = write!(self.table1, "\n| {} |{}", v.name, self.rows1[row]);
+            let _ = write!(self.table2, "\n| {} |{}", v.name, self.rows2[row]);
+        }
+        let footnote = if self.any_fallback {
+            format!(
+                "\n{}: no GPU extraction on this machine, so that version extracted on the CPU\n",
+                FALLBACK_MARK.trim()
+            )
+        } else {
+            String::new()
+        };
+        let table1 = format!(
+            "# Table I: frames per second, every frame processed ({machine})\n\n{}\n{footnote}",
+            self.table1
+        );
+        let table2 = format!(
+            "# Table II: accuracy with frames at {realtime_rate} Hz, late frames dropped ({machine})\n\n{}\n{footnote}",
+            self.table2
+        );
+        (table1, table2)
+    }
 }

@@ -265,3 +265,14 @@ fn report_json(args: &EvalArgs, options: &EvalOptions, e: &Evaluation) -> Value 
         "coverage": 100.0 * e.coverage,
     })
 }
+
+/// The median of `values` as `metrics` defines it (an even count takes the mean of the middle
+/// two), NaN when there are none (`null` in JSON).
+pub(crate) fn median(values: &[f64]) -> f64 {
+    Stats::of(values).map_or(f64::NAN, |s| s.median)
+}
+
+/// The mean of `values`, NaN when there are none (`null` in JSON).
+pub(crate) fn mean(values: &[f64]) -> f64 {
+    Stats::of(values).map_or(f64::NAN, |s| s.mean)
+}

@@ -20,6 +20,7 @@ use slam::tracking::tracker::{TrackerConfig, TrackingState};
 use slam::vocabulary;
 use slam::vx_graph::Profiler;
 
+use crate::eval::{mean, median};
 use crate::progress::Progress;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -579,15 +580,6 @@ fn maps_json(report: &RunReport) -> Value {
         .collect()
 }
 
-fn median(values: &mut [f64]) -> f64 {
-    values.sort_by(f64::total_cmp);
-    if values.is_empty() { 0.0 } else { values[values.len() / 2] }
-}
-
-fn mean(values: &[f64]) -> f64 {
-    if values.is_empty() { 0.0 } else { values.iter().sum::<f64>() / values.len() as f64 }
-}
-
 /// Per-frame figures of the processed frames.
 pub(crate) struct Timings {
     pub(crate) extract_ms: Vec<f64>,
@@ -629,7 +621,7 @@ fn summary_json(
     report: &RunReport,
     evaluation: Option<&Evaluation>,
 ) -> Value {
-    let mut t = timings(report);
+    let t = timings(report);
     let lost = report.frames.iter().filter(|f| f.is_lost()).count();
     let dropped = report.frames.len() - report.processed();
     json!({
@@ -702,13 +694,13 @@ fn summary_json(
         "wall_s": report.wall_s,
         "fps_mean": report.processed() as f64 / report.wall_s.max(1e-9),
         // 1 / (extraction + tracking + mapping) of the median frame: a latency, not a throughput.
-        "fps_median_from_latency": median(&mut t.fps),
+        "fps_median_from_latency": median(&t.fps),
         "stage_ms": {
-            "extract_mean": mean(&t.extract_ms), "extract_median": median(&mut t.extract_ms),
-            "track_mean": mean(&t.track_ms), "track_median": median(&mut t.track_ms),
-            "map_wait_mean": mean(&t.map_wait_ms), "map_wait_median": median(&mut t.map_wait_ms),
+            "extract_mean": mean(&t.extract_ms), "extract_median": median(&t.extract_ms),
+            "track_mean": mean(&t.track_ms), "track_median": median(&t.track_ms),
+            "map_wait_mean": mean(&t.map_wait_ms), "map_wait_median": median(&t.map_wait_ms),
             "mapping_per_keyframe_mean": mean(&t.mapping_ms),
-            "mapping_per_keyframe_median": median(&mut t.mapping_ms),
+            "mapping_per_keyframe_median": median(&t.mapping_ms),
         },
         "evaluation": evaluation.map(|e| json!({
             "alignment": alignment_name(config.mode),
@@ -776,7 +768,7 @@ fn write_plot(
 }
 
 fn table(report: &RunReport, evaluation: Option<&Evaluation>, mode: Mode) -> String {
-    let mut t = timings(report);
+    let t = timings(report);
     let lost = report.frames.iter().filter(|f| f.is_lost()).count();
     let mut out = format!(
         "frames {}   tracked {}   dropped {}   lost {}   keyframes {}   map points {}\n",
@@ -793,9 +785,9 @@ fn table(report: &RunReport, evaluation: Option<&Evaluation>, mode: Mode) -> Str
         report.wall_s,
         report.setup_s,
         report.backend,
-        median(&mut t.extract_ms),
-        median(&mut t.track_ms),
-        median(&mut t.mapping_ms)
+        median(&t.extract_ms),
+        median(&t.track_ms),
+        median(&t.mapping_ms)
     );
     // With a mapping thread: how much of tracking went into waiting for the map.
     if !report.background.is_empty() {

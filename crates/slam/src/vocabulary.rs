@@ -5,12 +5,14 @@
 //! The built-in vocabulary is trained on [`BUILTIN_TRAINING_FRAMES`] left images of a world laid
 //! out with seed [`BUILTIN_WORLD_SEED`] — not the built-in sequence's world (seed 1), so runs on
 //! the built-in sequence recognize places with words learnt elsewhere. Rendering, extraction and
-//! training are deterministic, so every machine builds the same file.
+//! training are deterministic, so every machine builds the same file. The built-in vocabulary
+//! needs the crate's `synth` feature (on by default).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use loop_closing::{TrainParams, Vocabulary};
 use orb_features::{Features, ImageView, OrbExtractor, OrbParams};
+#[cfg(feature = "synth")]
 use synth::{Scene, SynthConfig, builtin_trajectory};
 
 use crate::system::SystemError;
@@ -24,6 +26,7 @@ pub const BUILTIN_TRAINING_FRAMES: usize = 150;
 pub const BUILTIN_FRAME_STEP: usize = 4;
 /// Bumped whenever the recipe changes (the extractor, the training parameters or the synthetic
 /// world's generator), so an old cached file is not taken for the new one.
+#[cfg(feature = "synth")]
 const BUILTIN_RECIPE: u32 = 2;
 
 /// Tree shape of the built-in vocabulary: ORB-SLAM2's k = 10, L = 6.
@@ -79,11 +82,12 @@ fn extract_all(
 /// The built-in vocabulary: read from `cache_dir` when an earlier run built it, else rendered,
 /// trained and written there (atomically). Returns it with its file and whether it was built now.
 /// `progress` is told how many training images are rendered.
+#[cfg(feature = "synth")]
 pub fn builtin(
     cache_dir: &Path,
     threads: usize,
     progress: &(dyn Fn(usize) + Sync),
-) -> Result<(Vocabulary, PathBuf, bool), SystemError> {
+) -> Result<(Vocabulary, std::path::PathBuf, bool), SystemError> {
     let params = builtin_params();
     let path = cache_dir.join(format!(
         "vocabulary-builtin-r{BUILTIN_RECIPE}-k{}-L{}-seed{}.dfvoc",
@@ -104,6 +108,7 @@ pub fn builtin(
 }
 
 /// The left images the built-in vocabulary is trained on.
+#[cfg(feature = "synth")]
 pub fn builtin_training_images(
     threads: usize,
     progress: &(dyn Fn(usize) + Sync),

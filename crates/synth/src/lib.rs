@@ -286,3 +286,8 @@ impl Scene {
         SynthFrame { left, right, depth_m: left_view.depth_m, left_mask, right_mask }
     }
 }
+
+/// The README's example, compiled and run as a doctest.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

@@ -339,12 +339,28 @@ pub(crate) fn render_at(
     k: &Intrinsics,
     motion: Option<&CameraMotion>,
 ) -> View {
-    let world = moment.world;
     let camera = Camera::new(world_from_camera, k);
     let (width, height) = (k.width as usize, k.height as usize);
+    let buffers = rasterize(moment, &camera, width, height);
+    let edge = surface_edges(&buffers);
+    let (mut radiance, depth_m) = shade_pixels(moment, &camera, &buffers, &edge);
+    supersample_edges(moment, &camera, &buffers, &edge, &mut radiance);
+    let moving: Vec<bool> = if moment.has_traffic() {
+        buffers.id.iter().map(|&id| moment.is_moving(id)).collect()
+    } else {
+        vec![false; width * height]
+    };
+    let motion = motion.map(|m| image_motion(moment, &camera, m, &buffers.id, &depth_m, width, height));
+    View { width: k.width, height: k.height, radiance, depth_m, moving, motion }
+}
+
+/// The nearest face at each pixel of a `width × height` image, and its inverse depth: every box
+/// and terrain triangle within the camera's reach drawn into the depth buffer.
+fn rasterize(moment: &Moment<'_>, camera: &Camera, width: usize, height: usize) -> Buffers {
+    let world = moment.world;
     let mut buffers =
         Buffers { width, height, inv_depth: vec![0.0; width * height], id: vec![SKY; width * height] };
-    let half_fov = ((k.width as f32) / camera.fx).max((k.height as f32) / camera.fy) * 0.75 + 0.1;
+    let half_fov = ((width as f32) / camera.fx).max((height as f32) / camera.fy) * 0.75 + 0.1;
     let visible = |centre: V3, radius: f32| {
         let c = camera.to_camera(centre);
         c[2] > -radius
@@ -366,7 +382,7 @@ pub(crate) fn render_at(
             let (corners, normal) = box_face(block, face);
             let id = index as u32 * FACES_PER_BOX + face;
             let cutout = leaves.map(|l| (l, LeafFace::new(block, face)));
-            buffers.draw(&camera, &Face { corners, count: 4, normal }, id, cutout);
+            buffers.draw(camera, &Face { corners, count: 4, normal }, id, cutout);
         }
     }
     let (nx, nz) = world.terrain.dims();
@@ -381,12 +397,17 @@ pub(crate) fn render_at(
                 continue;
             }
             let id = TERRAIN_BIT | ((j * (nx - 1) + i) as u32 * 2);
-            buffers.draw(&camera, &terrain_triangle(world, id), id, None);
-            buffers.draw(&camera, &terrain_triangle(world, id | 1), id | 1, None);
+            buffers.draw(camera, &terrain_triangle(world, id), id, None);
+            buffers.draw(camera, &terrain_triangle(world, id | 1), id | 1, None);
         }
     }
+    buffers
+}
 
-    // Where the surface changes (terrain triangles count as one surface): supersampled.
+/// Pixels where the surface changes (terrain triangles count as one surface): they are
+/// supersampled.
+fn surface_edges(buffers: &Buffers) -> Vec<bool> {
+    let (width, height) = (buffers.width, buffers.height);
     let class = |id: u32| if id != SKY && id & TERRAIN_BIT != 0 { TERRAIN_BIT } else { id };
     let mut edge = vec![false; width * height];
     for y in 0..height {
@@ -403,19 +424,22 @@ pub(crate) fn render_at(
             }
         }
     }
+    edge
+}
+
+/// Radiance and depth (metres) of every pixel, shaded at its centre; edge pixels get their
+/// depth only, their radiance comes from [`supersample_edges`].
+fn shade_pixels(
+    moment: &Moment<'_>,
+    camera: &Camera,
+    buffers: &Buffers,
+    edge: &[bool],
+) -> (Vec<f32>, Vec<f32>) {
+    let world = moment.world;
+    let (width, height) = (buffers.width, buffers.height);
     let mut radiance = vec![0.0f32; width * height];
     let mut depth_m = vec![0.0f32; width * height];
     let inv_fx = 1.0 / camera.fx;
-    let shade_ray = |surface: &Surface<'_>, ray: V3, z: f32| {
-        let d = camera.direction_to_world(ray);
-        let p = [camera.centre[0] + z * d[0], camera.centre[1] + z * d[1], camera.centre[2] + z * d[2]];
-        surface.shade(
-            moment,
-            p,
-            footprint(surface.normal, d, z, inv_fx, world.rough),
-            surface.grime(world, p),
-        )
-    };
     let point = |d: V3, z: f32| {
         [camera.centre[0] + z * d[0], camera.centre[1] + z * d[1], camera.centre[2] + z * d[2]]
     };
@@ -473,6 +497,31 @@ pub(crate) fn render_at(
         }
     }
 
+    (radiance, depth_m)
+}
+
+/// Shades each edge pixel from sub-pixel samples, each hitting the nearest of the faces around
+/// the pixel.
+fn supersample_edges(
+    moment: &Moment<'_>,
+    camera: &Camera,
+    buffers: &Buffers,
+    edge: &[bool],
+    radiance: &mut [f32],
+) {
+    let world = moment.world;
+    let (width, height) = (buffers.width, buffers.height);
+    let inv_fx = 1.0 / camera.fx;
+    let shade_ray = |surface: &Surface<'_>, ray: V3, z: f32| {
+        let d = camera.direction_to_world(ray);
+        let p = [camera.centre[0] + z * d[0], camera.centre[1] + z * d[1], camera.centre[2] + z * d[2]];
+        surface.shade(
+            moment,
+            p,
+            footprint(surface.normal, d, z, inv_fx, world.rough),
+            surface.grime(world, p),
+        )
+    };
     // Supersampled below, with every sample shaded.
     // The faces around each edge pixel, made once per row band (neighbouring edge pixels share
     // most of them).
@@ -517,7 +566,7 @@ pub(crate) fn render_at(
             let mut sum = 0.0;
             for &(ox, oy) in offsets {
                 let ray = camera.ray(x as f32 + ox, y as f32 + oy);
-                sum += match nearest_hit(moment, &camera, candidates.iter().map(|&k| &made[k]), ray) {
+                sum += match nearest_hit(moment, camera, candidates.iter().map(|&k| &made[k]), ray) {
                     // `t` is along the world direction of a z = 1 ray: it is the depth.
                     Some((k, t)) => shade_ray(&made[candidates[k]].1, ray, t),
                     None => sky(camera.direction_to_world(ray)),
@@ -526,13 +575,6 @@ pub(crate) fn render_at(
             radiance[i] = if offsets.len() == 4 { 0.25 * sum } else { 0.5 * sum };
         }
     }
-    let moving: Vec<bool> = if moment.has_traffic() {
-        buffers.id.iter().map(|&id| moment.is_moving(id)).collect()
-    } else {
-        vec![false; width * height]
-    };
-    let motion = motion.map(|m| image_motion(moment, &camera, m, &buffers.id, &depth_m, width, height));
-    View { width: k.width, height: k.height, radiance, depth_m, moving, motion }
 }
 
 /// Image motion of the point each pixel sees, pixels per second, for a camera moving with

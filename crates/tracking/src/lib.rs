@@ -15,3 +15,8 @@ pub mod monocular;
 pub mod search;
 pub mod stereo;
 pub mod tracker;
+
+/// The README's example, compiled and run as a doctest.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

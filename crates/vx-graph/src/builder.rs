@@ -4,8 +4,8 @@ use std::any::{Any, TypeId};
 use std::marker::PhantomData;
 use std::sync::Arc;
 
-use crate::GraphError;
 use crate::exec::{Ctx, KernelFn};
+use crate::{GraphError, KernelError};
 
 /// Where a node implementation runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -102,7 +102,7 @@ impl GraphBuilder {
         self.declare(name, false, init)
     }
 
-    /// A graph input: set by the caller before each run (see [`crate::Instance::set`]).
+    /// A graph input: set by the caller before each run (see [`crate::Instance::write`]).
     pub fn input<T: Any + Send + Sync>(
         &mut self,
         name: &str,
@@ -164,7 +164,7 @@ impl GraphBuilder {
         &mut self,
         node: &str,
         target: Target,
-        f: impl Fn(&Ctx<'_>) -> Result<(), String> + Send + Sync + 'static,
+        f: impl Fn(&Ctx<'_>) -> Result<(), KernelError> + Send + Sync + 'static,
     ) -> Result<(), crate::GraphError> {
         let decl = self.node_mut(node)?;
         decl.implementations.push((target, Arc::new(f)));
@@ -177,7 +177,7 @@ impl GraphBuilder {
         &mut self,
         node: &str,
         target: Target,
-        f: impl Fn(&Ctx<'_>) -> Result<(), String> + Send + Sync + 'static,
+        f: impl Fn(&Ctx<'_>) -> Result<(), KernelError> + Send + Sync + 'static,
     ) -> Result<(), crate::GraphError> {
         let decl = self.node_mut(node)?;
         decl.implementations = vec![(target, Arc::new(f))];
@@ -243,7 +243,7 @@ impl NodeBuilder<'_> {
     pub fn kernel(
         mut self,
         target: Target,
-        f: impl Fn(&Ctx<'_>) -> Result<(), String> + Send + Sync + 'static,
+        f: impl Fn(&Ctx<'_>) -> Result<(), KernelError> + Send + Sync + 'static,
     ) -> Self {
         self.decl.implementations.push((target, Arc::new(f)));
         self

@@ -11,11 +11,11 @@ use parking_lot::{
     Condvar, MappedRwLockReadGuard, MappedRwLockWriteGuard, Mutex, RwLock, RwLockReadGuard, RwLockWriteGuard,
 };
 
-use crate::GraphError;
 use crate::builder::{DataDecl, DataId, GraphBuilder, Port, Target};
 use crate::profile::Profiler;
+use crate::{Direction, GraphError, KernelError};
 
-pub(crate) type KernelFn = Arc<dyn Fn(&Ctx<'_>) -> Result<(), String> + Send + Sync>;
+pub(crate) type KernelFn = Arc<dyn Fn(&Ctx<'_>) -> Result<(), KernelError> + Send + Sync>;
 
 pub(crate) struct Node {
     pub(crate) name: String,
@@ -211,27 +211,35 @@ impl Ctx<'_> {
         self.frame
     }
 
-    fn check(&self, index: usize, ports: &[usize], what: &str) -> Result<(), String> {
+    fn check(&self, index: usize, ports: &[usize], direction: Direction) -> Result<(), KernelError> {
         if ports.contains(&index) {
             Ok(())
         } else {
-            Err(format!(
-                "node `{}` did not declare `{}` as an {what}",
-                self.node.name, self.graph.data[index].name
-            ))
+            Err(KernelError::Undeclared {
+                node: self.node.name.clone(),
+                data: self.graph.data[index].name.clone(),
+                direction,
+            })
+        }
+    }
+
+    fn wrong_type<T>(&self, index: usize) -> KernelError {
+        KernelError::WrongType {
+            data: self.graph.data[index].name.clone(),
+            expected: std::any::type_name::<T>(),
         }
     }
 
     /// A declared input.
-    pub fn read<T: Any>(&self, id: DataId<T>) -> Result<MappedRwLockReadGuard<'_, T>, String> {
-        self.check(id.index, &self.node.inputs, "input")?;
-        self.instance.read(id).ok_or_else(|| "type confusion".to_string())
+    pub fn read<T: Any>(&self, id: DataId<T>) -> Result<MappedRwLockReadGuard<'_, T>, KernelError> {
+        self.check(id.index, &self.node.inputs, Direction::Input)?;
+        self.instance.read(id).ok_or_else(|| self.wrong_type::<T>(id.index))
     }
 
     /// A declared output.
-    pub fn write<T: Any>(&self, id: DataId<T>) -> Result<MappedRwLockWriteGuard<'_, T>, String> {
-        self.check(id.index, &self.node.outputs, "output")?;
-        self.instance.write(id).ok_or_else(|| "type confusion".to_string())
+    pub fn write<T: Any>(&self, id: DataId<T>) -> Result<MappedRwLockWriteGuard<'_, T>, KernelError> {
+        self.check(id.index, &self.node.outputs, Direction::Output)?;
+        self.instance.write(id).ok_or_else(|| self.wrong_type::<T>(id.index))
     }
 }
 
@@ -400,7 +408,7 @@ fn execute(
                     .downcast_ref::<&str>()
                     .map(|s| s.to_string())
                     .or_else(|| panic.downcast_ref::<String>().cloned());
-                Err(format!("panicked: {}", what.unwrap_or_else(|| "(no message)".into())))
+                Err(KernelError::Panicked(what.unwrap_or_else(|| "(no message)".into())))
             });
         profiler.record(
             task.node,
@@ -412,10 +420,10 @@ fn execute(
             profiler.now_ns(),
             batch,
         );
-        if let Err(message) = result
+        if let Err(source) = result
             && !run.failed.swap(true, Ordering::AcqRel)
         {
-            let _ = run.done.try_send(Err(GraphError::NodeFailed { node: node.name.clone(), message }));
+            let _ = run.done.try_send(Err(GraphError::NodeFailed { node: node.name.clone(), source }));
         }
     }
     for &s in &node.successors {

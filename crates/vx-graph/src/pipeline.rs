@@ -5,11 +5,11 @@ use std::sync::Arc;
 
 use crossbeam_channel::Receiver;
 
-use crate::GraphError;
 use crate::exec::{Executor, Graph, Instance};
+use crate::{GraphError, KernelError};
 
-type Feed<I> = Box<dyn Fn(&Instance, I) -> Result<(), String> + Send>;
-type Collect<O> = Box<dyn Fn(&Instance) -> Result<O, String> + Send>;
+type Feed<I> = Box<dyn Fn(&Instance, I) -> Result<(), KernelError> + Send>;
+type Collect<O> = Box<dyn Fn(&Instance) -> Result<O, KernelError> + Send>;
 
 struct InFlight {
     frame: u64,
@@ -51,8 +51,8 @@ impl<I, O> Pipeline<I, O> {
         graph: Arc<Graph>,
         executor: Executor,
         depth: usize,
-        feed: impl Fn(&Instance, I) -> Result<(), String> + Send + 'static,
-        collect: impl Fn(&Instance) -> Result<O, String> + Send + 'static,
+        feed: impl Fn(&Instance, I) -> Result<(), KernelError> + Send + 'static,
+        collect: impl Fn(&Instance) -> Result<O, KernelError> + Send + 'static,
     ) -> Self {
         let free = (0..depth.max(1)).map(|_| Arc::new(graph.instance())).collect();
         Self {
@@ -89,10 +89,10 @@ impl<I, O> Pipeline<I, O> {
         self.next_frame += 1;
         let done = match (self.feed)(&instance, input) {
             Ok(()) => self.executor.submit(&self.graph, &instance, frame),
-            Err(message) => {
+            Err(source) => {
                 // The failure takes the frame's place in line, so outputs stay in input order.
                 let (tx, rx) = crossbeam_channel::bounded(1);
-                let _ = tx.send(Err(GraphError::NodeFailed { node: "input".into(), message }));
+                let _ = tx.send(Err(GraphError::NodeFailed { node: "input".into(), source }));
                 rx
             }
         };
@@ -112,9 +112,9 @@ impl<I, O> Pipeline<I, O> {
         };
         let Some(done) = self.in_flight.pop_front() else { return false };
         let output = result.and_then(|()| {
-            (self.collect)(&done.instance).map_err(|message| GraphError::NodeFailed {
+            (self.collect)(&done.instance).map_err(|source| GraphError::NodeFailed {
                 node: format!("output of frame {}", done.frame),
-                message,
+                source,
             })
         });
         self.ready.push_back(output);

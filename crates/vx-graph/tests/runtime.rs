@@ -5,7 +5,10 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
-use vx_graph::{DataId, Executor, Graph, GraphBuilder, GraphError, Offer, Pipeline, Profiler, Target};
+use vx_graph::{
+    DataId, Direction, Executor, Graph, GraphBuilder, GraphError, KernelError, Offer, Pipeline, Profiler,
+    Target,
+};
 
 struct Diamond {
     graph: Arc<Graph>,
@@ -238,7 +241,7 @@ fn cpu_fallback_when_a_node_has_no_gpu_implementation() {
     assert_eq!(*instance.read(d.output).unwrap(), 4 * 6);
 }
 
-fn noop(_: &vx_graph::Ctx<'_>) -> Result<(), String> {
+fn noop(_: &vx_graph::Ctx<'_>) -> Result<(), vx_graph::KernelError> {
     Ok(())
 }
 
@@ -350,6 +353,36 @@ fn kernels_may_only_touch_declared_ports() {
     let executor = Executor::new(1, false, Arc::new(Profiler::new(false))).unwrap();
     let e = executor.run(&graph, &Arc::new(graph.instance()), 0).unwrap_err();
     assert!(e.to_string().contains("node `sneaky` did not declare `z` as an output"), "{e}");
+    let expected =
+        KernelError::Undeclared { node: "sneaky".into(), data: "z".into(), direction: Direction::Output };
+    assert_eq!(e, GraphError::NodeFailed { node: "sneaky".into(), source: expected });
+}
+
+/// A kernel's own error type, to be found again as the failure's source.
+#[derive(Debug, PartialEq, thiserror::Error)]
+#[error("the sensor reported {0}")]
+struct SensorError(u32);
+
+#[test]
+fn a_kernels_own_error_comes_back_as_the_source_of_the_failure() {
+    let mut g = GraphBuilder::new();
+    let x = g.input("x", || 0u32);
+    let y = g.data("y", || 0u32);
+    g.node("sensor")
+        .reads(x)
+        .writes(y)
+        .kernel(Target::Cpu, move |ctx| Err(KernelError::failed(SensorError(*ctx.read(x)? + 40))))
+        .add();
+    let graph = Arc::new(g.build(Target::Cpu).unwrap());
+    let executor = Executor::new(1, false, Arc::new(Profiler::new(false))).unwrap();
+    let instance = Arc::new(graph.instance());
+    *instance.write(x).unwrap() = 2;
+    let e = executor.run(&graph, &instance, 0).unwrap_err();
+    assert_eq!(e.to_string(), "node `sensor` failed: the sensor reported 42");
+    let GraphError::NodeFailed { source: KernelError::Failed(source), .. } = &e else {
+        panic!("a kernel failure, got {e:?}")
+    };
+    assert_eq!(source.downcast_ref::<SensorError>(), Some(&SensorError(42)));
 }
 
 #[test]
@@ -375,6 +408,11 @@ fn a_panicking_kernel_fails_its_frame_without_hanging() {
     assert_eq!(out.len(), 6);
     let e = out[3].as_ref().unwrap_err().to_string();
     assert!(e.contains("node `fragile` failed: panicked: three breaks me"), "{e}");
+    let source = match &out[3] {
+        Err(GraphError::NodeFailed { source, .. }) => source.clone(),
+        other => panic!("a node failure, got {other:?}"),
+    };
+    assert_eq!(source, KernelError::Panicked("three breaks me".into()));
     assert_eq!(out[5].as_ref().ok(), Some(&5), "later frames still run");
 }
 

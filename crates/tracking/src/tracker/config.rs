@@ -18,7 +18,7 @@ pub struct TrackerConfig {
     /// adding keyframes or points to it.
     pub localization_only: bool,
     /// Frames a relocalization must be tracked for — itself and the ones after it, each with the
-    /// local map's 50 inliers — before its pose is given ([`TrackingState::Relocalizing`]
+    /// local map's 50 inliers — before its pose is given ([`TrackingState::Relocalizing`](super::TrackingState::Relocalizing)
     /// meanwhile, no keyframe made); when one of them fails the relocalization is refused and
     /// tracking is lost again from the frame before the loss. Not in ORB-SLAM2 (1 gives its
     /// behaviour: a relocalization is accepted at once).

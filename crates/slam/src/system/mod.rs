@@ -8,25 +8,25 @@
 //! dropped when a newer one is there (the newest frame wins).
 
 use std::collections::BTreeSet;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, OnceLock};
-use std::time::{Duration, Instant};
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 
 use dataset_io::{Calibration, DatasetFormat, Sequence, Settings};
 use geometry::{CalibratedCamera, Pinhole, RadTan, Se3, StereoRectification, StereoRig, Trajectory};
 use loop_closing::{DetectedLoop, GlobalBaReport, LoopCorrection, RefusedLoop, SeamCrossing, Vocabulary};
 use map::{KeyFrameId, Map, MapIndex, MapPointId, SharedMap};
-use mapping::{LocalMapper, MapperCamera, MappingConfig, MappingReport};
-
-pub use crate::keyframes::{GLOBAL_BA_JOIN_KEYFRAMES, KeyframeReport};
-use crate::keyframes::{KeyframeWorker, WorkerConfig};
+use mapping::{MapperCamera, MappingConfig, MappingReport};
 use orb_features::{ExtractError, OrbParams};
 use tracking::frame::CameraSetup;
-use tracking::mapping_status::MappingStatus;
-use tracking::tracker::{ConfirmedFrame, Tracker, TrackerConfig, TrackingState};
-use vx_graph::{Profiler, Target};
+use tracking::tracker::{TrackerConfig, TrackingState};
+use vx_graph::Profiler;
 
-use crate::extraction::{Extracted, Extraction, Outcome};
+pub use crate::keyframes::{GLOBAL_BA_JOIN_KEYFRAMES, KeyframeReport};
+
+mod camera;
+mod run;
+
+use run::run;
 
 /// Which sensor the run uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -105,6 +105,56 @@ pub struct SystemConfig {
     /// plus `tracking` and `keyframes` tracks (open its [`Profiler::to_chrome_trace`] in
     /// ui.perfetto.dev). `None` records nothing.
     pub profiler: Option<Arc<Profiler>>,
+}
+
+/// Stereo, CPU extraction, ORB-SLAM2's tracking and local mapping thresholds in lock-step, every
+/// frame as fast as possible; loop correction with confirmation and the global BA once a
+/// vocabulary is set (none is); no map to start from, no stop flag, no profiler.
+impl Default for SystemConfig {
+    fn default() -> Self {
+        Self {
+            mode: Mode::Stereo,
+            backend: Backend::Cpu,
+            tracker: TrackerConfig::default(),
+            mapping: Some(MappingConfig::default()),
+            pipeline: false,
+            realtime_rate_hz: None,
+            max_frames: None,
+            mapping_thread: false,
+            vocabulary: None,
+            loop_correction: true,
+            confirm_loops: true,
+            global_ba: true,
+            initial_map: None,
+            stop: None,
+            profiler: None,
+        }
+    }
+}
+
+impl SystemConfig {
+    /// Checks what a run checks before it starts: localization needs a map, a map needs the
+    /// vocabulary its keyframes were indexed with, monocular mode needs a vocabulary.
+    pub fn validate(&self) -> Result<(), SystemError> {
+        if self.tracker.localization_only && self.initial_map.is_none() {
+            return Err(SystemError::Config(
+                "localization only needs a map to localize in (a map file)".into(),
+            ));
+        }
+        if self.initial_map.is_some() && self.vocabulary.is_none() {
+            return Err(SystemError::Config(
+                "starting from a map needs the vocabulary its keyframes were indexed with".into(),
+            ));
+        }
+        if self.mode == Mode::Monocular && self.vocabulary.is_none() {
+            return Err(SystemError::Config(
+                "monocular mode needs a vocabulary: new points are matched between keyframes through its \
+                 direct index (use --vocabulary builtin or a file)"
+                    .into(),
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// Why a run could not start or stopped.
@@ -431,7 +481,6 @@ impl RunReport {
     }
 }
 
-/// Whether a stop flag ([`SystemConfig::stop`]) is there and up.
 /// Local mapping's view of tracking's camera: the rig, the close-depth threshold and the image
 /// size of `camera`, the pyramid's `scales`, and whether frames have no depth (`monocular`).
 pub fn mapper_camera(camera: &CameraSetup, scales: Vec<f32>, monocular: bool) -> MapperCamera {
@@ -445,62 +494,13 @@ pub fn mapper_camera(camera: &CameraSetup, scales: Vec<f32>, monocular: bool) ->
     }
 }
 
-fn raised(flag: Option<&Arc<AtomicBool>>) -> bool {
-    flag.is_some_and(|f| f.load(Ordering::Relaxed))
-}
-
-/// Frames as a camera delivers them: every one in order, or in real time with drops.
-struct Camera {
-    frames: dataset_io::Prefetch,
-    /// Ends the stream when raised.
-    stop: Option<Arc<AtomicBool>>,
-    /// Frames in the run.
-    count: usize,
-    next: usize,
-    rate_hz: Option<f64>,
-    /// When the first frame was in hand: the stream starts then, once the system is set up (a
-    /// GPU context and its pipelines can take longer than a frame period to create). Shared
-    /// with the run, which times its frames from then.
-    start: Arc<OnceLock<Instant>>,
-}
-
-impl Camera {
-    /// The next frame to process (its position in the sequence and its decoded images) and the
-    /// positions dropped before it.
-    fn next(&mut self) -> Option<(usize, Result<dataset_io::Frame, dataset_io::Error>, Vec<usize>)> {
-        if raised(self.stop.as_ref()) {
-            return None;
-        }
-        let mut dropped = Vec::new();
-        loop {
-            let frame = self.frames.next()?;
-            // The stream starts with its first frame in hand (the reader decodes ahead of it).
-            let start = *self.start.get_or_init(Instant::now);
-            let index = self.next;
-            self.next += 1;
-            let Some(rate) = self.rate_hz else { return Some((index, frame, dropped)) };
-            let arrival = |i: usize| Duration::from_secs_f64(i as f64 / rate);
-            let now = start.elapsed();
-            if now < arrival(index) {
-                std::thread::sleep(arrival(index) - now);
-                return Some((index, frame, dropped));
-            }
-            // Already here: keep it only if the next one has not arrived yet.
-            if self.next >= self.count || start.elapsed() < arrival(self.next) {
-                return Some((index, frame, dropped));
-            }
-            dropped.push(index);
-        }
-    }
-}
-
 /// What an observer of a run sees beside each frame's report ([`run_sequence_observed`]).
 #[derive(Clone, Copy, Debug)]
 pub struct FrameView<'a> {
     /// The map as it is once the frame is done (read-lock it briefly: tracking waits).
     pub map: &'a SharedMap,
     /// The frame's keypoints that tracking matched to map points, `(x, y)` in level-0 pixels of
-    /// the rectified left (or only) image ([`Tracker::last_matches`]); empty for frames dropped
+    /// the rectified left (or only) image ([`Tracker::last_matches`](tracking::tracker::Tracker::last_matches)); empty for frames dropped
     /// or lost.
     pub matches: &'a [([f32; 2], MapPointId)],
 }
@@ -526,305 +526,6 @@ pub fn run_sequence_observed(
     run(sequence, setup, config, on_frame, true)
 }
 
-fn run(
-    sequence: Arc<Sequence>,
-    setup: SequenceSetup,
-    config: &SystemConfig,
-    on_frame: &mut dyn FnMut(&FrameReport, &FrameView<'_>),
-    with_matches: bool,
-) -> Result<RunReport, SystemError> {
-    let start = Instant::now();
-    let stream_start = Arc::new(OnceLock::new());
-    let count = config.max_frames.map_or(sequence.len(), |n| n.min(sequence.len()));
-    let timestamps: Vec<f64> = sequence.frames()[..count].iter().map(|f| f.timestamp_s).collect();
-    let mut camera = Camera {
-        frames: sequence.prefetch(0..count, 4)?,
-        stop: config.stop.clone(),
-        count,
-        next: 0,
-        rate_hz: config.realtime_rate_hz,
-        start: Arc::clone(&stream_start),
-    };
-    let profiler = config.profiler.clone().unwrap_or_else(|| Arc::new(Profiler::new(false)));
-    let mut extraction = Extraction::new(setup.clone(), config.mode, config.backend, Arc::clone(&profiler))?;
-    let backend = extraction.backend.clone();
-    let localizing = config.tracker.localization_only;
-    if localizing && config.initial_map.is_none() {
-        return Err(SystemError::Config("localization only needs a map to localize in (a map file)".into()));
-    }
-    if config.initial_map.is_some() && config.vocabulary.is_none() {
-        return Err(SystemError::Config(
-            "starting from a map needs the vocabulary its keyframes were indexed with".into(),
-        ));
-    }
-    if config.mode == Mode::Monocular && config.vocabulary.is_none() {
-        return Err(SystemError::Config(
-            "monocular mode needs a vocabulary: new points are matched between keyframes through its \
-             direct index (use --vocabulary builtin or a file)"
-                .into(),
-        ));
-    }
-    let monocular = config.mode == Mode::Monocular;
-    let mut tracker = Tracker::new(TrackerConfig { monocular, ..config.tracker });
-    if let Some(map) = &config.initial_map {
-        tracker = tracker.with_map(Map::clone(map));
-    }
-    if let Some(v) = &config.vocabulary {
-        tracker = tracker.with_vocabulary(Arc::clone(v) as Arc<dyn map::bow::BowEncoder>);
-    }
-    // Beside a mapping thread, tracking holds keyframes back while mapping is busy and
-    // interrupts its local BA, as ORB-SLAM2 does; in lock-step mapping is always idle.
-    let mapping_status = config.mapping_thread.then(MappingStatus::new);
-    if let Some(status) = &mapping_status {
-        tracker = tracker.with_mapping_status(status.clone());
-    }
-    // The extractor's own scales (a running product, as ORB-SLAM2's), not powers.
-    let scales = setup.orb.scales();
-    let mapper_camera = mapper_camera(&setup.camera, scales, monocular);
-    let mapper = config.mapping.filter(|_| !localizing).map(|c| {
-        let mut mapper = LocalMapper::new(mapper_camera.clone(), c);
-        if let Some(stop) = &config.stop {
-            mapper = mapper.with_abort(Arc::clone(stop));
-        }
-        if let Some(status) = &mapping_status {
-            mapper = mapper.with_abort(status.interrupt_flag()).with_queue(status.waiting_counter());
-        }
-        mapper
-    });
-    let worker = KeyframeWorker::new(
-        WorkerConfig {
-            detect_loops: config.vocabulary.is_some() && !localizing,
-            correct_loops: config.loop_correction,
-            confirm_loops: config.confirm_loops,
-            global_ba: config.global_ba,
-            join_when_done: config.mapping_thread,
-        },
-        mapper_camera,
-        mapper,
-    );
-    let raw_from_rectified = setup.rectification.as_ref().map(|r| {
-        Se3::from_parts(
-            geometry::nalgebra::Translation3::identity(),
-            geometry::nalgebra::UnitQuaternion::from_rotation_matrix(&r.rectified_from_left.inverse()),
-        )
-    });
-    let is_stopped = || raised(config.stop.as_ref());
-    let mut reports = Vec::with_capacity(count);
-    let mut background = Vec::new();
-    let mut final_global_ba = None;
-    let shared = tracker.shared_map();
-    std::thread::scope(|scope| -> Result<(), SystemError> {
-        // With a mapping thread, keyframes go to it through a channel; without, they are mapped
-        // in lock-step before the next frame is tracked.
-        let mut mapping_thread = None;
-        let mut lock_step = None;
-        if config.mapping_thread {
-            let (sender, receiver) = crossbeam_channel::unbounded::<(KeyFrameId, u64)>();
-            let (shared, mut worker, stop) = (shared.clone(), worker, config.stop.clone());
-            let stopped = move || raised(stop.as_ref());
-            let profiler = Arc::clone(&profiler);
-            let status = mapping_status.clone().unwrap_or_default();
-            let handle = scope.spawn(move || {
-                let reports: Vec<_> = receiver
-                    .into_iter()
-                    .take_while(|_| !stopped())
-                    .map(|(kf, frame_no)| {
-                        let start = profiler.now_ns();
-                        status.started();
-                        let report = worker.process(&shared, kf);
-                        status.finished();
-                        let end = profiler.now_ns();
-                        profiler.record_span("keyframes", "keyframe", Target::Cpu, frame_no, start, end);
-                        report
-                    })
-                    .collect();
-                (reports, if stopped() { worker.cancel() } else { worker.finish(&shared) })
-            });
-            mapping_thread = Some((sender, handle));
-        } else {
-            lock_step = Some(worker);
-        }
-        let keyframes = mapping_thread.as_ref().map(|(sender, _)| sender.clone());
-        let mut finish = |tracker: &mut Tracker, outcome: Outcome, dropped: Vec<usize>| {
-            for index in dropped {
-                let mut report = dropped_report(index, timestamps[index], tracker.state());
-                report.set_map_size(&shared.read());
-                on_frame(&report, &FrameView { map: &shared, matches: &[] });
-                reports.push(report);
-            }
-            let extracted = match outcome {
-                Outcome::Frame(extracted) => *extracted,
-                Outcome::Unusable(index, warning) => {
-                    let mut report = dropped_report(index, timestamps[index], tracker.state());
-                    report.warnings.push(format!("{warning}; frame {index} skipped"));
-                    report.set_map_size(&shared.read());
-                    on_frame(&report, &FrameView { map: &shared, matches: &[] });
-                    reports.push(report);
-                    return;
-                }
-            };
-            let (frame_no, tracking_start) = (extracted.frame.index as u64, profiler.now_ns());
-            let resets = tracker.resets();
-            let (mut report, confirmed) = track(tracker, extracted);
-            if !confirmed.is_empty() {
-                // A relocalization's probation ended: the frames it held get their poses.
-                let map = shared.read();
-                for c in confirmed {
-                    let Some(held) = reports.iter_mut().rev().find(|r| r.index == c.index) else { continue };
-                    held.state = TrackingState::Ok;
-                    held.reference = Some((c.reference, c.frame_from_reference));
-                    held.camera_from_world = map.keyframe_pose(c.reference).map(|reference| {
-                        let pose = c.frame_from_reference * reference;
-                        raw_from_rectified.map_or(pose, |raw_from_rectified| raw_from_rectified * pose)
-                    });
-                }
-            }
-            if tracker.resets() != resets {
-                // A monocular map was thrown away: earlier poses were in its world.
-                for earlier in reports.iter_mut() {
-                    earlier.camera_from_world = None;
-                    earlier.reference = None;
-                }
-            }
-            profiler.record_span(
-                "tracking",
-                "track",
-                Target::Cpu,
-                frame_no,
-                tracking_start,
-                profiler.now_ns(),
-            );
-            // Poses of the rectified camera are reported for the raw left camera.
-            if let Some(raw_from_rectified) = raw_from_rectified {
-                report.camera_from_world = report.camera_from_world.map(|p| raw_from_rectified * p);
-            }
-            if report.new_keyframe
-                && let Some(kf) = tracker.reference_keyframe()
-            {
-                if let Some(sender) = &keyframes {
-                    if let Some(status) = &mapping_status {
-                        status.queued();
-                    }
-                    let _ = sender.send((kf, frame_no));
-                } else if let Some(worker) = lock_step.as_mut() {
-                    let start = profiler.now_ns();
-                    report.keyframe = Some(worker.process(&shared, kf));
-                    profiler.record_span(
-                        "keyframes",
-                        "keyframe",
-                        Target::Cpu,
-                        frame_no,
-                        start,
-                        profiler.now_ns(),
-                    );
-                }
-            }
-            report.set_map_size(&shared.read());
-            let matches = if with_matches { tracker.last_matches() } else { Vec::new() };
-            on_frame(&report, &FrameView { map: &shared, matches: &matches });
-            reports.push(report);
-        };
-        // Monocular: the frames offered to the initializer get twice the features. Whether frame
-        // m (counting the frames extracted) is one is decided by the tracker's state after frame
-        // m − 2, the newest a pipelined extraction can wait for without losing its overlap, so
-        // that the choice, and the trajectory, are the same with and without pipelining.
-        let (state_sender, state_receiver) = crossbeam_channel::unbounded::<bool>();
-        let mut initializing = InitialFrames { receiver: state_receiver, extracted: 0, monocular };
-        let report_state = |tracker: &Tracker| {
-            if monocular {
-                let _ = state_sender.send(tracker.state() == TrackingState::NotInitialized);
-            }
-        };
-        if config.pipeline {
-            std::thread::scope(|scope| -> Result<(), SystemError> {
-                // The channel lives inside the scope: if tracking returns early or panics, the
-                // receiver goes first and the producer, blocked on a full channel, wakes and exits.
-                let (sender, receiver) = crossbeam_channel::bounded::<(Outcome, Vec<usize>)>(1);
-                let producer = scope.spawn(move || {
-                    while let Some((index, frame, dropped)) = camera.next() {
-                        let outcome = extraction.outcome(index, frame, initializing.next());
-                        if sender.send((outcome, dropped)).is_err() {
-                            break;
-                        }
-                    }
-                });
-                for (outcome, dropped) in receiver {
-                    finish(&mut tracker, outcome, dropped);
-                    report_state(&tracker);
-                }
-                producer.join().map_err(|_| SystemError::Thread("extraction"))
-            })?;
-        } else {
-            while let Some((index, frame, dropped)) = camera.next() {
-                let outcome = extraction.outcome(index, frame, initializing.next());
-                finish(&mut tracker, outcome, dropped);
-                report_state(&tracker);
-            }
-        }
-        // The last sender goes (`finish` only borrowed it), so the mapping thread sees the end.
-        drop(keyframes);
-        if let Some((sender, handle)) = mapping_thread {
-            // The thread maps what is queued, then ends.
-            drop(sender);
-            (background, final_global_ba) =
-                handle.join().map_err(|_| SystemError::Thread("local mapping"))?;
-        } else if let Some(worker) = lock_step.as_mut() {
-            final_global_ba = if is_stopped() { worker.cancel() } else { worker.finish(&shared) };
-        }
-        Ok(())
-    })?;
-    let stopped = is_stopped() && reports.len() < count;
-    let map = tracker.map();
-    // ORB-SLAM2's final trajectory: every tracked frame where its reference keyframe ended up
-    // (after local BA and loop corrections), not where tracking first put it.
-    for report in &mut reports {
-        report.map = report.reference.and_then(|(k, _)| map.map_of(k));
-        if let Some((k, frame_from_reference)) = report.reference
-            && let Some(reference) = map.keyframe_pose(k)
-        {
-            let mut pose = frame_from_reference * reference;
-            pose.rotation.renormalize();
-            report.camera_from_world = Some(match raw_from_rectified {
-                Some(raw_from_rectified) => raw_from_rectified * pose,
-                None => pose,
-            });
-        }
-    }
-    Ok(RunReport {
-        frames: reports,
-        keyframes: map.keyframe_count(),
-        map_points: map.point_count(),
-        background,
-        final_global_ba,
-        setup_s: stream_start.get().map_or(0.0, |s| s.duration_since(start).as_secs_f64()),
-        wall_s: stream_start.get().copied().unwrap_or(start).elapsed().as_secs_f64(),
-        backend,
-        relocalizations: tracker.relocalizations(),
-        refused_relocalizations: tracker.refused_relocalizations(),
-        rival_motions: tracker.rival_motions(),
-        map: tracker.shared_map(),
-        stopped,
-    })
-}
-
-/// Which extracted frames go to the monocular initializer (see `run_sequence`).
-struct InitialFrames {
-    /// Per tracked (or skipped) frame, in order: whether the tracker was still initializing.
-    receiver: crossbeam_channel::Receiver<bool>,
-    extracted: usize,
-    monocular: bool,
-}
-
-impl InitialFrames {
-    /// Whether the next frame to extract is one for the initializer.
-    fn next(&mut self) -> bool {
-        let m = self.extracted;
-        self.extracted += 1;
-        // Frame m waits for the state after frame m − 2; a closed channel means the run ends.
-        self.monocular && (m < 2 || self.receiver.recv().unwrap_or(false))
-    }
-}
-
 impl FrameReport {
     /// Processed, and without a pose although the map had started: lost, or placed by a
     /// relocalization that the frames after it did not confirm (or that the run ended before
@@ -838,54 +539,4 @@ impl FrameReport {
         (self.map_keyframes, self.map_points) = (map.keyframe_count(), map.point_count());
         self.map = self.reference.and_then(|(k, _)| map.map_of(k));
     }
-}
-
-fn dropped_report(index: usize, timestamp_s: f64, state: TrackingState) -> FrameReport {
-    FrameReport {
-        index,
-        timestamp_s,
-        dropped: true,
-        state,
-        camera_from_world: None,
-        tracked_points: 0,
-        new_keyframe: false,
-        extract_ms: 0.0,
-        track_ms: 0.0,
-        map_wait_ms: 0.0,
-        keyframe: None,
-        warnings: Vec::new(),
-        reference: None,
-        map: None,
-        map_keyframes: 0,
-        map_points: 0,
-    }
-}
-
-/// Tracks one frame: its report, and the earlier frames it confirmed (a relocalization's
-/// probation, [`TrackingState::Relocalizing`]).
-fn track(tracker: &mut Tracker, extracted: Extracted) -> (FrameReport, Vec<ConfirmedFrame>) {
-    let Extracted { frame, extract_ms, warnings } = extracted;
-    let (index, timestamp_s) = (frame.index, frame.timestamp_s);
-    let start = Instant::now();
-    let result = tracker.track(frame);
-    let reference = result.camera_from_world.and(tracker.last_reference());
-    let report = FrameReport {
-        index,
-        timestamp_s,
-        dropped: false,
-        state: result.state,
-        camera_from_world: result.camera_from_world,
-        tracked_points: result.tracked_points,
-        new_keyframe: result.new_keyframe,
-        extract_ms,
-        track_ms: start.elapsed().as_secs_f64() * 1e3,
-        map_wait_ms: result.map_wait.as_secs_f64() * 1e3,
-        keyframe: None,
-        warnings,
-        reference,
-        map: None,
-        map_keyframes: 0,
-        map_points: 0,
-    };
-    (report, result.confirmed)
 }

@@ -3,24 +3,28 @@
 //! On the CPU a stereo pair is one graph of two declarations of [`OrbGraph`] (`left/…` and
 //! `right/…`, 130 nodes): the executor's workers take the two images' pyramid levels in
 //! parallel, and stereo matching then reads the levels the graph left in its instance. A single
-//! image (RGB-D, or a stereo frame whose right image is unusable) runs a one-image graph. On the
-//! GPU the frame runs [`gpu_orb_graph`] (detection and descriptors on the GPU queue, the
-//! per-level selections on the CPU workers), whose output equals the CPU graph's; when the GPU
-//! fails, that frame and every later one go to the CPU graph, with a warning. With an enabled
+//! image (RGB-D, or a stereo frame whose right image is unusable) runs a one-image graph
+//! ([`cpu`]). On the GPU the frame runs `gpu_kernels::graph::gpu_orb_graph` ([`gpu`]: detection
+//! and descriptors on the GPU queue, the per-level selections on the CPU workers), whose output
+//! equals the CPU graph's; when the GPU fails, that frame and every later one go to the CPU
+//! graph, with a warning. With an enabled
 //! [`Profiler`], every node of every frame lands in the trace.
+
+mod cpu;
+mod gpu;
 
 use std::sync::Arc;
 use std::time::Instant;
 
-use gpu_kernels::GpuContext;
-use gpu_kernels::graph::{BuiltGpuOrbGraph, gpu_orb_graph};
-use orb_features::graph::{LevelImage, OrbHandles};
-use orb_features::{ExtractError, Features, GrayFrame, ImageView, OrbGraph, OrbParams};
+use orb_features::graph::LevelImage;
+use orb_features::{GrayFrame, ImageView, OrbParams};
 use tracking::frame::Frame;
 use tracking::stereo::StereoView;
-use vx_graph::{Executor, Graph, GraphBuilder, Instance, Profiler, Target};
+use vx_graph::{Executor, Profiler};
 
 use crate::system::{Backend, Mode, SequenceSetup, SystemError};
+use cpu::{CpuGraph, missing};
+use gpu::GpuGraph;
 
 /// A decoded frame turned into a tracking frame, with the time its extraction took.
 pub(crate) struct Extracted {
@@ -35,91 +39,6 @@ pub(crate) enum Outcome {
     Frame(Box<Extracted>),
     /// A frame that cannot be used (unreadable left image, wrong size): reported, then skipped.
     Unusable(usize, String),
-}
-
-/// A CPU extraction graph of one or two images and its one instance.
-struct CpuGraph {
-    graph: Arc<Graph>,
-    instance: Arc<Instance>,
-    images: Vec<OrbHandles>,
-}
-
-impl CpuGraph {
-    fn new(setup: &SequenceSetup, orb: OrbParams, prefixes: &[&str]) -> Result<Self, SystemError> {
-        let (w, h) = setup.camera.size;
-        let mut g = GraphBuilder::new();
-        let images = prefixes
-            .iter()
-            .map(|prefix| OrbGraph::declare(&mut g, prefix, orb, w, h))
-            .collect::<Result<Vec<_>, ExtractError>>()?;
-        let graph = Arc::new(g.build(Target::Cpu)?);
-        let instance = Arc::new(graph.instance());
-        Ok(Self { graph, instance, images })
-    }
-
-    /// Extracts `images` (one per declared image, moved in) as frame `frame`.
-    fn run(&self, executor: &Executor, frame: u64, images: Vec<GrayFrame>) -> Result<(), SystemError> {
-        for (handles, image) in self.images.iter().zip(images) {
-            *self.instance.write(handles.input).ok_or_else(|| missing("input"))? = image;
-        }
-        Ok(executor.run(&self.graph, &self.instance, frame)?)
-    }
-
-    /// The features of image `i` of the last run (taken out of the instance).
-    fn take_features(&self, i: usize) -> Result<Features, SystemError> {
-        let mut out = self.instance.write(self.images[i].output).ok_or_else(|| missing("features"))?;
-        Ok(std::mem::take(&mut *out))
-    }
-
-    /// The pyramid levels of image `i` of the last run, finest first.
-    fn levels(&self, i: usize) -> Result<Vec<impl std::ops::Deref<Target = LevelImage> + '_>, SystemError> {
-        self.images[i]
-            .levels
-            .iter()
-            .map(|&l| self.instance.read(l).ok_or_else(|| missing("pyramid level")))
-            .collect()
-    }
-}
-
-fn missing(what: &str) -> SystemError {
-    SystemError::Config(format!("the extraction graph has no {what}"))
-}
-
-/// The GPU graph of a frame and its one instance.
-struct GpuGraph {
-    built: BuiltGpuOrbGraph,
-    instance: Arc<Instance>,
-}
-
-impl GpuGraph {
-    /// Extracts `images` as frame `frame`: one feature set per image. On failure the images stay
-    /// in the instance for [`GpuGraph::take_inputs`].
-    fn run(&self, executor: &Executor, frame: u64, images: Vec<GrayFrame>) -> Result<Vec<Features>, String> {
-        for (&input, image) in self.built.inputs.iter().zip(images) {
-            *self.instance.write(input).ok_or("the GPU graph has no input")? = image;
-        }
-        executor.run(&self.built.graph, &self.instance, frame).map_err(|e| e.to_string())?;
-        let mut out = self.instance.write(self.built.output).ok_or("the GPU graph has no output")?;
-        let features = std::mem::take(&mut *out);
-        if features.len() == self.built.inputs.len() {
-            Ok(features)
-        } else {
-            Err(format!("{} feature sets for {} images", features.len(), self.built.inputs.len()))
-        }
-    }
-
-    /// Runs `f` on the instance's extractor (its pyramid, after a run with readback).
-    fn inspect<R>(&self, f: impl FnOnce(&gpu_kernels::GpuOrbExtractor) -> R) -> Result<R, String> {
-        let slot = self.instance.read(self.built.gpu).ok_or("the GPU graph has no extractor")?;
-        slot.inspect(f)
-    }
-
-    /// The images of the last run, back out of the instance (for the CPU after a failure).
-    fn take_inputs(&self) -> Vec<GrayFrame> {
-        let take =
-            |&input| self.instance.write(input).map(|mut i| std::mem::take(&mut *i)).unwrap_or_default();
-        self.built.inputs.iter().map(take).collect()
-    }
 }
 
 /// The extraction graphs of a run, the executor that runs them, and what the run said about
@@ -155,17 +74,10 @@ impl Extraction {
         let workers = std::thread::available_parallelism().map_or(2, |n| n.get()).max(2);
         let (mut gpu, mut notes, mut name) = (None, Vec::new(), "cpu".to_string());
         if backend == Backend::Gpu {
-            let images = if mode == Mode::Stereo { 2 } else { 1 };
-            let opened = GpuContext::new().and_then(|ctx| {
-                let built =
-                    gpu_orb_graph(&ctx, setup.orb, setup.camera.size, images, mode == Mode::Stereo, None)?;
-                Ok((ctx.name().to_string(), built))
-            });
-            match opened {
-                Ok((device, built)) => {
+            match GpuGraph::open(&setup, mode) {
+                Ok((graph, device)) => {
                     name = format!("gpu ({device})");
-                    let instance = Arc::new(built.graph.instance());
-                    gpu = Some(GpuGraph { built, instance });
+                    gpu = Some(graph);
                 }
                 Err(e) => notes.push(format!("GPU extraction unavailable ({e}); extracting on the CPU")),
             }
@@ -221,10 +133,34 @@ impl Extraction {
 
     fn extract(&mut self, input: dataset_io::Frame, initializing: bool) -> Result<Extracted, SystemError> {
         let start = Instant::now();
-        let camera = self.setup.camera;
-        let (w, h) = camera.size;
         let mut warnings: Vec<String> = input.warnings.iter().map(ToString::to_string).collect();
         warnings.append(&mut self.notes);
+        let (input, right) = self.checked(input, &mut warnings)?;
+        let (w, h) = self.setup.camera.size;
+        let gray = |image: dataset_io::GrayImage| GrayFrame { data: image.into_raw(), width: w, height: h };
+        let (index, timestamp_s) = (input.index, input.timestamp_s);
+        let frame = match right {
+            Some(right) => {
+                self.stereo_frame(index, timestamp_s, [gray(input.left), gray(right)], &mut warnings)?
+            }
+            None => {
+                let features = self.single_features(index, gray(input.left), initializing, &mut warnings)?;
+                self.single_frame(index, timestamp_s, features, input.depth.as_ref(), &mut warnings)
+            }
+        };
+        Ok(Extracted { frame, extract_ms: start.elapsed().as_secs_f64() * 1e3, warnings })
+    }
+
+    /// `input` at the sequence's image size and rectified (when the sequence is), with its right
+    /// image taken out when stereo tracking can use it. A wrong left image size is an error; a
+    /// missing or wrong-sized right image is a warning, and the frame is tracked from its left
+    /// image alone.
+    fn checked(
+        &self,
+        mut input: dataset_io::Frame,
+        warnings: &mut Vec<String>,
+    ) -> Result<(dataset_io::Frame, Option<dataset_io::GrayImage>), SystemError> {
+        let (w, h) = self.setup.camera.size;
         let size_of = |image: &dataset_io::GrayImage| (image.width() as usize, image.height() as usize);
         if size_of(&input.left) != (w, h) {
             return Err(SystemError::Config(format!(
@@ -234,14 +170,13 @@ impl Extraction {
                 input.left.height()
             )));
         }
-        let mut input = input;
         if let Some(rectification) = &self.setup.rectification {
+            let index = input.index;
             let rectify = |table: &geometry::RemapTable, image: &dataset_io::GrayImage| {
                 let mut out = Vec::new();
                 table.remap(image.as_raw(), &mut out);
-                dataset_io::GrayImage::from_raw(w as u32, h as u32, out).ok_or_else(|| {
-                    SystemError::Config(format!("frame {}: rectification failed", input.index))
-                })
+                dataset_io::GrayImage::from_raw(w as u32, h as u32, out)
+                    .ok_or_else(|| SystemError::Config(format!("frame {index}: rectification failed")))
             };
             input.left = rectify(&rectification.left, &input.left)?;
             if let Some(right) = input.right.take() {
@@ -271,64 +206,83 @@ impl Extraction {
             }
             (Mode::Rgbd | Mode::Monocular, _) => None,
         };
-        let (index, timestamp_s, frame_no) = (input.index, input.timestamp_s, input.index as u64);
-        let gray = |image: dataset_io::GrayImage| GrayFrame { data: image.into_raw(), width: w, height: h };
-        let left = gray(input.left);
-        let scales = &self.scales;
-        let done =
-            |frame, warnings| Extracted { frame, extract_ms: start.elapsed().as_secs_f64() * 1e3, warnings };
+        Ok((input, right))
+    }
+
+    /// A stereo frame from its left and right images: features of both on the GPU (when it
+    /// works) or the CPU stereo graph, then stereo matching on the pyramid levels they were
+    /// extracted from.
+    fn stereo_frame(
+        &mut self,
+        index: usize,
+        timestamp_s: f64,
+        images: [GrayFrame; 2],
+        warnings: &mut Vec<String>,
+    ) -> Result<Frame, SystemError> {
+        let (camera, frame_no) = (self.setup.camera, index as u64);
+        let mut images = Vec::from(images);
         let mut gpu_error = None;
-        if let Some(right) = right {
-            let mut images = vec![left, gray(right)];
-            if let Some(gpu) = &self.gpu {
-                let on_gpu = gpu.run(&self.executor, frame_no, images).and_then(|mut features| {
-                    let right_features = features.pop().unwrap_or_default();
-                    let left_features = features.pop().unwrap_or_default();
-                    gpu.inspect(|e| {
-                        Frame::stereo(
-                            index,
-                            timestamp_s,
-                            left_features,
-                            &e.levels(0),
-                            StereoView { features: &right_features, levels: &e.levels(1) },
-                            scales,
-                            camera,
-                        )
-                    })
-                });
-                match on_gpu {
-                    Ok(frame) => return Ok(done(frame, warnings)),
-                    Err(e) => {
-                        images = gpu.take_inputs();
-                        gpu_error = Some(e);
-                    }
+        if let Some(gpu) = &self.gpu {
+            let scales = &self.scales;
+            let on_gpu = gpu.run(&self.executor, frame_no, images).and_then(|mut features| {
+                let right_features = features.pop().unwrap_or_default();
+                let left_features = features.pop().unwrap_or_default();
+                gpu.with_stereo_levels(|left_levels, right_levels| {
+                    Frame::stereo(
+                        index,
+                        timestamp_s,
+                        left_features,
+                        left_levels,
+                        StereoView { features: &right_features, levels: right_levels },
+                        scales,
+                        camera,
+                    )
+                })
+            });
+            match on_gpu {
+                Ok(frame) => return Ok(frame),
+                Err(e) => {
+                    images = gpu.take_inputs();
+                    gpu_error = Some(e);
                 }
             }
-            if let Some(e) = gpu_error {
-                self.drop_gpu(index, &e, &mut warnings);
-            }
-            let graph = self.stereo.as_ref().ok_or_else(|| missing("stereo graph"))?;
-            graph.run(&self.executor, frame_no, images)?;
-            let (left_levels, right_levels) = (graph.levels(0)?, graph.levels(1)?);
-            let frame = Frame::stereo(
-                index,
-                timestamp_s,
-                graph.take_features(0)?,
-                &interiors(&left_levels),
-                StereoView { features: &graph.take_features(1)?, levels: &interiors(&right_levels) },
-                &self.scales,
-                camera,
-            );
-            return Ok(done(frame, warnings));
         }
-        let mut images = vec![left];
-        let mut features = None;
+        if let Some(e) = gpu_error {
+            self.drop_gpu(index, &e, warnings);
+        }
+        let graph = self.stereo.as_ref().ok_or_else(|| missing("stereo graph"))?;
+        graph.run(&self.executor, frame_no, images)?;
+        let (left_levels, right_levels) = (graph.levels(0)?, graph.levels(1)?);
+        Ok(Frame::stereo(
+            index,
+            timestamp_s,
+            graph.take_features(0)?,
+            &interiors(&left_levels),
+            StereoView { features: &graph.take_features(1)?, levels: &interiors(&right_levels) },
+            &self.scales,
+            camera,
+        ))
+    }
+
+    /// The features of a single image: the initializer's graph for a monocular frame offered to
+    /// the initializer, else the GPU (when it works) or the CPU one-image graph.
+    fn single_features(
+        &mut self,
+        index: usize,
+        image: GrayFrame,
+        initializing: bool,
+        warnings: &mut Vec<String>,
+    ) -> Result<orb_features::Features, SystemError> {
+        let frame_no = index as u64;
+        let mut images = vec![image];
         if initializing && let Some(graph) = &self.initial {
-            graph.run(&self.executor, frame_no, std::mem::take(&mut images))?;
-            features = Some(graph.take_features(0)?);
-        } else if let Some(gpu) = self.gpu.as_ref().filter(|g| g.built.inputs.len() == 1) {
+            graph.run(&self.executor, frame_no, images)?;
+            return graph.take_features(0);
+        }
+        let mut gpu_error = None;
+        if let Some(gpu) = self.gpu.as_ref().filter(|g| g.images() == 1) {
             match gpu.run(&self.executor, frame_no, std::mem::take(&mut images)).map(|mut f| f.pop()) {
-                Ok(Some(f)) => features = Some(f),
+                Ok(Some(features)) => return Ok(features),
                 failed => {
                     images = gpu.take_inputs();
                     gpu_error = Some(failed.err().unwrap_or_else(|| "no features".into()));
@@ -336,17 +290,25 @@ impl Extraction {
             }
         }
         if let Some(e) = gpu_error {
-            self.drop_gpu(index, &e, &mut warnings);
+            self.drop_gpu(index, &e, warnings);
         }
-        let features = match features {
-            Some(f) => f,
-            None => {
-                self.single.run(&self.executor, frame_no, images)?;
-                self.single.take_features(0)?
-            }
-        };
-        let scales = &self.scales;
-        let frame = match (self.mode, &input.depth, self.setup.depth_per_metre) {
+        self.single.run(&self.executor, frame_no, images)?;
+        self.single.take_features(0)
+    }
+
+    /// The tracking frame of a single image's features: with depth from the depth image in
+    /// RGB-D mode (when it is usable), else monocular.
+    fn single_frame(
+        &self,
+        index: usize,
+        timestamp_s: f64,
+        features: orb_features::Features,
+        depth: Option<&dataset_io::DepthImage>,
+        warnings: &mut Vec<String>,
+    ) -> Frame {
+        let (camera, scales) = (self.setup.camera, &self.scales);
+        let (w, h) = camera.size;
+        match (self.mode, depth, self.setup.depth_per_metre) {
             (Mode::Rgbd, Some(depth), Some(per_metre))
                 if (depth.width() as usize, depth.height() as usize) == (w, h) =>
             {
@@ -362,8 +324,7 @@ impl Extraction {
             (Mode::Stereo | Mode::Monocular, _, _) => {
                 Frame::monocular(index, timestamp_s, features, scales, camera)
             }
-        };
-        Ok(done(frame, warnings))
+        }
     }
 }
 
