@@ -540,3 +540,29 @@ impl FrameReport {
         self.map = self.reference.and_then(|(k, _)| map.map_of(k));
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn validate_refuses_what_a_run_cannot_start_with() {
+        let stereo = SystemConfig::default();
+        assert!(stereo.validate().is_ok(), "stereo without a vocabulary runs");
+        let mono = SystemConfig { mode: Mode::Monocular, ..SystemConfig::default() };
+        let Err(SystemError::Config(why)) = mono.validate() else { panic!("monocular without a vocabulary") };
+        assert!(why.contains("monocular mode needs a vocabulary"), "{why}");
+        let mut localizing = SystemConfig::default();
+        localizing.tracker.localization_only = true;
+        let Err(SystemError::Config(why)) = localizing.validate() else {
+            panic!("localization without a map")
+        };
+        assert!(why.contains("needs a map"), "{why}");
+        let from_map =
+            SystemConfig { initial_map: Some(Arc::new(Map::default())), ..SystemConfig::default() };
+        let Err(SystemError::Config(why)) = from_map.validate() else {
+            panic!("a map without its vocabulary")
+        };
+        assert!(why.contains("vocabulary its keyframes were indexed with"), "{why}");
+    }
+}
