@@ -22,7 +22,8 @@ use slam::tracking::tracker::TrackerConfig;
 
 use crate::eval::median;
 use crate::progress::Progress;
-use crate::run_cmd::{default_cache, evaluate, pose_array, timings, vocabulary_from};
+use crate::run_cmd::{default_cache, evaluate, vocabulary_from};
+use crate::run_output::{pose_array, timings};
 
 /// `slam bench …`.
 #[derive(Debug, Args)]

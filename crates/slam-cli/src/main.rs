@@ -8,6 +8,7 @@ mod posegraph_cmd;
 mod progress;
 mod robust_cmd;
 mod run_cmd;
+mod run_output;
 mod synth_cmd;
 #[cfg(feature = "rerun")]
 mod viewer;
