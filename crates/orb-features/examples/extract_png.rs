@@ -1,7 +1,7 @@
 //! `orb-features` alone on a picture of your own: ORB-SLAM2's extraction (2000 features, 8
 //! levels, scale 1.2) on a PNG, the keypoints per pyramid level printed and, with a second path,
-//! drawn onto a copy of the image (a white cross per keypoint, its arm as long as the keypoint's
-//! patch radius).
+//! drawn onto a copy of the image (a cross per keypoint, coloured by its level: red for the
+//! finest, then orange, yellow, green, cyan, blue, violet, pink).
 //!
 //! ```sh
 //! cargo run --release -p orb-features --example extract_png -- IMAGE.png [KEYPOINTS.png]
@@ -40,13 +40,25 @@ fn main() -> Result<(), Box<dyn Error>> {
 
     if let Some(output) = output {
         let output = Path::new(&output);
-        let mut drawn = grey;
+        // A cross of 3-pixel arms per keypoint, coloured by its pyramid level.
+        const LEVEL_COLOURS: [[u8; 3]; 8] = [
+            [255, 64, 64],
+            [255, 160, 0],
+            [240, 240, 0],
+            [64, 220, 64],
+            [0, 200, 255],
+            [64, 96, 255],
+            [200, 64, 255],
+            [255, 64, 200],
+        ];
+        let mut drawn = image::DynamicImage::ImageLuma8(grey).into_rgb8();
         for k in &features.keypoints {
-            let (x, y, arm) = (k.x.round() as i64, k.y.round() as i64, (k.size / 2.0).round() as i64);
-            for d in -arm..=arm {
+            let (x, y) = (k.x.round() as i64, k.y.round() as i64);
+            let colour = image::Rgb(LEVEL_COLOURS[usize::from(k.octave) % LEVEL_COLOURS.len()]);
+            for d in -3..=3 {
                 for (px, py) in [(x + d, y), (x, y + d)] {
                     if (0..width as i64).contains(&px) && (0..height as i64).contains(&py) {
-                        drawn.put_pixel(px as u32, py as u32, image::Luma([255]));
+                        drawn.put_pixel(px as u32, py as u32, colour);
                     }
                 }
             }
