@@ -12,10 +12,8 @@ use std::sync::Arc;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use dataset_io::{DatasetFormat, Sequence};
-use slam::mapping::MappingConfig;
 use slam::synth::{Layout, SynthConfig, builtin_trajectory, cached_sequence};
 use slam::system::{Backend, Mode, SequenceSetup, SystemConfig, run_sequence};
-use slam::tracking::tracker::TrackerConfig;
 
 const FRAMES: usize = 60;
 
@@ -47,21 +45,10 @@ fn benches(c: &mut Criterion) {
             continue;
         }
         let config = SystemConfig {
-            mode: Mode::Stereo,
             backend,
-            tracker: TrackerConfig::default(),
-            mapping: Some(MappingConfig::default()),
             pipeline,
-            realtime_rate_hz: None,
-            max_frames: None,
-            mapping_thread: false,
             vocabulary: Some(Arc::new(vocabulary.clone())),
-            loop_correction: true,
-            global_ba: true,
-            confirm_loops: true,
-            initial_map: None,
-            stop: None,
-            profiler: None,
+            ..SystemConfig::default()
         };
         group.bench_function(name, |b| {
             b.iter(|| {

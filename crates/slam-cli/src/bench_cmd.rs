@@ -14,11 +14,9 @@ use serde_json::{Value, json};
 use slam::dataset_io::{self, DatasetFormat, Sequence, Settings, TrajectoryFormat};
 use slam::geometry::Trajectory;
 use slam::loop_closing::Vocabulary;
-use slam::mapping::MappingConfig;
 use slam::metrics::plot;
 use slam::synth::{Layout, SynthConfig, builtin_trajectory, cached_sequence};
 use slam::system::{Backend, Mode, RunReport, SequenceSetup, SystemConfig, run_sequence};
-use slam::tracking::tracker::TrackerConfig;
 
 use crate::eval::median;
 use crate::progress::Progress;
@@ -371,19 +369,11 @@ fn run_column(
         let base = SystemConfig {
             mode,
             backend: v.backend,
-            tracker: TrackerConfig::default(),
-            mapping: Some(MappingConfig::default()),
             pipeline: v.pipeline,
-            realtime_rate_hz: None,
             max_frames: args.frames,
             mapping_thread: args.mapping_thread,
             vocabulary: vocabulary.clone(),
-            loop_correction: true,
-            global_ba: true,
-            confirm_loops: true,
-            initial_map: None,
-            stop: None,
-            profiler: None,
+            ..SystemConfig::default()
         };
         let mut speed = Vec::new();
         let mut paced = Vec::new();

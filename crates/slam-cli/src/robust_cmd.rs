@@ -19,10 +19,9 @@ use slam::dataset_io::{self, DatasetFormat, Sequence, Settings, TrajectoryFormat
 use slam::geometry::sim3::Sim3;
 use slam::geometry::{Se3, Trajectory};
 use slam::loop_closing::Vocabulary;
-use slam::mapping::MappingConfig;
 use slam::synth::{Layout, SynthConfig, Tier, builtin_trajectory, cached_sequence};
-use slam::system::{Backend, Mode, SequenceSetup, SystemConfig, run_sequence_observed};
-use slam::tracking::tracker::{TrackerConfig, TrackingState};
+use slam::system::{Mode, SequenceSetup, SystemConfig, run_sequence_observed};
+use slam::tracking::tracker::TrackingState;
 
 use crate::bench_cmd::write_trajectory_plot;
 use crate::progress::Progress;
@@ -222,23 +221,7 @@ pub(crate) fn run(args: &RobustArgs) -> Result<()> {
     let (vocabulary, vocabulary_name): (Option<Arc<Vocabulary>>, String) =
         vocabulary_from(&args.vocabulary, &cache)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
-    let config = SystemConfig {
-        mode: Mode::Stereo,
-        backend: Backend::Cpu,
-        tracker: TrackerConfig::default(),
-        mapping: Some(MappingConfig::default()),
-        pipeline: true,
-        realtime_rate_hz: None,
-        max_frames: None,
-        mapping_thread: false,
-        vocabulary,
-        loop_correction: true,
-        global_ba: true,
-        confirm_loops: true,
-        initial_map: None,
-        stop: None,
-        profiler: None,
-    };
+    let config = SystemConfig { pipeline: true, vocabulary, ..SystemConfig::default() };
     let (metres, degrees) = (args.false_m, args.false_deg);
     let mut table = String::from(
         "| sequence | tier | frames with a pose | ATE (m) | RPE /100 m (m) | lost frames | relocalizations (false) | relocalizations refused | loops detected (false) | loops corrected | loops refused (would be false) |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",

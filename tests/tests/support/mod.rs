@@ -9,11 +9,10 @@ use dataset_io::{DatasetFormat, Sequence, Settings};
 use geometry::Trajectory;
 use metrics::{AlignMode, Delta, EvalOptions, Evaluation, evaluate};
 use slam::loop_closing::Vocabulary;
-use slam::mapping::MappingConfig;
 use slam::synth::builtin_trajectory;
 use slam::synth::{Layout, SynthConfig, cached_sequence};
-use slam::system::{Backend, Mode, RunReport, SequenceSetup, SystemConfig, run_sequence};
-use slam::tracking::tracker::{TrackerConfig, TrackingState};
+use slam::system::{Mode, RunReport, SequenceSetup, SystemConfig, run_sequence};
+use slam::tracking::tracker::TrackingState;
 
 /// Renders (once, cached under the target folder) a synthetic sequence along `poses`.
 pub(crate) fn synthetic(poses: Vec<geometry::Se3>, layout: Layout) -> PathBuf {
@@ -35,23 +34,7 @@ pub(crate) fn vocabulary() -> Arc<Vocabulary> {
 }
 
 pub(crate) fn config(mode: Mode, pipeline: bool, max_frames: Option<usize>) -> SystemConfig {
-    SystemConfig {
-        mode,
-        backend: Backend::Cpu,
-        tracker: TrackerConfig::default(),
-        mapping: Some(MappingConfig::default()),
-        pipeline,
-        realtime_rate_hz: None,
-        max_frames,
-        mapping_thread: false,
-        vocabulary: Some(vocabulary()),
-        loop_correction: true,
-        global_ba: true,
-        confirm_loops: true,
-        initial_map: None,
-        stop: None,
-        profiler: None,
-    }
+    SystemConfig { mode, pipeline, max_frames, vocabulary: Some(vocabulary()), ..SystemConfig::default() }
 }
 
 pub(crate) fn run(
