@@ -361,7 +361,7 @@ pub(crate) fn run(args: &RunArgs) -> Result<()> {
     }
 
     let estimate = report.trajectory();
-    let map_files = write_trajectories(&args.out, &report)?;
+    let map_files = write_trajectories(&args.out, &report, &estimate)?;
     let evaluation = sequence.ground_truth().and_then(|gt| evaluate(gt, &estimate, &sequence, mode));
     let mut summary = summary_json(args, &sequence, &config, &report, evaluation.as_ref());
     summary["vocabulary"] = json!(vocabulary_name);
@@ -467,17 +467,13 @@ fn system_config(
     })
 }
 
-/// Writes the first map's trajectories (every frame's in KITTI format, the tracked frames' in
-/// TUM) and those of the maps never merged into it; returns the extra files' names, each with a
-/// leading `, `.
-fn write_trajectories(out: &Path, report: &RunReport) -> Result<String> {
+/// Writes the first map's trajectories (every frame's in KITTI format, the tracked frames',
+/// `estimate`, in TUM) and those of the maps never merged into it; returns the extra files'
+/// names, each with a leading `, `.
+fn write_trajectories(out: &Path, report: &RunReport, estimate: &Trajectory) -> Result<String> {
     let every = report.every_frame_trajectory();
     dataset_io::write_trajectory(&out.join("trajectory_kitti.txt"), &every, TrajectoryFormat::Kitti)?;
-    dataset_io::write_trajectory(
-        &out.join("trajectory_tum.txt"),
-        &report.trajectory(),
-        TrajectoryFormat::Tum,
-    )?;
+    dataset_io::write_trajectory(&out.join("trajectory_tum.txt"), estimate, TrajectoryFormat::Tum)?;
     // Maps of the atlas never merged into the first: their own world, their own files.
     let mut map_files = String::new();
     for m in report.frame_maps().into_iter().filter(|&m| m != 0) {

@@ -167,6 +167,11 @@ fn raw_from_rectified(setup: &SequenceSetup) -> Option<Se3> {
     })
 }
 
+/// A rectified camera's `camera_from_world` as the raw left camera's, the pose reported.
+fn raw_pose(raw_from_rectified: Option<Se3>, pose: Se3) -> Se3 {
+    raw_from_rectified.map_or(pose, |raw_from_rectified| raw_from_rectified * pose)
+}
+
 /// Feeds every frame of `camera` through `extraction` to `each`, with the tracker. With
 /// `pipeline`, the next frame is extracted on a thread of its own while `each` tracks this one.
 ///
@@ -364,9 +369,7 @@ impl FrameSink<'_, '_> {
             tracking_start,
             self.profiler.now_ns(),
         );
-        if let Some(raw_from_rectified) = self.raw_from_rectified {
-            report.camera_from_world = report.camera_from_world.map(|p| raw_from_rectified * p);
-        }
+        report.camera_from_world = report.camera_from_world.map(|p| raw_pose(self.raw_from_rectified, p));
         if report.new_keyframe
             && let Some(kf) = tracker.reference_keyframe()
         {
@@ -399,7 +402,7 @@ impl FrameSink<'_, '_> {
             held.reference = Some((c.reference, c.frame_from_reference));
             held.camera_from_world = map.keyframe_pose(c.reference).map(|reference| {
                 let pose = c.frame_from_reference * reference;
-                self.raw_from_rectified.map_or(pose, |raw_from_rectified| raw_from_rectified * pose)
+                raw_pose(self.raw_from_rectified, pose)
             });
         }
     }
@@ -416,10 +419,7 @@ pub(super) fn final_poses(reports: &mut [FrameReport], map: &Map, raw_from_recti
         {
             let mut pose = frame_from_reference * reference;
             pose.rotation.renormalize();
-            report.camera_from_world = Some(match raw_from_rectified {
-                Some(raw_from_rectified) => raw_from_rectified * pose,
-                None => pose,
-            });
+            report.camera_from_world = Some(raw_pose(raw_from_rectified, pose));
         }
     }
 }
