@@ -9,7 +9,9 @@ use std::sync::Arc;
 
 use dataset_io::{DatasetFormat, Sequence, Settings, TrajectoryFormat};
 use slam::synth::{Layout, builtin_trajectory};
-use slam::system::{Backend, Mode, RunReport, SequenceSetup, SystemConfig, run_sequence};
+use slam::system::{
+    Backend, DEFAULT_MAPPING_LAG, MappingSchedule, Mode, RunReport, SequenceSetup, SystemConfig, run_sequence,
+};
 use slam::tracking::tracker::TrackerConfig;
 use support::{config, copy_sequence, poses, run, run_with, score, synthetic, vocabulary};
 
@@ -402,6 +404,48 @@ fn relocalizes_after_twenty_blank_frames() {
     support::blind_then_relocalized(640..660, 700, &|_| dataset_io::GrayImage::new(1241, 376));
 }
 
+/// The default schedule, local BAs lagged beside tracking, gives the same trajectory to the last
+/// bit whatever the threads: one local BA thread and one frame at a time against four BA threads
+/// and pipelined extraction, through the loop at frame ~318 and its global BA. Some keyframes are
+/// mapped in a hurry behind a BA in flight and some waited for, so both paths are crossed; lag 0
+/// is lock-step, which maps every keyframe in full.
+#[test]
+fn the_lagged_schedule_repeats_whatever_the_threads() {
+    let dir = synthetic(builtin_trajectory(400), Layout::KittiStereo);
+    let with = |ba_threads: usize, pipeline: bool, lag: usize| {
+        let base = config(Mode::Stereo, pipeline, None);
+        let mapping = base.mapping.map(|m| slam::mapping::MappingConfig { ba_threads, ..m });
+        run_with(
+            &dir,
+            DatasetFormat::Kitti,
+            &SystemConfig { mapping, mapping_schedule: MappingSchedule::Lagged(lag), ..base },
+        )
+    };
+    let (sequence, one) = with(1, false, DEFAULT_MAPPING_LAG);
+    let (_, four) = with(4, true, DEFAULT_MAPPING_LAG);
+    let poses = |r: &RunReport| {
+        r.frames.iter().map(|f| f.camera_from_world.map(|p| p.to_homogeneous())).collect::<Vec<_>>()
+    };
+    assert_eq!(
+        poses(&one),
+        poses(&four),
+        "same trajectory with 1 and 4 BA threads, with and without pipelining"
+    );
+    assert_eq!(one.keyframes, four.keyframes);
+    assert_eq!(one.map_points, four.map_points);
+    let hurried = one.mapping_reports().filter(|m| m.hurried).count();
+    let full = one.mapping_reports().filter(|m| m.ba_points > 0).count();
+    assert!(hurried > 0 && full > 0, "{hurried} keyframes hurried, {full} with a local BA");
+    check_accuracy("built-in stereo, lagged mapping, 400 frames", &sequence, &one, 0.2, 0.5);
+    check_loops("built-in stereo, lagged mapping", &sequence, &one, 1);
+    let (_, lock_step) = with(1, false, 0);
+    assert!(lock_step.mapping_reports().all(|m| !m.hurried), "lock-step maps every keyframe in full");
+    assert_eq!(
+        lock_step.frames.iter().filter(|f| !f.keyframes.is_empty()).count(),
+        lock_step.keyframe_reports().count()
+    );
+}
+
 /// Local mapping and loop closing on their own thread (ORB-SLAM2's layout), the global BA on
 /// another: not bit-reproducible, but as accurate, the loop at frame ~318 closed and globally
 /// adjusted, and the run ends (the mapping thread drains its queue, waits for the global BA and
@@ -414,14 +458,15 @@ fn mapping_on_its_own_thread() {
         let sequence = Arc::new(Sequence::open(&dir, DatasetFormat::Kitti).expect("open"));
         let settings = Settings::read(&dir.join("settings.yaml")).ok();
         let setup = SequenceSetup::new(&sequence, settings.as_ref(), Mode::Stereo).expect("setup");
-        let config = SystemConfig { mapping_thread: true, ..config(Mode::Stereo, true, None) };
+        let config =
+            SystemConfig { mapping_schedule: MappingSchedule::Free, ..config(Mode::Stereo, true, None) };
         let report = run_sequence(Arc::clone(&sequence), setup, &config, &mut |_| {}).expect("run");
         let _ = done.send((sequence, report));
     });
     let (sequence, report) =
         finished.recv_timeout(std::time::Duration::from_secs(600)).expect("the run ends within 10 minutes");
     assert!(report.background.iter().all(|k| k.mapping.is_some()), "keyframes were mapped on the thread");
-    assert!(!report.background.is_empty() && report.frames.iter().all(|f| f.keyframe.is_none()));
+    assert!(!report.background.is_empty() && report.frames.iter().all(|f| f.keyframes.is_empty()));
     check_accuracy("built-in stereo, mapping thread, 400 frames", &sequence, &report, 0.2, 0.5);
     check_loops("built-in stereo, mapping thread", &sequence, &report, 1);
     check_global_ba("built-in stereo, mapping thread", &report, 1..=report.loop_corrections().count());

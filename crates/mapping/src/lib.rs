@@ -4,9 +4,11 @@
 //! (`fusion`), the covisible window bundle-adjusted with the keyframes that see its points held
 //! fixed (`local_ba`), and redundant keyframes culled (`culling`).
 //!
-//! [`LocalMapper::process`] does all of it for one keyframe on a `&mut Map`; the facade calls it
-//! after each keyframe (lock-step, deterministic) or from its own thread
-//! ([`LocalMapper::process_shared`]).
+//! [`LocalMapper::process`] does all of it for one keyframe on a `&mut Map`.
+//! [`LocalMapper::process_shared`] does it on a map shared with tracking, in two halves that a
+//! caller may also call apart: [`LocalMapper::begin`] (the edits, then the local BA started on a
+//! thread of its own on a copy of its window) and [`LocalMapper::complete`] (the BA written back,
+//! keyframes culled), with tracking going on between the two.
 //!
 //! Differences from ORB-SLAM2:
 //! - New stereo points: ORB-SLAM2 matches the new keyframe with each neighbour by bag-of-words
@@ -27,6 +29,8 @@ use std::time::Instant;
 
 use geometry::Pinhole;
 use map::{KeyFrameId, Map, MapEdit, MapPointId, SharedMap, Window};
+
+pub use local_ba::LocalBa;
 
 /// Descriptor distance for accepting a match (ORB-SLAM2's `TH_LOW`).
 pub const TH_LOW: u32 = 50;
@@ -115,13 +119,42 @@ pub struct MappingReport {
     pub ba_outliers: usize,
     /// Keyframes erased as redundant.
     pub culled_keyframes: usize,
-    /// Wall time of the whole step, milliseconds.
+    /// Time spent on the whole step, milliseconds: the edits, the local BA and the culling (for a
+    /// keyframe mapped in two halves, not the time between them).
     pub total_ms: f64,
     /// Of which local BA, milliseconds.
     pub ba_ms: f64,
+    /// Of neither, the time [`LocalMapper::complete`] waited for the local BA's thread,
+    /// milliseconds.
+    pub ba_wait_ms: f64,
     /// Fusion, local BA and keyframe culling were left out because more keyframes were waiting
     /// (ORB-SLAM2's `CheckNewKeyFrames`; see [`LocalMapper::with_queue`]).
     pub hurried: bool,
+}
+
+/// A keyframe whose mapping [`LocalMapper::begin`] began: the map edits before local BA are
+/// made and its local BA ([`LocalBa`]) runs on a thread of its own until
+/// [`LocalMapper::complete`] writes it back.
+#[derive(Debug)]
+pub struct MappingInFlight {
+    keyframe: KeyFrameId,
+    report: MappingReport,
+    ba: Option<LocalBa>,
+    /// Whether local BA and keyframe culling follow (not for a keyframe already gone, nor one
+    /// mapped in a hurry).
+    rest: bool,
+}
+
+impl MappingInFlight {
+    /// The keyframe being mapped.
+    pub fn keyframe(&self) -> KeyFrameId {
+        self.keyframe
+    }
+
+    /// Whether its local BA is done (then [`LocalMapper::complete`] does not wait for it).
+    pub fn is_finished(&self) -> bool {
+        self.ba.as_ref().is_none_or(LocalBa::is_finished)
+    }
 }
 
 /// Local mapping state carried from keyframe to keyframe.
@@ -134,12 +167,14 @@ pub struct LocalMapper {
     queue: Option<Arc<AtomicUsize>>,
     /// Points created in the last keyframes, still on probation.
     recent: VecDeque<MapPointId>,
+    /// The keyframe being begun is mapped in a hurry ([`LocalMapper::begin`]).
+    hurry: bool,
 }
 
 impl LocalMapper {
     /// A mapper for `camera`.
     pub fn new(camera: MapperCamera, config: MappingConfig) -> Self {
-        Self { camera, config, aborts: Vec::new(), queue: None, recent: VecDeque::new() }
+        Self { camera, config, aborts: Vec::new(), queue: None, recent: VecDeque::new(), hurry: false }
     }
 
     /// The same mapper, its local BAs cut short at the next iteration (keeping the last accepted
@@ -159,9 +194,9 @@ impl LocalMapper {
         self
     }
 
-    /// Whether keyframes wait behind the one being mapped.
+    /// Whether keyframes wait behind the one being mapped, or it is to be mapped in a hurry.
     fn behind(&self) -> bool {
-        self.queue.as_ref().is_some_and(|w| w.load(Ordering::SeqCst) > 0)
+        self.hurry || self.queue.as_ref().is_some_and(|w| w.load(Ordering::SeqCst) > 0)
     }
 
     /// Processes a new keyframe; the map must already hold it with its tracked observations and
@@ -187,38 +222,64 @@ impl LocalMapper {
         report
     }
 
-    /// [`LocalMapper::process`] on a map shared with a tracking thread: the write lock is held
-    /// for the map edits, not for the bundle adjustment, which works on a copy of its window and
-    /// writes the result back.
+    /// [`LocalMapper::process`] on a map shared with a tracking thread: [`LocalMapper::begin`]
+    /// and, once its local BA is done, [`LocalMapper::complete`]. The write lock is held for the
+    /// map edits, not for the bundle adjustment, which works on a copy of its window.
     pub fn process_shared(&mut self, map: &SharedMap, keyframe: KeyFrameId) -> MappingReport {
+        let in_flight = self.begin(map, keyframe, false);
+        self.complete(map, in_flight)
+    }
+
+    /// The first half of [`LocalMapper::process_shared`]: the map edits before local BA
+    /// (connections, point culling, new points, fusion), then the local BA started on a thread
+    /// of its own on a copy of the keyframe's window. The map is free again on return; whatever
+    /// the caller does to it before [`LocalMapper::complete`] is kept (the BA's result is
+    /// written over it, as when tracking edits the map during a local BA of ORB-SLAM2's).
+    /// With `hurry`, the keyframe is mapped as when keyframes queue behind it
+    /// ([`LocalMapper::with_queue`]): new points only, no fusion, no local BA, no culling.
+    pub fn begin(&mut self, map: &SharedMap, keyframe: KeyFrameId, hurry: bool) -> MappingInFlight {
         let start = Instant::now();
-        let mut report = MappingReport::default();
-        let window = {
-            let mut m = map.write();
-            if m.keyframe(keyframe).is_none() {
-                return report;
-            }
-            self.prepare(&mut m, keyframe, &mut report);
-            if report.hurried {
-                report.total_ms = start.elapsed().as_secs_f64() * 1e3;
-                return report;
-            }
-            if self.config.local_ba && m.keyframes_in_map_of(keyframe) > 2 {
-                Window::local(&m, keyframe, &self.camera.scales)
-            } else {
-                None
-            }
-        };
-        if let Some(mut window) = window {
-            let ba_start = Instant::now();
-            let inliers = self.optimize(&mut window);
-            let mut m = map.write();
+        let mut in_flight =
+            MappingInFlight { keyframe, report: MappingReport::default(), ba: None, rest: false };
+        let mut m = map.write();
+        if m.keyframe(keyframe).is_none() {
+            return in_flight;
+        }
+        self.hurry = hurry;
+        self.prepare(&mut m, keyframe, &mut in_flight.report);
+        self.hurry = false;
+        in_flight.rest = !in_flight.report.hurried;
+        if in_flight.rest && self.config.local_ba && m.keyframes_in_map_of(keyframe) > 2 {
+            in_flight.ba =
+                Window::local(&m, keyframe, &self.camera.scales).map(|w| LocalBa::start(self.solver(), w));
+        }
+        in_flight.report.total_ms = start.elapsed().as_secs_f64() * 1e3;
+        in_flight
+    }
+
+    /// The second half of [`LocalMapper::process_shared`]: waits for the local BA that
+    /// [`LocalMapper::begin`] started, writes it back and culls redundant keyframes. Returns what
+    /// the whole keyframe's mapping did; its times are the work done (the edits, the BA, the
+    /// culling), not the time the BA waited to be written back.
+    pub fn complete(&mut self, map: &SharedMap, in_flight: MappingInFlight) -> MappingReport {
+        let MappingInFlight { keyframe, mut report, ba, rest } = in_flight;
+        if !rest {
+            return report;
+        }
+        let waiting = Instant::now();
+        let optimized = ba.and_then(LocalBa::join);
+        report.ba_wait_ms = waiting.elapsed().as_secs_f64() * 1e3;
+        let start = Instant::now();
+        let mut m = map.write();
+        let mut optimize_ms = 0.0;
+        if let Some((window, inliers, ms)) = optimized {
             (report.ba_keyframes, report.ba_points, report.ba_outliers) =
                 Self::apply(&mut m, &window, &inliers);
-            report.ba_ms = ba_start.elapsed().as_secs_f64() * 1e3;
+            optimize_ms = ms;
+            report.ba_ms = ms + start.elapsed().as_secs_f64() * 1e3;
         }
-        report.culled_keyframes = self.cull_keyframes(&mut map.write(), keyframe);
-        report.total_ms = start.elapsed().as_secs_f64() * 1e3;
+        report.culled_keyframes = self.cull_keyframes(&mut m, keyframe);
+        report.total_ms += optimize_ms + start.elapsed().as_secs_f64() * 1e3;
         report
     }
 

@@ -16,7 +16,7 @@ use slam::geometry::Trajectory;
 use slam::loop_closing::Vocabulary;
 use slam::metrics::plot;
 use slam::synth::{Layout, SynthConfig, builtin_trajectory, cached_sequence};
-use slam::system::{Backend, Mode, RunReport, SequenceSetup, SystemConfig, run_sequence};
+use slam::system::{Backend, MappingSchedule, Mode, RunReport, SequenceSetup, SystemConfig, run_sequence};
 
 use crate::eval::median;
 use crate::progress::Progress;
@@ -66,11 +66,10 @@ struct PaperArgs {
     /// Camera rate of Table II, Hz (KITTI: 10).
     #[arg(long, default_value_t = 10.0)]
     realtime_rate: f64,
-    /// Local mapping on its own thread beside tracking (ORB-SLAM2's layout, the paper's) instead
-    /// of in lock-step after each keyframe: faster, but the trajectory then depends on thread
-    /// timing, so the check that every version gives the same one is not made.
-    #[arg(long)]
-    mapping_thread: bool,
+    /// When local mapping runs beside tracking; on the free mapping thread the trajectory
+    /// depends on thread timing, so the check that every version gives the same one is not made.
+    #[command(flatten)]
+    schedule: crate::schedule::ScheduleArgs,
     /// Only the first N frames of each sequence.
     #[arg(long)]
     frames: Option<usize>,
@@ -258,7 +257,11 @@ fn run_paper(args: &PaperArgs) -> Result<()> {
         fps_groups.push((label, column.fps_medians));
     }
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let layout = if args.mapping_thread { "mapping thread" } else { "lock-step mapping" };
+    let layout = match args.schedule.schedule() {
+        MappingSchedule::Free => "free mapping thread".to_string(),
+        MappingSchedule::Lagged(0) => "lock-step mapping".to_string(),
+        MappingSchedule::Lagged(lag) => format!("mapping lagged by {lag} frames"),
+    };
     let machine =
         format!("{cores} cores; {layout}; median of {} runs; vocabulary {vocabulary_name}", args.runs);
     let (table1, table2) = tables.finish(&plan.versions, &machine, args.realtime_rate);
@@ -371,7 +374,7 @@ fn run_column(
             backend: v.backend,
             pipeline: v.pipeline,
             max_frames: args.frames,
-            mapping_thread: args.mapping_thread,
+            mapping_schedule: args.schedule.schedule(),
             vocabulary: vocabulary.clone(),
             ..SystemConfig::default()
         };
@@ -381,7 +384,7 @@ fn run_column(
             eprintln!("{} {mode_name}: {} run {}/{}", b.name, v.name, run + 1, args.runs);
             if plan.table1 {
                 let m = measure(&sequence, &setup, &base)?;
-                // Every lock-step run of every version gives the same trajectory.
+                // Every deterministic run of every version gives the same trajectory.
                 match &identical {
                     None => identical = Some(m.trajectory.clone()),
                     Some(t) => every_version_same &= *t == m.trajectory,
@@ -423,7 +426,8 @@ fn run_column(
     }
     column.results.push(json!({
         "sequence": b.name, "mode": mode_name,
-        "every_version_same_trajectory": (plan.table1 && !args.mapping_thread).then_some(every_version_same),
+        "every_version_same_trajectory":
+            (plan.table1 && args.schedule.schedule() != MappingSchedule::Free).then_some(every_version_same),
     }));
     Ok(column)
 }

@@ -9,6 +9,7 @@ mod progress;
 mod robust_cmd;
 mod run_cmd;
 mod run_output;
+mod schedule;
 mod synth_cmd;
 #[cfg(feature = "rerun")]
 mod viewer;

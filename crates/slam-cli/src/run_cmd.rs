@@ -66,13 +66,9 @@ pub(crate) struct RunArgs {
     /// Track without local mapping (to measure what it brings).
     #[arg(long)]
     no_mapping: bool,
-    /// Run local mapping on its own thread beside tracking (ORB-SLAM2's layout) instead of in
-    /// lock-step after each keyframe; the trajectory then depends on thread timing.
-    #[arg(long, conflicts_with_all = ["no_mapping", "deterministic"])]
-    mapping_thread: bool,
-    /// Same trajectory to the last bit on every run (local mapping in lock-step; the default).
-    #[arg(long)]
-    deterministic: bool,
+    /// When local mapping runs beside tracking.
+    #[command(flatten)]
+    schedule: crate::schedule::ScheduleArgs,
     /// Threads of local bundle adjustment (default: as many as the process may use); the
     /// trajectory does not depend on it.
     #[arg(long, value_parser = clap::value_parser!(u16).range(1..))]
@@ -456,7 +452,7 @@ fn system_config(
         pipeline: !args.no_pipeline,
         realtime_rate_hz: args.realtime.then_some(rate),
         max_frames: args.frames,
-        mapping_thread: args.mapping_thread && !args.deterministic,
+        mapping_schedule: args.schedule.schedule(),
         vocabulary,
         loop_correction: !args.no_loop_correction,
         global_ba: !args.no_global_ba,

@@ -10,7 +10,7 @@ use slam::dataset_io::{self, Sequence};
 use slam::geometry::Trajectory;
 use slam::geometry::nalgebra::Point3;
 use slam::metrics::{Evaluation, plot};
-use slam::system::{FrameReport, Mode, RunReport, SystemConfig};
+use slam::system::{FrameReport, MappingSchedule, Mode, RunReport, SystemConfig};
 use slam::tracking::tracker::TrackingState;
 
 use crate::eval::{mean, median};
@@ -28,7 +28,11 @@ pub(crate) fn frames_csv(report: &RunReport, resident_kib: &[Option<u64>]) -> St
             .copied()
             .flatten()
             .map_or(String::new(), |k| format!("{:.1}", k as f64 / 1024.0));
-        let mapping = f.keyframe.as_ref().and_then(|k| k.mapping);
+        // The keyframes completed at this frame, summed (more than one only when some were
+        // mapped in a hurry behind a lagged local BA).
+        let mapping: Vec<_> = f.keyframes.iter().filter_map(|k| k.mapping).collect();
+        let sum_ms = |ms: fn(&slam::mapping::MappingReport) -> f64| mapping.iter().map(ms).sum::<f64>();
+        let sum = |n: fn(&slam::mapping::MappingReport) -> usize| mapping.iter().map(n).sum::<usize>();
         let state = match (f.dropped, f.state) {
             (true, _) => "dropped",
             (false, TrackingState::Ok) => "ok",
@@ -45,14 +49,14 @@ pub(crate) fn frames_csv(report: &RunReport, resident_kib: &[Option<u64>]) -> St
             f.extract_ms,
             f.track_ms,
             f.map_wait_ms,
-            mapping.map_or(0.0, |m| m.total_ms),
-            mapping.map_or(0.0, |m| m.ba_ms),
-            mapping.map_or(0, |m| m.ba_keyframes),
-            mapping.map_or(0, |m| m.ba_points),
-            mapping.map_or(0, |m| m.culled_keyframes),
+            sum_ms(|m| m.total_ms),
+            sum_ms(|m| m.ba_ms),
+            sum(|m| m.ba_keyframes),
+            sum(|m| m.ba_points),
+            sum(|m| m.culled_keyframes),
             f.map_keyframes,
             f.map_points,
-            f.keyframe.as_ref().map_or(0, |k| k.refused_loops.len())
+            f.keyframes.iter().map(|k| k.refused_loops.len()).sum::<usize>()
         );
     }
     out
@@ -98,7 +102,7 @@ pub(crate) fn timings(report: &RunReport) -> Timings {
         fps: processed
             .iter()
             .map(|f| {
-                let mapping_ms = f.keyframe.as_ref().and_then(|k| k.mapping).map_or(0.0, |m| m.total_ms);
+                let mapping_ms: f64 = f.keyframes.iter().filter_map(|k| k.mapping).map(|m| m.total_ms).sum();
                 1e3 / (f.extract_ms + f.track_ms + mapping_ms).max(1e-6)
             })
             .collect(),
@@ -129,7 +133,11 @@ pub(crate) fn summary_json(
         "mode": format!("{:?}", config.mode).to_lowercase(),
         "backend": report.backend,
         "pipeline": config.pipeline,
-        "mapping_thread": config.mapping_thread,
+        "mapping_thread": config.mapping_schedule == MappingSchedule::Free,
+        "mapping_lag": match config.mapping_schedule {
+            MappingSchedule::Lagged(lag) => Some(lag),
+            MappingSchedule::Free => None,
+        },
         "ba_threads": config.mapping.map(|m| m.ba_threads),
         "realtime_rate_hz": config.realtime_rate_hz,
         "frames": report.frames.len(),

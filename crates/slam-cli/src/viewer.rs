@@ -108,10 +108,13 @@ impl Recording {
                 .with_colors([rerun::Color::from_rgb(40, 220, 80)])
                 .with_radii([2.0]),
         )?;
-        if let Some(l) = report.keyframe.as_ref().and_then(|k| k.loop_closure.as_ref()) {
+        let closed: Vec<_> = report.keyframes.iter().filter_map(|k| k.loop_closure.as_ref()).collect();
+        if !closed.is_empty() {
             let map = view.map.read();
-            if let (Some(a), Some(b)) = (map.keyframe(l.current), map.keyframe(l.matched)) {
-                self.loops.push([centre(&a.camera_from_world), centre(&b.camera_from_world)]);
+            for l in closed {
+                if let (Some(a), Some(b)) = (map.keyframe(l.current), map.keyframe(l.matched)) {
+                    self.loops.push([centre(&a.camera_from_world), centre(&b.camera_from_world)]);
+                }
             }
             drop(map);
             rec.log(

@@ -15,7 +15,7 @@ use loop_closing::{
     LoopDetector, OpenSeam, RefusedLoop, SEAM_BA_ITERATIONS, SeamCrossing, SeamWatch, loop_crossing,
 };
 use map::{KeyFrameId, MapIndex, SharedMap};
-use mapping::{LocalMapper, MapperCamera, MappingReport};
+use mapping::{LocalMapper, MapperCamera, MappingInFlight, MappingReport};
 
 /// In lock-step mode, the global BA after a loop is written back when this many more keyframes
 /// have been mapped (it runs meanwhile; ORB-SLAM2's takes about this long at KITTI rates).
@@ -56,6 +56,13 @@ pub(crate) struct WorkerConfig {
     pub(crate) global_ba: bool,
     /// Write a finished global BA back at once (mapping thread) rather than at the fixed point.
     pub(crate) join_when_done: bool,
+}
+
+/// A keyframe between [`KeyframeWorker::begin`] and [`KeyframeWorker::complete`].
+#[derive(Debug)]
+pub(crate) struct KeyframeInFlight {
+    keyframe: KeyFrameId,
+    mapping: Option<MappingInFlight>,
 }
 
 /// Local mapping and loop closing state, carried from keyframe to keyframe.
@@ -99,10 +106,29 @@ impl KeyframeWorker {
     }
 
     /// Maps `keyframe`, looks for a loop it closes and corrects it, and writes back a global BA
-    /// that is due. Each step takes the map's lock only for as long as it needs it.
+    /// that is due: [`Self::begin`], then [`Self::complete`]. Each step takes the map's lock only
+    /// for as long as it needs it.
     pub(crate) fn process(&mut self, map: &SharedMap, keyframe: KeyFrameId) -> KeyframeReport {
+        let in_flight = self.begin(map, keyframe, false);
+        self.complete(map, in_flight)
+    }
+
+    /// The first half of [`Self::process`]: local mapping's edits, its local BA started on a
+    /// thread of its own, or, with `hurry`, new points only ([`LocalMapper::begin`]).
+    pub(crate) fn begin(&mut self, map: &SharedMap, keyframe: KeyFrameId, hurry: bool) -> KeyframeInFlight {
+        KeyframeInFlight { keyframe, mapping: self.mapper.as_mut().map(|m| m.begin(map, keyframe, hurry)) }
+    }
+
+    /// The second half of [`Self::process`]: the local BA written back and keyframes culled
+    /// ([`LocalMapper::complete`]), a global BA that is due written back, then loop detection and
+    /// correction.
+    pub(crate) fn complete(&mut self, map: &SharedMap, in_flight: KeyframeInFlight) -> KeyframeReport {
+        let KeyframeInFlight { keyframe, mapping } = in_flight;
         let mut report = KeyframeReport { keyframe, ..KeyframeReport::default() };
-        report.mapping = self.mapper.as_mut().map(|m| m.process_shared(map, keyframe));
+        report.mapping = match (self.mapper.as_mut(), mapping) {
+            (Some(mapper), Some(mapping)) => Some(mapper.complete(map, mapping)),
+            _ => None,
+        };
         self.processed += 1;
         let due = self.global_ba.as_ref().is_some_and(|(ba, started)| {
             if self.config.join_when_done {

@@ -2,8 +2,9 @@
 //! two threads), tracking and local mapping; with pipelining, frame N+1 is extracted on its own
 //! thread while frame N is tracked and mapped. What follows each keyframe — local mapping, loop
 //! detection and correction, the global BA a correction starts (on a thread of its own) — runs
-//! in lock-step after the keyframe (deterministic) or, with [`SystemConfig::mapping_thread`], on
-//! the mapping thread. In real-time mode
+//! at points fixed by the frame sequence, its local BA beside the tracking of the next frames
+//! ([`MappingSchedule::Lagged`], deterministic), or on ORB-SLAM2's free mapping thread
+//! ([`MappingSchedule::Free`]). In real-time mode
 //! frames arrive at the camera rate and a frame that arrives while the system is still busy is
 //! dropped when a newer one is there (the newest frame wins).
 
@@ -24,6 +25,7 @@ use vx_graph::Profiler;
 pub use crate::keyframes::{GLOBAL_BA_JOIN_KEYFRAMES, KeyframeReport};
 
 mod camera;
+mod lagged;
 mod run;
 
 use run::run;
@@ -53,6 +55,39 @@ pub enum Backend {
     Gpu,
 }
 
+/// Frames tracked while a keyframe's local BA runs, by default ([`MappingSchedule::Lagged`]).
+pub const DEFAULT_MAPPING_LAG: usize = 4;
+
+/// When a keyframe's local mapping and loop closing run, relative to tracking.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MappingSchedule {
+    /// At points fixed by the frame sequence, so that the trajectory is the same to the last
+    /// bit on every run, whatever the thread timing, the core count or the extraction backend.
+    /// The keyframe a frame makes is mapped in two halves on tracking's thread. Right after
+    /// that frame: local mapping's edits (point culling, new points, fusion), then its local BA
+    /// started on a thread of its own on a copy of its window. The BA runs while the next `lag`
+    /// tracked frames are tracked against the map without it; before the one after them (or
+    /// before the next keyframe's first half, if that comes sooner) it is written back,
+    /// keyframes are culled, and loops are detected and corrected. Tracking waits there only
+    /// when the BA is not done yet. While a keyframe is in flight, tracking decides keyframes
+    /// as ORB-SLAM2's does beside a busy mapping thread (`tracking::mapping_status`), its
+    /// "busy" being that rule, not a clock; a running local BA is never cut short.
+    ///
+    /// `Lagged(0)` is lock-step: every keyframe is wholly mapped before the next frame.
+    Lagged(usize),
+    /// ORB-SLAM2's layout: local mapping and loop closing on a thread of their own, taking each
+    /// keyframe as soon as they can, tracking holding keyframes back while mapping is busy and
+    /// cutting its local BA short, the global BA written back as soon as it is done. Faster
+    /// where mapping lags far behind, but the trajectory depends on thread timing.
+    Free,
+}
+
+impl Default for MappingSchedule {
+    fn default() -> Self {
+        Self::Lagged(DEFAULT_MAPPING_LAG)
+    }
+}
+
 /// How the system runs.
 #[derive(Clone, Debug)]
 pub struct SystemConfig {
@@ -72,12 +107,8 @@ pub struct SystemConfig {
     pub realtime_rate_hz: Option<f64>,
     /// Process only the first this many frames of the sequence.
     pub max_frames: Option<usize>,
-    /// Run local mapping on its own thread beside tracking, as ORB-SLAM2 does, instead of in
-    /// lock-step after each keyframe. Tracking then holds keyframes back while mapping is busy
-    /// and interrupts its local BA, as ORB-SLAM2's does (`tracking::mapping_status`). Faster
-    /// where cores are free, but the trajectory then depends on thread timing (lock-step is the
-    /// deterministic mode).
-    pub mapping_thread: bool,
+    /// When each keyframe's local mapping and loop closing run, relative to tracking.
+    pub mapping_schedule: MappingSchedule,
     /// The bag-of-words vocabulary for reference-keyframe tracking, keyframe indexing and
     /// relocalization ([`crate::vocabulary`]); `None` tracks without (no relocalization).
     pub vocabulary: Option<Arc<Vocabulary>>,
@@ -107,7 +138,8 @@ pub struct SystemConfig {
     pub profiler: Option<Arc<Profiler>>,
 }
 
-/// Stereo, CPU extraction, ORB-SLAM2's tracking and local mapping thresholds in lock-step, every
+/// Stereo, CPU extraction, ORB-SLAM2's tracking and local mapping thresholds, mapping lagged by
+/// [`DEFAULT_MAPPING_LAG`] frames (deterministic), every
 /// frame as fast as possible; loop correction with confirmation and the global BA once a
 /// vocabulary is set (none is); no map to start from, no stop flag, no profiler.
 impl Default for SystemConfig {
@@ -120,7 +152,7 @@ impl Default for SystemConfig {
             pipeline: false,
             realtime_rate_hz: None,
             max_frames: None,
-            mapping_thread: false,
+            mapping_schedule: MappingSchedule::default(),
             vocabulary: None,
             loop_correction: true,
             confirm_loops: true,
@@ -316,12 +348,15 @@ pub struct FrameReport {
     pub extract_ms: f64,
     /// Tracking, milliseconds (its wait for the map included).
     pub track_ms: f64,
-    /// Of `track_ms`, the wait for the shared map held by local mapping or loop correction
-    /// (zero in lock-step mode), milliseconds.
+    /// The wait for the map before or after this frame, milliseconds: of `track_ms`, for the
+    /// shared map held by the free mapping thread; with a lagged schedule, for the local BA of
+    /// the keyframe completed at this frame (zero in lock-step).
     pub map_wait_ms: f64,
-    /// In lock-step mode, what was done for the keyframe it made (local mapping, loop closing);
-    /// with a mapping thread that is in [`RunReport::background`].
-    pub keyframe: Option<KeyframeReport>,
+    /// With a lagged schedule (lock-step included), what was done for the keyframes completed at
+    /// this frame (local mapping, loop closing), in order: in lock-step the one this frame made,
+    /// else those made up to the lag's frames before; on the free mapping thread that is in
+    /// [`RunReport::background`].
+    pub keyframes: Vec<KeyframeReport>,
     /// Problems with its input that the run went on from (a missing right image, say).
     pub warnings: Vec<String>,
     /// Its reference keyframe and `frame_from_reference` when tracked: at the end of the run
@@ -330,8 +365,7 @@ pub struct FrameReport {
     /// The map of the atlas its pose is in ([`map::atlas`]): 0 for the run's first map, and a
     /// map merged into another counts as that one (in the [`RunReport`], after every merge).
     pub map: Option<MapIndex>,
-    /// Keyframes in the map once the frame (and, in lock-step mode, its keyframe's local mapping
-    /// and loop closing) is done.
+    /// Keyframes in the map once the frame (and what was done for keyframes at it) is done.
     pub map_keyframes: usize,
     /// Map points in the map at the same moment.
     pub map_points: usize,
@@ -346,8 +380,9 @@ pub struct RunReport {
     pub keyframes: usize,
     /// Map points at the end.
     pub map_points: usize,
-    /// With a mapping thread, its report for each keyframe in order (in lock-step mode each
-    /// keyframe's [`FrameReport`] carries it instead).
+    /// The free mapping thread's report for each keyframe in order; with a lagged schedule, the
+    /// reports of the keyframes still in flight after the last frame (the others are in
+    /// [`FrameReport::keyframes`]).
     pub background: Vec<KeyframeReport>,
     /// A global BA still running when the last frame was done, waited for and written back.
     pub final_global_ba: Option<GlobalBaReport>,
@@ -426,7 +461,7 @@ impl RunReport {
 
     /// What was done for each keyframe, in order, whichever thread did it.
     pub fn keyframe_reports(&self) -> impl Iterator<Item = &KeyframeReport> {
-        self.frames.iter().filter_map(|f| f.keyframe.as_ref()).chain(&self.background)
+        self.frames.iter().flat_map(|f| &f.keyframes).chain(&self.background)
     }
 
     /// Local mapping of each keyframe.

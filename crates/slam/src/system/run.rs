@@ -21,8 +21,10 @@ use tracking::tracker::{ConfirmedFrame, Tracker, TrackerConfig, TrackingState};
 use vx_graph::{Profiler, Target};
 
 use super::camera::{Camera, raised};
+use super::lagged::Lagged;
 use super::{
-    FrameReport, FrameView, Mode, RunReport, SequenceSetup, SystemConfig, SystemError, mapper_camera,
+    FrameReport, FrameView, MappingSchedule, Mode, RunReport, SequenceSetup, SystemConfig, SystemError,
+    mapper_camera,
 };
 use crate::extraction::{Extracted, Extraction, Outcome};
 use crate::keyframes::{KeyframeReport, KeyframeWorker, WorkerConfig};
@@ -48,22 +50,26 @@ pub(super) fn run(
     let extraction = Extraction::new(setup.clone(), config.mode, config.backend, Arc::clone(&profiler))?;
     let backend = extraction.backend.clone();
     let monocular = config.mode == Mode::Monocular;
-    // Beside a mapping thread, tracking holds keyframes back while mapping is busy and
-    // interrupts its local BA, as ORB-SLAM2 does; in lock-step mapping is always idle.
-    let mapping_status = config.mapping_thread.then(MappingStatus::new);
-    let mut tracker = tracker(config, mapping_status.as_ref());
+    // While mapping is busy, tracking holds keyframes back as ORB-SLAM2 does; lagged, "busy" is
+    // a keyframe in flight, which only the frame sequence decides.
+    let mapping_status = MappingStatus::new();
+    let mut tracker = tracker(config, &mapping_status);
     // The extractor's own scales (a running product, as ORB-SLAM2's), not powers.
     let mapper_camera = mapper_camera(&setup.camera, setup.orb.scales(), monocular);
-    let worker = keyframe_worker(config, mapper_camera, mapping_status.as_ref());
+    let worker = keyframe_worker(config, mapper_camera, &mapping_status);
     let raw_from_rectified = raw_from_rectified(&setup);
     let is_stopped = || raised(config.stop.as_ref());
     let shared = tracker.shared_map();
     let (mut reports, background, final_global_ba) = std::thread::scope(|scope| {
-        // With a mapping thread, keyframes go to it through a channel; without, they are mapped
-        // in lock-step before the next frame is tracked.
-        let mut keyframes = match mapping_status {
-            Some(status) => Keyframes::spawn(scope, &shared, worker, config.stop.clone(), &profiler, status),
-            None => Keyframes::LockStep(Box::new(worker)),
+        // On the free mapping thread, keyframes go to it through a channel; lagged, each is
+        // begun after its frame and completed at its fixed point.
+        let mut keyframes = match config.mapping_schedule {
+            MappingSchedule::Free => {
+                Keyframes::spawn(scope, &shared, worker, config.stop.clone(), &profiler, mapping_status)
+            }
+            MappingSchedule::Lagged(lag) => {
+                Keyframes::Lagged(Box::new(Lagged::new(worker, lag, mapping_status)))
+            }
         };
         let mut sink = FrameSink {
             timestamps: &timestamps,
@@ -84,7 +90,8 @@ pub(super) fn run(
             &mut |tracker, outcome, dropped| sink.finish(tracker, outcome, dropped),
         )?;
         let reports = sink.reports;
-        let (background, final_global_ba) = keyframes.finish(&shared, is_stopped())?;
+        let last_frame = reports.last().map_or(0, |r| r.index as u64);
+        let (background, final_global_ba) = keyframes.finish(&shared, &profiler, last_frame, is_stopped())?;
         Ok::<_, SystemError>((reports, background, final_global_ba))
     })?;
     let stopped = is_stopped() && reports.len() < count;
@@ -107,9 +114,9 @@ pub(super) fn run(
     })
 }
 
-/// The tracker of `config`: its thresholds, the map and vocabulary it starts with, and the
-/// mapping thread's status when there is one.
-pub(super) fn tracker(config: &SystemConfig, mapping_status: Option<&MappingStatus>) -> Tracker {
+/// The tracker of `config`: its thresholds, the map and vocabulary it starts with, and
+/// mapping's status as its keyframe decision reads it.
+pub(super) fn tracker(config: &SystemConfig, mapping_status: &MappingStatus) -> Tracker {
     let monocular = config.mode == Mode::Monocular;
     let mut tracker = Tracker::new(TrackerConfig { monocular, ..config.tracker });
     if let Some(map) = &config.initial_map {
@@ -118,28 +125,29 @@ pub(super) fn tracker(config: &SystemConfig, mapping_status: Option<&MappingStat
     if let Some(v) = &config.vocabulary {
         tracker = tracker.with_vocabulary(Arc::clone(v) as Arc<dyn map::bow::BowEncoder>);
     }
-    if let Some(status) = mapping_status {
-        tracker = tracker.with_mapping_status(status.clone());
-    }
-    tracker
+    tracker.with_mapping_status(mapping_status.clone())
 }
 
 /// What follows each keyframe under `config`: local mapping (none when only localizing or when
-/// `config.mapping` is `None`; it aborts on the stop flag and, beside tracking, when tracking
-/// interrupts it), loop detection and correction, the global BA.
+/// `config.mapping` is `None`; it aborts on the stop flag and, on the free mapping thread, when
+/// tracking interrupts it or hurries while keyframes queue), loop detection and correction, the
+/// global BA.
 pub(super) fn keyframe_worker(
     config: &SystemConfig,
     camera: MapperCamera,
-    mapping_status: Option<&MappingStatus>,
+    mapping_status: &MappingStatus,
 ) -> KeyframeWorker {
+    let free = config.mapping_schedule == MappingSchedule::Free;
     let localizing = config.tracker.localization_only;
     let mapper = config.mapping.filter(|_| !localizing).map(|c| {
         let mut mapper = LocalMapper::new(camera.clone(), c);
         if let Some(stop) = &config.stop {
             mapper = mapper.with_abort(Arc::clone(stop));
         }
-        if let Some(status) = mapping_status {
-            mapper = mapper.with_abort(status.interrupt_flag()).with_queue(status.waiting_counter());
+        if free {
+            mapper = mapper
+                .with_abort(mapping_status.interrupt_flag())
+                .with_queue(mapping_status.waiting_counter());
         }
         mapper
     });
@@ -149,7 +157,7 @@ pub(super) fn keyframe_worker(
             correct_loops: config.loop_correction,
             confirm_loops: config.confirm_loops,
             global_ba: config.global_ba,
-            join_when_done: config.mapping_thread,
+            join_when_done: free,
         },
         camera,
         mapper,
@@ -233,8 +241,9 @@ pub(super) enum Keyframes<'scope> {
         /// Its reports for each keyframe and the global BA it finished with.
         handle: ScopedJoinHandle<'scope, (Vec<KeyframeReport>, Option<GlobalBaReport>)>,
     },
-    /// Processed in lock-step before the next frame is tracked (deterministic).
-    LockStep(Box<KeyframeWorker>),
+    /// Begun after the frame that made them, completed at a point fixed by the frame sequence
+    /// (deterministic; lag 0 is lock-step).
+    Lagged(Box<Lagged>),
 }
 
 impl<'scope> Keyframes<'scope> {
@@ -270,43 +279,47 @@ impl<'scope> Keyframes<'scope> {
         Self::Thread { sender, status, handle }
     }
 
-    /// Hands keyframe `kf` of frame `frame_no` on: queued for the mapping thread, or processed
-    /// now (its report returned).
+    /// Before a frame is tracked: lagged keyframes whose point has come are completed (their
+    /// reports returned).
+    fn before_frame(
+        &mut self,
+        shared: &SharedMap,
+        profiler: &Profiler,
+        frame_no: u64,
+    ) -> Vec<KeyframeReport> {
+        match self {
+            Self::Thread { .. } => Vec::new(),
+            Self::Lagged(lagged) => lagged.before_frame(shared, profiler, frame_no),
+        }
+    }
+
+    /// Hands keyframe `kf` of frame `frame_no` on: queued for the mapping thread, or begun (the
+    /// reports of keyframes completed now returned: this one, without a lag).
     fn add(
         &mut self,
         shared: &SharedMap,
         profiler: &Profiler,
         kf: KeyFrameId,
         frame_no: u64,
-    ) -> Option<KeyframeReport> {
+    ) -> Vec<KeyframeReport> {
         match self {
             Self::Thread { sender, status, .. } => {
                 status.queued();
                 let _ = sender.send((kf, frame_no));
-                None
+                Vec::new()
             }
-            Self::LockStep(worker) => {
-                let start = profiler.now_ns();
-                let report = worker.process(shared, kf);
-                profiler.record_span(
-                    "keyframes",
-                    "keyframe",
-                    Target::Cpu,
-                    frame_no,
-                    start,
-                    profiler.now_ns(),
-                );
-                Some(report)
-            }
+            Self::Lagged(lagged) => lagged.add(shared, profiler, kf, frame_no),
         }
     }
 
-    /// After the last frame: the mapping thread maps what is queued and ends, or the lock-step
-    /// worker finishes; the mapping thread's keyframe reports and the last global BA (abandoned
-    /// when `stopped`).
+    /// After the last frame, frame `frame_no`: the mapping thread maps what is queued and ends,
+    /// or the lagged keyframes in flight are completed and the worker finishes; the keyframe
+    /// reports made after the last frame's and the last global BA (abandoned when `stopped`).
     fn finish(
         self,
         shared: &SharedMap,
+        profiler: &Profiler,
+        frame_no: u64,
         stopped: bool,
     ) -> Result<(Vec<KeyframeReport>, Option<GlobalBaReport>), SystemError> {
         match self {
@@ -314,9 +327,7 @@ impl<'scope> Keyframes<'scope> {
                 drop(sender);
                 handle.join().map_err(|_| SystemError::Thread("local mapping"))
             }
-            Self::LockStep(mut worker) => {
-                Ok((Vec::new(), if stopped { worker.cancel() } else { worker.finish(shared) }))
-            }
+            Self::Lagged(lagged) => Ok(lagged.finish(shared, profiler, frame_no, stopped)),
         }
     }
 }
@@ -350,7 +361,9 @@ impl FrameSink<'_, '_> {
                 return;
             }
         };
-        let (frame_no, tracking_start) = (extracted.frame.index as u64, self.profiler.now_ns());
+        let frame_no = extracted.frame.index as u64;
+        let completed = self.keyframes.before_frame(self.shared, self.profiler, frame_no);
+        let tracking_start = self.profiler.now_ns();
         let resets = tracker.resets();
         let (mut report, confirmed) = track(tracker, extracted);
         self.confirm(&confirmed);
@@ -370,11 +383,14 @@ impl FrameSink<'_, '_> {
             self.profiler.now_ns(),
         );
         report.camera_from_world = report.camera_from_world.map(|p| raw_pose(self.raw_from_rectified, p));
+        report.keyframes = completed;
         if report.new_keyframe
             && let Some(kf) = tracker.reference_keyframe()
         {
-            report.keyframe = self.keyframes.add(self.shared, self.profiler, kf, frame_no);
+            report.keyframes.extend(self.keyframes.add(self.shared, self.profiler, kf, frame_no));
         }
+        report.map_wait_ms +=
+            report.keyframes.iter().filter_map(|k| k.mapping).map(|m| m.ba_wait_ms).sum::<f64>();
         report.set_map_size(&self.shared.read());
         let matches = if self.with_matches { tracker.last_matches() } else { Vec::new() };
         (self.on_frame)(&report, &FrameView { map: self.shared, matches: &matches });
@@ -454,7 +470,7 @@ fn dropped_report(index: usize, timestamp_s: f64, state: TrackingState) -> Frame
         extract_ms: 0.0,
         track_ms: 0.0,
         map_wait_ms: 0.0,
-        keyframe: None,
+        keyframes: Vec::new(),
         warnings: Vec::new(),
         reference: None,
         map: None,
@@ -482,7 +498,7 @@ fn track(tracker: &mut Tracker, extracted: Extracted) -> (FrameReport, Vec<Confi
         extract_ms,
         track_ms: start.elapsed().as_secs_f64() * 1e3,
         map_wait_ms: result.map_wait.as_secs_f64() * 1e3,
-        keyframe: None,
+        keyframes: Vec::new(),
         warnings,
         reference,
         map: None,
