@@ -10,7 +10,7 @@
 # ../shared/data/kitti/poses), SEQS (default "03 04 05 06"), RUNS (default 3), CORES (a taskset
 # list; default: all), BACKENDS (default "cpu"), SCHEDULES (default "lag4 free": lagN is
 # `--mapping-lag N`, free is `--mapping-thread`), SEQ_DIR (default /tmp/paper-replays),
-# OUT (default out/determinism).
+# CACHE (`slam run --cache`, where the built-in vocabulary is kept), OUT (default out/determinism).
 set -eu
 SLAM=${SLAM:-target/release/slam}
 [ -x "$SLAM" ] || { echo "no slam binary at $SLAM: cargo build --release -p slam-cli, or set SLAM" >&2; exit 1; }
@@ -23,6 +23,8 @@ SCHEDULES=${SCHEDULES:-"lag4 free"}
 SEQ_DIR=${SEQ_DIR:-/tmp/paper-replays}
 OUT=${OUT:-out/determinism}
 mkdir -p "$SEQ_DIR" "$OUT"
+cache=()
+[ -n "${CACHE:-}" ] && cache=(--cache "$CACHE")
 echo "| sequence | schedule | backend | cores | run | frames/s | ATE m | keyframes | same bytes as the first deterministic run |"
 echo "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
 for n in $SEQS; do
@@ -41,7 +43,7 @@ for n in $SEQS; do
     for backend in $BACKENDS; do
       for run in $(seq 1 "$RUNS"); do
         o="$OUT/K$n-$schedule-$backend-$CORES-$run"
-        taskset -c "$CORES" "$SLAM" run --dataset "$d" --backend "$backend" "${flags[@]}" --out "$o" > "$o.log" 2>&1 \
+        taskset -c "$CORES" "$SLAM" run --dataset "$d" --backend "$backend" "${flags[@]}" "${cache[@]}" --out "$o" > "$o.log" 2>&1 \
           || { echo "| K$n | $schedule | $backend | $CORES | $run | failed: $o.log | | | |"; continue; }
         same="—"
         if [ "$schedule" != free ]; then

@@ -2,8 +2,8 @@
 # The paper's Tables I and II on the synthetic replays of KITTI 03–06, with the CPU restricted to
 # a few cores (the paper's Jetson TX2 has 6), as docs/RESULTS.md reports them.
 #
-#   benches/paper_tables.sh [STEP...]      steps: t1lock t1thread t2thread t1mono t1monothread t2mono
-#                                          (default t1lock)
+#   benches/paper_tables.sh [STEP...]      steps: t1 t1lock t1thread t2 t2thread t1mono t1monothread
+#                                          t2mono (default t1)
 #
 # Environment: SLAM (the binary; default target/release/slam, else `slam` on PATH), POSES (KITTI
 # poses/NN.txt; default ../shared/data/kitti/poses), SEQS (default "03 04 05 06"), CORES (a
@@ -11,10 +11,13 @@
 # sequence), SEQ_DIR (where replays are rendered; default /tmp/paper-replays), OUT (default
 # out/paper-tables; one folder per step).
 #
-#   t1lock    Table I, local mapping in lock-step (all versions give the same trajectory)
+#   t1        Table I, local BAs lagged beside tracking (the default; all versions give the same
+#             trajectory)
+#   t1lock    Table I, local mapping in lock-step (--mapping-lag 0)
 #   t1thread  Table I, local mapping on its own thread (ORB-SLAM2's layout)
-#   t2thread  Table II at 10 Hz, mapping thread (takes each sequence's length in real time)
-#   t1mono    Table I, monocular, lock-step
+#   t2        Table II at 10 Hz, lagged (takes each sequence's length in real time)
+#   t2thread  Table II at 10 Hz, free mapping thread
+#   t1mono    Table I, monocular, lagged
 #   t1monothread  Table I, monocular, mapping thread
 #   t2mono    Table II, monocular, mapping thread
 set -eu
@@ -40,15 +43,17 @@ for n in $SEQS; do
 done
 frames=()
 [ -n "${FRAMES:-}" ] && frames=(--frames "$FRAMES")
-for step in "${@:-t1lock}"; do
+for step in "${@:-t1}"; do
   case $step in
-    t1lock) args=(--tables 1) ;;
+    t1) args=(--tables 1) ;;
+    t1lock) args=(--tables 1 --mapping-lag 0) ;;
+    t2) args=(--tables 2) ;;
     t1thread) args=(--tables 1 --mapping-thread) ;;
     t2thread) args=(--tables 2 --mapping-thread) ;;
     t1mono) args=(--modes mono --tables 1) ;;
     t1monothread) args=(--modes mono --tables 1 --mapping-thread) ;;
     t2mono) args=(--modes mono --tables 2 --mapping-thread) ;;
-    *) echo "unknown step $step (t1lock t1thread t2thread t1mono t1monothread t2mono)" >&2; exit 1 ;;
+    *) echo "unknown step $step (t1 t1lock t1thread t2 t2thread t1mono t1monothread t2mono)" >&2; exit 1 ;;
   esac
   start=$(date +%s)
   mkdir -p "$OUT/$step"

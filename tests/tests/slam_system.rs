@@ -446,6 +446,39 @@ fn the_lagged_schedule_repeats_whatever_the_threads() {
     );
 }
 
+/// Which frames a paced run drops depends on timing; nothing after that does: the frames it kept,
+/// replayed as fast as possible, give its trajectory to the last bit. The paced run's observer
+/// stalls 80 ms on every tenth frame, over two frame periods at 30 Hz, so frames are dropped on
+/// any machine.
+#[test]
+fn a_paced_run_replays_exactly_from_the_frames_it_kept() {
+    let dir = synthetic(builtin_trajectory(200), Layout::KittiStereo);
+    let sequence = Arc::new(Sequence::open(&dir, DatasetFormat::Kitti).expect("open"));
+    let settings = Settings::read(&dir.join("settings.yaml")).ok();
+    let setup = SequenceSetup::new(&sequence, settings.as_ref(), Mode::Stereo).expect("setup");
+    let paced = SystemConfig { realtime_rate_hz: Some(30.0), ..config(Mode::Stereo, true, None) };
+    let stall = |f: &slam::system::FrameReport| {
+        if f.index.is_multiple_of(10) {
+            std::thread::sleep(std::time::Duration::from_millis(80));
+        }
+    };
+    let first =
+        run_sequence(Arc::clone(&sequence), setup.clone(), &paced, &mut |f| stall(f)).expect("paced run");
+    let kept: std::collections::BTreeSet<usize> =
+        first.frames.iter().filter(|f| !f.dropped).map(|f| f.index).collect();
+    assert!(kept.len() < first.frames.len(), "{} of {} frames kept", kept.len(), first.frames.len());
+    let replay = SystemConfig { kept_frames: Some(Arc::new(kept)), ..config(Mode::Stereo, true, None) };
+    let second = run_sequence(sequence, setup, &replay, &mut |_| {}).expect("replay");
+    let poses = |r: &RunReport| {
+        r.frames
+            .iter()
+            .map(|f| (f.dropped, f.camera_from_world.map(|p| p.to_homogeneous())))
+            .collect::<Vec<_>>()
+    };
+    assert!(second.tracked() > 150, "{} frames tracked", second.tracked());
+    assert_eq!(poses(&first), poses(&second), "the replay of the kept frames is the paced run");
+}
+
 /// Local mapping and loop closing on their own thread (ORB-SLAM2's layout), the global BA on
 /// another: not bit-reproducible, but as accurate, the loop at frame ~318 closed and globally
 /// adjusted, and the run ends (the mapping thread drains its queue, waits for the global BA and

@@ -2,7 +2,7 @@
 //! (`LoopClosing::RunGlobalBundleAdjustment`), on its own thread.
 //!
 //! [`GlobalBa::start`] copies the whole map into a [`map::Window`] (the caller holds the map
-//! only for that) and optimizes it on a thread named `global-ba`: plain Levenberg–Marquardt, at
+//! only for that) and optimizes it on a thread named `global-ba`: Huber-robust Levenberg–Marquardt, at
 //! most [`GLOBAL_BA_ITERATIONS`] iterations after a loop (ORB-SLAM2's 10) and
 //! [`crate::seam::SEAM_BA_ITERATIONS`] after a seam is crossed, the first keyframe fixed. Tracking and local mapping go on meanwhile, adding
 //! keyframes and points the copy does not have. [`GlobalBa::join`] waits for it, and
@@ -84,15 +84,18 @@ impl GlobalBa {
                         .map(|o| BaObservation::new(o.pose, o.point, o.uv, o.u_right, o.information))
                         .collect(),
                 );
-                // Plain least squares, every observation kept (ORB-SLAM2's is not robust either)
-                // but those of points behind their camera: they have no residual, and one of
-                // them would make the cost infinite, so that no step could lower it.
+                // Every observation kept but those of points behind their camera (they have no
+                // residual, and one of them would make the cost infinite, so that no step could
+                // lower it), under the Huber cost of local BA. ORB-SLAM2's global BA after a loop
+                // is plain least squares; here a few observations left far off by the
+                // essential graph's correction (a cost ten times the usual before the BA) would
+                // otherwise bend the whole map towards them.
                 for i in 0..problem.observations.len() {
                     problem.active[i] = problem.chi2(&camera, bf, i).is_finite();
                 }
                 let stop = || flag.load(Ordering::Relaxed);
                 // One thread, as ORB-SLAM2's: it runs beside tracking and local mapping.
-                let summary = solve_until(&mut problem, &camera, bf, iterations, false, 1, &stop);
+                let summary = solve_until(&mut problem, &camera, bf, iterations, true, 1, &stop);
                 window.poses = problem.poses;
                 window.positions = problem.points;
                 (window, (summary.initial_cost, summary.final_cost), start.elapsed().as_secs_f64() * 1e3)

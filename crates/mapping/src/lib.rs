@@ -19,8 +19,9 @@
 //! - Monocular keyframes (no depth) take ORB-SLAM2's way: keypoints without a point are matched
 //!   with each neighbour's through the direct index and the epipolar constraint, and triangulated
 //!   where the rays have parallax ([`MapperCamera::monocular`]).
-//! - Local BA runs to completion in lock-step; beside a mapping thread, tracking's interrupt
-//!   (a keyframe wanted while mapping is busy) ends it early, as ORB-SLAM2's `InterruptBA`.
+//! - Local BA runs to completion when begun and completed apart ([`LocalMapper::begin`]); on a
+//!   free mapping thread, tracking's interrupt (a keyframe wanted while mapping is busy) ends it
+//!   early, as ORB-SLAM2's `InterruptBA`.
 
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::Arc;

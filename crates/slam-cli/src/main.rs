@@ -1,9 +1,11 @@
 //! The `slam` command-line tool.
 #![allow(clippy::print_stdout, clippy::print_stderr)]
+#![recursion_limit = "256"] // summary.json is one `json!` literal
 
 mod bench_cmd;
 mod eval;
 mod extract;
+mod kept_frames;
 mod posegraph_cmd;
 mod progress;
 mod robust_cmd;

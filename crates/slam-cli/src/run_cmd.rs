@@ -83,6 +83,10 @@ pub(crate) struct RunArgs {
     /// Camera rate for --realtime, Hz (default: from the timestamps).
     #[arg(long, requires = "realtime")]
     rate: Option<f64>,
+    /// Process only the frames a paced run kept, read from its frames.csv (the others dropped),
+    /// as fast as possible: the paced run replayed exactly.
+    #[arg(long, value_name = "FRAMES_CSV", conflicts_with = "realtime")]
+    replay_kept: Option<PathBuf>,
     /// Process only the first N frames (for the built-in sequence: render N frames).
     #[arg(long)]
     frames: Option<usize>,
@@ -451,6 +455,7 @@ fn system_config(
         }),
         pipeline: !args.no_pipeline,
         realtime_rate_hz: args.realtime.then_some(rate),
+        kept_frames: args.replay_kept.as_deref().map(crate::kept_frames::read).transpose()?.map(Arc::new),
         max_frames: args.frames,
         mapping_schedule: args.schedule.schedule(),
         vocabulary,

@@ -140,6 +140,7 @@ pub(crate) fn summary_json(
         },
         "ba_threads": config.mapping.map(|m| m.ba_threads),
         "realtime_rate_hz": config.realtime_rate_hz,
+        "replayed_kept_frames": config.kept_frames.as_ref().map(|k| k.len()),
         "frames": report.frames.len(),
         "processed": report.processed(),
         "tracked": report.tracked(),

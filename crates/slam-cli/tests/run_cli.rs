@@ -228,3 +228,30 @@ fn a_new_map_after_a_blackout_gets_its_own_trajectory_files() {
     assert!(stdout.contains("lost 40") && !stdout.contains("maps "), "{stdout}");
     assert!(!out.join("trajectory_map1_tum.txt").exists());
 }
+
+/// `--replay-kept` reads the frames a paced run kept from its frames.csv and gives its
+/// trajectory byte for byte; a file that is not a frames.csv is refused with its name.
+#[test]
+fn a_paced_run_replays_from_its_frames_csv() {
+    let (dir, seq) = synthetic(60);
+    let paced = dir.path().join("paced");
+    let common = ["run", "--dataset", seq.as_str(), "--vocabulary", "none"];
+    let (ok, _, stderr) = slam(
+        &[&common[..], &["--realtime", "--rate", "200", "--out", paced.to_str().unwrap()]].concat(),
+        &[],
+    );
+    assert!(ok, "{stderr}");
+    let csv = paced.join("frames.csv");
+    let replay = dir.path().join("replay");
+    let args = ["--replay-kept", csv.to_str().unwrap(), "--out", replay.to_str().unwrap()];
+    let (ok, _, stderr) = slam(&[&common[..], &args[..]].concat(), &[]);
+    assert!(ok, "{stderr}");
+    let bytes = |d: &std::path::Path| std::fs::read(d.join("trajectory_kitti.txt")).unwrap();
+    assert_eq!(bytes(&paced), bytes(&replay), "the replay gives the paced run's trajectory");
+    let summary = std::fs::read_to_string(replay.join("summary.json")).unwrap();
+    assert!(summary.contains("\"replayed_kept_frames\": "), "{summary}");
+    let not_csv = dir.path().join("not.csv");
+    std::fs::write(&not_csv, "frame;state\n").unwrap();
+    let (ok, _, stderr) = slam(&[&common[..], &["--replay-kept", not_csv.to_str().unwrap()]].concat(), &[]);
+    assert!(!ok && stderr.contains("not.csv") && stderr.contains("`state`"), "{stderr}");
+}

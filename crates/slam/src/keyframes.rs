@@ -3,11 +3,13 @@
 //! a merge of two maps, also the global bundle adjustment that closes the merge's seam where a
 //! keyframe crosses it (`loop_closing::seam`).
 //!
-//! One [`KeyframeWorker`] does it all, called after each keyframe in lock-step mode or on the
-//! mapping thread. The global BA always runs on its own thread (`loop_closing::global`); when
-//! its result is written back is the one thing the two modes do differently: in lock-step mode
-//! at a fixed point (when [`GLOBAL_BA_JOIN_KEYFRAMES`] more keyframes are mapped, or at the end),
-//! so that a run repeats exactly; on the mapping thread as soon as it is done.
+//! One [`KeyframeWorker`] does it all: in two halves on the lagged schedule
+//! ([`KeyframeWorker::begin`], [`KeyframeWorker::complete`], called by `system::lagged` at
+//! points the frame sequence fixes), in one ([`KeyframeWorker::process`]) on the free mapping
+//! thread. The global BA always runs on its own thread (`loop_closing::global`); when its result
+//! is written back differs: on the lagged schedule at a fixed point (when
+//! [`GLOBAL_BA_JOIN_KEYFRAMES`] more keyframes are completed, or at the end), so that a run
+//! repeats exactly; on the free thread as soon as it is done.
 
 use geometry::sim3::Sim3;
 use loop_closing::{
@@ -17,8 +19,8 @@ use loop_closing::{
 use map::{KeyFrameId, MapIndex, SharedMap};
 use mapping::{LocalMapper, MapperCamera, MappingInFlight, MappingReport};
 
-/// In lock-step mode, the global BA after a loop is written back when this many more keyframes
-/// have been mapped (it runs meanwhile; ORB-SLAM2's takes about this long at KITTI rates).
+/// On the lagged schedule, the global BA after a loop is written back when this many more
+/// keyframes have been mapped (it runs meanwhile; ORB-SLAM2's takes about this long at KITTI rates).
 pub const GLOBAL_BA_JOIN_KEYFRAMES: usize = 10;
 
 /// What was done for one keyframe.
@@ -54,7 +56,7 @@ pub(crate) struct WorkerConfig {
     pub(crate) confirm_loops: bool,
     /// Start a global BA after each correction.
     pub(crate) global_ba: bool,
-    /// Write a finished global BA back at once (mapping thread) rather than at the fixed point.
+    /// Write a finished global BA back at once (free mapping thread) rather than at the fixed point.
     pub(crate) join_when_done: bool,
 }
 

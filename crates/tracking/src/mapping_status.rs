@@ -1,14 +1,16 @@
-//! What tracking knows of local mapping when mapping runs on its own thread.
+//! What tracking knows of local mapping when mapping runs beside it.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 /// Local mapping's state as tracking sees it — ORB-SLAM2's `AcceptKeyFrames`,
-/// `KeyframesInQueue` and `InterruptBA` — shared by the tracker (which queues keyframes) and the
-/// mapping thread (which takes them). Clones are handles to one state.
+/// `KeyframesInQueue` and `InterruptBA` — shared by the tracker (which queues keyframes) and
+/// whoever maps them: a free mapping thread, which takes them when it can, or a schedule that
+/// marks mapping busy and idle at points the frame sequence fixes, so that the tracker's
+/// keyframe decisions do not depend on timing. Clones are handles to one state.
 ///
-/// Without one, [`crate::tracker::Tracker`] takes local mapping to run in lock-step: always idle
-/// when a frame is tracked, so a keyframe is never held back (and the run is deterministic).
+/// Without one, [`crate::tracker::Tracker`] takes local mapping to be always idle when a frame
+/// is tracked (lock-step), so a keyframe is never held back.
 #[derive(Clone, Debug, Default)]
 pub struct MappingStatus(Arc<Inner>);
 

@@ -1,7 +1,9 @@
 //! Frames as a camera delivers them: every frame in order as fast as the system takes them, or
 //! at the camera rate, where a frame that arrives while the system is busy is dropped when a
-//! newer one is there.
+//! newer one is there, or the frames an earlier paced run kept (the others dropped), so that
+//! such a run replays exactly.
 
+use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
@@ -20,6 +22,8 @@ pub(super) struct Camera {
     count: usize,
     next: usize,
     rate_hz: Option<f64>,
+    /// Only these frames are delivered, as fast as taken; the others are dropped.
+    kept: Option<Arc<BTreeSet<usize>>>,
     /// When the first frame was in hand: the stream starts then, once the system is set up (a
     /// GPU context and its pipelines can take longer than a frame period to create). Shared
     /// with the run, which times its frames from then.
@@ -27,16 +31,18 @@ pub(super) struct Camera {
 }
 
 impl Camera {
-    /// The first `count` frames of `frames`, at `rate_hz` when set, until `stop` goes up; the
-    /// stream's start goes into `start` when the first frame is in hand.
+    /// The first `count` frames of `frames`, at `rate_hz` when set, or only those in `kept`,
+    /// until `stop` goes up; the stream's start goes into `start` when the first frame is in
+    /// hand.
     pub(super) fn new(
         frames: dataset_io::Prefetch,
         count: usize,
-        rate_hz: Option<f64>,
+        pace: (Option<f64>, Option<Arc<BTreeSet<usize>>>),
         stop: Option<Arc<AtomicBool>>,
         start: Arc<OnceLock<Instant>>,
     ) -> Self {
-        Self { frames, stop, count, next: 0, rate_hz, start }
+        let (rate_hz, kept) = pace;
+        Self { frames, stop, count, next: 0, rate_hz, kept, start }
     }
 
     /// The next frame to process (its position in the sequence and its decoded images) and the
@@ -54,6 +60,13 @@ impl Camera {
             let start = *self.start.get_or_init(Instant::now);
             let index = self.next;
             self.next += 1;
+            if let Some(kept) = &self.kept {
+                if kept.contains(&index) {
+                    return Some((index, frame, dropped));
+                }
+                dropped.push(index);
+                continue;
+            }
             let Some(rate) = self.rate_hz else { return Some((index, frame, dropped)) };
             let arrival = |i: usize| Duration::from_secs_f64(i as f64 / rate);
             let now = start.elapsed();

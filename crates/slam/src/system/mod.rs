@@ -105,6 +105,10 @@ pub struct SystemConfig {
     /// Feed frames at this rate (Hz) and drop the ones that arrive while the system is busy;
     /// `None` processes every frame as fast as possible.
     pub realtime_rate_hz: Option<f64>,
+    /// Process only these frames (positions in the sequence) as fast as possible, the others
+    /// reported dropped: the frames a paced run kept (its `frames.csv`), so that the run is
+    /// replayed exactly. Not with `realtime_rate_hz`.
+    pub kept_frames: Option<Arc<BTreeSet<usize>>>,
     /// Process only the first this many frames of the sequence.
     pub max_frames: Option<usize>,
     /// When each keyframe's local mapping and loop closing run, relative to tracking.
@@ -151,6 +155,7 @@ impl Default for SystemConfig {
             mapping: Some(MappingConfig::default()),
             pipeline: false,
             realtime_rate_hz: None,
+            kept_frames: None,
             max_frames: None,
             mapping_schedule: MappingSchedule::default(),
             vocabulary: None,
@@ -166,7 +171,8 @@ impl Default for SystemConfig {
 
 impl SystemConfig {
     /// Checks what a run checks before it starts: localization needs a map, a map needs the
-    /// vocabulary its keyframes were indexed with, monocular mode needs a vocabulary.
+    /// vocabulary its keyframes were indexed with, monocular mode needs a vocabulary, a replay of
+    /// kept frames is not paced.
     pub fn validate(&self) -> Result<(), SystemError> {
         if self.tracker.localization_only && self.initial_map.is_none() {
             return Err(SystemError::Config(
@@ -182,6 +188,12 @@ impl SystemConfig {
             return Err(SystemError::Config(
                 "monocular mode needs a vocabulary: new points are matched between keyframes through its \
                  direct index (use --vocabulary builtin or a file)"
+                    .into(),
+            ));
+        }
+        if self.realtime_rate_hz.is_some() && self.kept_frames.is_some() {
+            return Err(SystemError::Config(
+                "the frames of a replay were kept by an earlier paced run: a replay is not paced again"
                     .into(),
             ));
         }
@@ -350,7 +362,7 @@ pub struct FrameReport {
     pub track_ms: f64,
     /// The wait for the map before or after this frame, milliseconds: of `track_ms`, for the
     /// shared map held by the free mapping thread; with a lagged schedule, for the local BA of
-    /// the keyframe completed at this frame (zero in lock-step).
+    /// the keyframe completed at this frame to finish (in lock-step, the whole BA).
     pub map_wait_ms: f64,
     /// With a lagged schedule (lock-step included), what was done for the keyframes completed at
     /// this frame (local mapping, loop closing), in order: in lock-step the one this frame made,

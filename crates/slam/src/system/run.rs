@@ -44,8 +44,8 @@ pub(super) fn run(
     let count = config.max_frames.map_or(sequence.len(), |n| n.min(sequence.len()));
     let timestamps: Vec<f64> = sequence.frames()[..count].iter().map(|f| f.timestamp_s).collect();
     let frames = sequence.prefetch(0..count, 4)?;
-    let camera =
-        Camera::new(frames, count, config.realtime_rate_hz, config.stop.clone(), Arc::clone(&stream_start));
+    let pace = (config.realtime_rate_hz, config.kept_frames.clone());
+    let camera = Camera::new(frames, count, pace, config.stop.clone(), Arc::clone(&stream_start));
     let profiler = config.profiler.clone().unwrap_or_else(|| Arc::new(Profiler::new(false)));
     let extraction = Extraction::new(setup.clone(), config.mode, config.backend, Arc::clone(&profiler))?;
     let backend = extraction.backend.clone();
