@@ -8,7 +8,7 @@
 #
 # Environment: SLAM (the binary; default target/release/slam), POSES (KITTI poses/NN.txt; default
 # ../shared/data/kitti/poses), SEQS (default "03 04 05 06"), RUNS (default 3), CORES (a taskset
-# list; default: all), BACKENDS (default "cpu"), SCHEDULES (default "lag4 free": lagN is
+# list; default: all), BACKENDS (default "cpu"), SCHEDULES (default "lag8 free": lagN is
 # `--mapping-lag N`, free is `--mapping-thread`), SEQ_DIR (default /tmp/paper-replays),
 # CACHE (`slam run --cache`, where the built-in vocabulary is kept), OUT (default out/determinism).
 set -eu
@@ -19,7 +19,7 @@ SEQS=${SEQS:-"03 04 05 06"}
 RUNS=${RUNS:-3}
 CORES=${CORES:-0-$(( $(nproc) - 1 ))}
 BACKENDS=${BACKENDS:-cpu}
-SCHEDULES=${SCHEDULES:-"lag4 free"}
+SCHEDULES=${SCHEDULES:-"lag8 free"}
 SEQ_DIR=${SEQ_DIR:-/tmp/paper-replays}
 OUT=${OUT:-out/determinism}
 mkdir -p "$SEQ_DIR" "$OUT"

@@ -56,7 +56,7 @@ pub enum Backend {
 }
 
 /// Frames tracked while a keyframe's local BA runs, by default ([`MappingSchedule::Lagged`]).
-pub const DEFAULT_MAPPING_LAG: usize = 4;
+pub const DEFAULT_MAPPING_LAG: usize = 8;
 
 /// When a keyframe's local mapping and loop closing run, relative to tracking.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
