@@ -101,7 +101,10 @@ fn run_writes_the_dataflow_trace_and_timeline() {
         }
         assert_eq!(count("track", frame), 1);
     }
-    assert_eq!(events.len(), 5 * (2 * 65 + 1) + events.iter().filter(|e| e["name"] == "keyframe").count());
+    // Besides, the keyframes track: each keyframe's two halves on the lagged schedule.
+    let mapping = ["keyframe", "mapping-begin", "mapping-complete"];
+    let keyframe_spans = events.iter().filter(|e| mapping.iter().any(|m| e["name"] == *m)).count();
+    assert_eq!(events.len(), 5 * (2 * 65 + 1) + keyframe_spans);
     let timeline = std::fs::read_to_string(out.join("timeline.svg")).unwrap();
     assert!(timeline.starts_with("<svg") && timeline.contains("frames 2–4"), "{timeline}");
 }

@@ -16,7 +16,6 @@ use std::collections::VecDeque;
 
 use loop_closing::GlobalBaReport;
 use map::{KeyFrameId, SharedMap};
-use tracking::mapping_status::MappingStatus;
 use vx_graph::{Profiler, Target};
 
 use crate::keyframes::{KeyframeInFlight, KeyframeReport, KeyframeWorker};
@@ -25,8 +24,6 @@ use crate::keyframes::{KeyframeInFlight, KeyframeReport, KeyframeWorker};
 pub(crate) struct Lagged {
     worker: KeyframeWorker,
     lag: usize,
-    /// What tracking's keyframe decision reads: busy while a local BA is in flight.
-    status: MappingStatus,
     /// Keyframes begun and not completed, in order: the first with its local BA, the others
     /// hurried.
     in_flight: VecDeque<KeyframeInFlight>,
@@ -38,9 +35,9 @@ pub(crate) struct Lagged {
 
 impl Lagged {
     /// Keyframes through `worker`, each local BA written back `lag` tracked frames after the
-    /// frame that made its keyframe; `status` is the tracker's view of mapping.
-    pub(crate) fn new(worker: KeyframeWorker, lag: usize, status: MappingStatus) -> Self {
-        Self { worker, lag, status, in_flight: VecDeque::new(), due: 0, tracked: 0 }
+    /// frame that made its keyframe.
+    pub(crate) fn new(worker: KeyframeWorker, lag: usize) -> Self {
+        Self { worker, lag, in_flight: VecDeque::new(), due: 0, tracked: 0 }
     }
 
     /// Before frame `frame_no` is tracked: completes the keyframes in flight when their point
@@ -70,8 +67,6 @@ impl Lagged {
         let hurry = !self.in_flight.is_empty();
         let start = profiler.now_ns();
         if !hurry {
-            self.status.queued();
-            self.status.started();
             self.due = self.tracked + self.lag;
         }
         let begun = self.worker.begin(shared, kf, hurry);
@@ -91,7 +86,6 @@ impl Lagged {
         }
         let start = profiler.now_ns();
         let reports = self.in_flight.drain(..).map(|k| self.worker.complete(shared, k)).collect();
-        self.status.finished();
         profiler.record_span(
             "keyframes",
             "mapping-complete",

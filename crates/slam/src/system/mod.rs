@@ -70,10 +70,14 @@ pub enum MappingSchedule {
     /// before the next keyframe's first half, if that comes sooner) it is written back,
     /// keyframes are culled, and loops are detected and corrected. Tracking waits there only
     /// when the BA is not done yet. While a keyframe is in flight, tracking decides keyframes
-    /// as ORB-SLAM2's does beside a busy mapping thread (`tracking::mapping_status`), its
-    /// "busy" being that rule, not a clock; a running local BA is never cut short.
+    /// as in lock-step (never held back: one made while a BA is in flight is mapped in a hurry,
+    /// new points only, as ORB-SLAM2's mapping does when keyframes queue); a running local BA is
+    /// never cut short.
     ///
-    /// `Lagged(0)` is lock-step: every keyframe is wholly mapped before the next frame.
+    /// `Lagged(0)` is lock-step: every keyframe is wholly mapped before the next frame. A
+    /// monocular run maps in lock-step whatever the lag: its new points come from local mapping
+    /// alone, and with lagged BAs its maps broke (a blackout's new map never merged, ATE 19 m;
+    /// docs/CONCURRENCY.md).
     Lagged(usize),
     /// ORB-SLAM2's layout: local mapping and loop closing on a thread of their own, taking each
     /// keyframe as soon as they can, tracking holding keyframes back while mapping is busy and

@@ -50,10 +50,13 @@ pub(super) fn run(
     let extraction = Extraction::new(setup.clone(), config.mode, config.backend, Arc::clone(&profiler))?;
     let backend = extraction.backend.clone();
     let monocular = config.mode == Mode::Monocular;
-    // While mapping is busy, tracking holds keyframes back as ORB-SLAM2 does; lagged, "busy" is
-    // a keyframe in flight, which only the frame sequence decides.
+    // Beside the free mapping thread, tracking holds keyframes back while mapping is busy, as
+    // ORB-SLAM2 does. Lagged, a keyframe is never held back (one made while a BA is in flight is
+    // mapped in a hurry): "busy" would last the lag's frames, and a keyframe refused in a sharp
+    // turn leaves the next frame nothing to track.
     let mapping_status = MappingStatus::new();
-    let mut tracker = tracker(config, &mapping_status);
+    let free = config.mapping_schedule == MappingSchedule::Free;
+    let mut tracker = tracker(config, free.then_some(&mapping_status));
     // The extractor's own scales (a running product, as ORB-SLAM2's), not powers.
     let mapper_camera = mapper_camera(&setup.camera, setup.orb.scales(), monocular);
     let worker = keyframe_worker(config, mapper_camera, &mapping_status);
@@ -67,8 +70,9 @@ pub(super) fn run(
             MappingSchedule::Free => {
                 Keyframes::spawn(scope, &shared, worker, config.stop.clone(), &profiler, mapping_status)
             }
+            // A monocular map, whose points come from local mapping alone, maps in lock-step.
             MappingSchedule::Lagged(lag) => {
-                Keyframes::Lagged(Box::new(Lagged::new(worker, lag, mapping_status)))
+                Keyframes::Lagged(Box::new(Lagged::new(worker, if monocular { 0 } else { lag })))
             }
         };
         let mut sink = FrameSink {
@@ -115,8 +119,8 @@ pub(super) fn run(
 }
 
 /// The tracker of `config`: its thresholds, the map and vocabulary it starts with, and
-/// mapping's status as its keyframe decision reads it.
-pub(super) fn tracker(config: &SystemConfig, mapping_status: &MappingStatus) -> Tracker {
+/// mapping's status as its keyframe decision reads it (none: never busy).
+pub(super) fn tracker(config: &SystemConfig, mapping_status: Option<&MappingStatus>) -> Tracker {
     let monocular = config.mode == Mode::Monocular;
     let mut tracker = Tracker::new(TrackerConfig { monocular, ..config.tracker });
     if let Some(map) = &config.initial_map {
@@ -125,7 +129,10 @@ pub(super) fn tracker(config: &SystemConfig, mapping_status: &MappingStatus) -> 
     if let Some(v) = &config.vocabulary {
         tracker = tracker.with_vocabulary(Arc::clone(v) as Arc<dyn map::bow::BowEncoder>);
     }
-    tracker.with_mapping_status(mapping_status.clone())
+    match mapping_status {
+        Some(status) => tracker.with_mapping_status(status.clone()),
+        None => tracker,
+    }
 }
 
 /// What follows each keyframe under `config`: local mapping (none when only localizing or when
