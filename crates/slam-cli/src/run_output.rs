@@ -31,7 +31,8 @@ pub(crate) fn frames_csv(report: &RunReport, resident_kib: &[Option<u64>]) -> St
         // The keyframes completed at this frame, summed (more than one only when some were
         // mapped in a hurry behind a lagged local BA).
         let mapping: Vec<_> = f.keyframes.iter().filter_map(|k| k.mapping).collect();
-        let sum_ms = |ms: fn(&slam::mapping::MappingReport) -> f64| mapping.iter().map(ms).sum::<f64>();
+        let sum_ms =
+            |ms: fn(&slam::mapping::MappingReport) -> f64| mapping.iter().map(ms).fold(0.0, |a, b| a + b);
         let sum = |n: fn(&slam::mapping::MappingReport) -> usize| mapping.iter().map(n).sum::<usize>();
         let state = match (f.dropped, f.state) {
             (true, _) => "dropped",
@@ -102,7 +103,8 @@ pub(crate) fn timings(report: &RunReport) -> Timings {
         fps: processed
             .iter()
             .map(|f| {
-                let mapping_ms: f64 = f.keyframes.iter().filter_map(|k| k.mapping).map(|m| m.total_ms).sum();
+                let mapping_ms =
+                    f.keyframes.iter().filter_map(|k| k.mapping).map(|m| m.total_ms).fold(0.0, |a, b| a + b);
                 1e3 / (f.extract_ms + f.track_ms + mapping_ms).max(1e-6)
             })
             .collect(),

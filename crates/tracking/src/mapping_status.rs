@@ -1,16 +1,15 @@
-//! What tracking knows of local mapping when mapping runs beside it.
+//! What tracking knows of local mapping when mapping runs on a free thread beside it.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 /// Local mapping's state as tracking sees it — ORB-SLAM2's `AcceptKeyFrames`,
-/// `KeyframesInQueue` and `InterruptBA` — shared by the tracker (which queues keyframes) and
-/// whoever maps them: a free mapping thread, which takes them when it can, or a schedule that
-/// marks mapping busy and idle at points the frame sequence fixes, so that the tracker's
-/// keyframe decisions do not depend on timing. Clones are handles to one state.
+/// `KeyframesInQueue` and `InterruptBA` — shared by the tracker (which queues keyframes) and the
+/// mapping thread (which takes them when it can). Clones are handles to one state.
 ///
 /// Without one, [`crate::tracker::Tracker`] takes local mapping to be always idle when a frame
-/// is tracked (lock-step), so a keyframe is never held back.
+/// is tracked, so a keyframe is never held back and nothing in its decisions depends on timing
+/// (lock-step, or the facade's lagged schedule).
 #[derive(Clone, Debug, Default)]
 pub struct MappingStatus(Arc<Inner>);
 

@@ -177,7 +177,7 @@ pub struct Tracker {
     /// The monocular start, while the map (or, after a loss, a new map) has none.
     initializer: Initializer,
     resets: usize,
-    /// Local mapping's state when it runs beside tracking; `None`: lock-step (always idle).
+    /// Local mapping's state when it runs on a free thread; `None`: always idle.
     mapping: Option<MappingStatus>,
     /// Sequence index of the frame that became the last keyframe.
     last_keyframe_frame: Option<usize>,
