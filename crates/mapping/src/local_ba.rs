@@ -98,7 +98,7 @@ impl LocalBa {
         Self { state }
     }
 
-    /// Whether the optimization is done (then [`LocalBa::join`] does not wait).
+    /// Whether the optimization is done (then writing it back does not wait).
     pub fn is_finished(&self) -> bool {
         match &self.state {
             State::Running(handle) => handle.is_finished(),
