@@ -11,13 +11,13 @@
 # sequence), SEQ_DIR (where replays are rendered; default /tmp/paper-replays), OUT (default
 # out/paper-tables; one folder per step).
 #
-#   t1        Table I, local BAs lagged beside tracking (the default; all versions give the same
-#             trajectory)
-#   t1lock    Table I, local mapping in lock-step (--mapping-lag 0)
+#   t1        Table I, local BAs lagged 8 frames beside tracking (--mapping-lag 8; all versions
+#             give the same trajectory)
+#   t1lock    Table I, local mapping in lock-step (the default)
 #   t1thread  Table I, local mapping on its own thread (ORB-SLAM2's layout)
-#   t2        Table II at 10 Hz, lagged (takes each sequence's length in real time)
+#   t2        Table II at 10 Hz, lagged 8 frames (takes each sequence's length in real time)
 #   t2thread  Table II at 10 Hz, free mapping thread
-#   t1mono    Table I, monocular, lagged
+#   t1mono    Table I, monocular (which maps in lock-step)
 #   t1monothread  Table I, monocular, mapping thread
 #   t2mono    Table II, monocular, mapping thread
 set -eu
@@ -45,9 +45,9 @@ frames=()
 [ -n "${FRAMES:-}" ] && frames=(--frames "$FRAMES")
 for step in "${@:-t1}"; do
   case $step in
-    t1) args=(--tables 1) ;;
-    t1lock) args=(--tables 1 --mapping-lag 0) ;;
-    t2) args=(--tables 2) ;;
+    t1) args=(--tables 1 --mapping-lag 8) ;;
+    t1lock) args=(--tables 1) ;;
+    t2) args=(--tables 2 --mapping-lag 8) ;;
     t1thread) args=(--tables 1 --mapping-thread) ;;
     t2thread) args=(--tables 2 --mapping-thread) ;;
     t1mono) args=(--modes mono --tables 1) ;;

@@ -1,5 +1,5 @@
 //! The paper's four versions end to end on the first 60 frames of the built-in stereo sequence
-//! (rendered once into the target folder), the default lagged mapping with the built-in vocabulary, so
+//! (rendered once into the target folder), lock-step mapping with the built-in vocabulary, so
 //! every iteration does the same work: extraction, stereo matching, tracking, local mapping and
 //! place recognition. Throughput is in frames. The GPU versions run where a Vulkan adapter
 //! exists and say why they are skipped elsewhere. `slam bench paper` gives the same comparison on

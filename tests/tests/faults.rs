@@ -241,8 +241,7 @@ fn position_errors(sequence: &Sequence, report: &RunReport) -> Vec<(usize, f64)>
 /// A quarter turn in two frames, 45° each (twelve times the built-in route's sharpest yaw rate,
 /// 3.75° a frame): the motion model predicts straight on, the optimization from the last pose
 /// cannot reach a pose 45° away, and the search on the reference keyframe by RANSAC places
-/// the frame. Every frame is tracked, within 0.2 m of the truth (lock-step 0.09 m; with the
-/// default lag the frames between BAs drift more, 0.157 m).
+/// the frame. Every frame is tracked, as accurately as the straight parts.
 #[test]
 fn a_quarter_turn_in_two_frames_is_tracked_through() {
     use slam::tracking::tracker::TrackingState;
@@ -255,7 +254,7 @@ fn a_quarter_turn_in_two_frames_is_tracked_through() {
         report.frames.len()
     );
     assert!(report.frames.iter().all(|f| f.state == TrackingState::Ok), "every frame tracked");
-    assert!(worst < 0.2, "a frame placed {worst} m from the truth");
+    assert!(worst < 0.15, "a frame placed {worst} m from the truth");
 }
 
 /// A quarter turn between two frames: no overlap is left (KITTI's field of view is 81°), and the
@@ -281,7 +280,7 @@ fn an_instant_quarter_turn_into_an_unmapped_street_is_lost_never_misplaced_witho
     );
     assert!(report.frames[..turn].iter().all(|f| f.state == TrackingState::Ok), "tracked before the turn");
     assert_eq!(report.frames[turn].state, TrackingState::Lost, "the turn is not trackable");
-    assert!(worst < 0.2, "a frame placed {worst} m from the truth");
+    assert!(worst < 0.15, "a frame placed {worst} m from the truth");
     assert_eq!(lost, report.frames.len() - report.tracked(), "lost frames are the frames without a pose");
 }
 

@@ -10,7 +10,7 @@ use std::sync::Arc;
 use dataset_io::{DatasetFormat, Sequence, Settings, TrajectoryFormat};
 use slam::synth::{Layout, builtin_trajectory};
 use slam::system::{
-    Backend, DEFAULT_MAPPING_LAG, MappingSchedule, Mode, RunReport, SequenceSetup, SystemConfig, run_sequence,
+    Backend, FAST_MAPPING_LAG, MappingSchedule, Mode, RunReport, SequenceSetup, SystemConfig, run_sequence,
 };
 use slam::tracking::tracker::TrackerConfig;
 use support::{config, copy_sequence, poses, run, run_with, score, synthetic, vocabulary};
@@ -404,7 +404,7 @@ fn relocalizes_after_twenty_blank_frames() {
     support::blind_then_relocalized(640..660, 700, &|_| dataset_io::GrayImage::new(1241, 376));
 }
 
-/// The default schedule, local BAs lagged beside tracking, gives the same trajectory to the last
+/// Local BAs lagged 8 frames beside tracking give the same trajectory to the last
 /// bit whatever the threads: one local BA thread and one frame at a time against four BA threads
 /// and pipelined extraction, through the loop at frame ~318 and its global BA. Some keyframes are
 /// mapped in a hurry behind a BA in flight and some waited for, so both paths are crossed; lag 0
@@ -421,8 +421,8 @@ fn the_lagged_schedule_repeats_whatever_the_threads() {
             &SystemConfig { mapping, mapping_schedule: MappingSchedule::Lagged(lag), ..base },
         )
     };
-    let (sequence, one) = with(1, false, DEFAULT_MAPPING_LAG);
-    let (_, four) = with(4, true, DEFAULT_MAPPING_LAG);
+    let (sequence, one) = with(1, false, FAST_MAPPING_LAG);
+    let (_, four) = with(4, true, FAST_MAPPING_LAG);
     let poses = |r: &RunReport| {
         r.frames.iter().map(|f| f.camera_from_world.map(|p| p.to_homogeneous())).collect::<Vec<_>>()
     };
@@ -593,8 +593,7 @@ fn saved_map_reloads_and_localizes_the_route_driven_backwards() {
 }
 
 /// The stop flag (what SIGINT / SIGTERM raise in `slam run`) ends a run promptly: raised just
-/// after the loop at frame ~318 is corrected (when its keyframe is completed, at most the
-/// default lag's 8 frames later), while its global BA runs and local BA windows are large, the
+/// after the loop at frame ~318, while its global BA runs and local BA windows are large, the
 /// run returns within 2 s (0.1–0.45 s measured with the binary), the global BA abandoned, and the
 /// report holds every frame processed, each tracked.
 #[test]
@@ -607,17 +606,17 @@ fn a_raised_stop_flag_ends_the_run_promptly() {
     let config = SystemConfig { stop: Some(Arc::clone(&stop)), ..config(Mode::Stereo, true, None) };
     let mut raised_at = None;
     let report = run_sequence(Arc::clone(&sequence), setup, &config, &mut |f| {
-        if f.index == 335 {
+        if f.index == 325 {
             stop.store(true, std::sync::atomic::Ordering::Relaxed);
             raised_at = Some(std::time::Instant::now());
         }
     })
     .expect("run");
-    let took = raised_at.expect("frame 335 reached").elapsed();
+    let took = raised_at.expect("frame 325 reached").elapsed();
     eprintln!("stopped {:.3} s after the flag, {} frames reported", took.as_secs_f64(), report.frames.len());
     assert!(took < std::time::Duration::from_secs(2), "took {took:?} to stop");
     assert!(report.stopped);
-    assert!((336..=338).contains(&report.frames.len()), "{} frames", report.frames.len());
+    assert!((326..=328).contains(&report.frames.len()), "{} frames", report.frames.len());
     assert_eq!(report.tracked(), report.frames.len(), "every processed frame tracked");
     assert_eq!(report.loop_corrections().count(), 1, "the loop at ~318 was closed");
     assert_eq!(report.global_bas().count(), 0, "its global BA, still running, was abandoned");

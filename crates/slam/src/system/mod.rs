@@ -55,8 +55,10 @@ pub enum Backend {
     Gpu,
 }
 
-/// Frames tracked while a keyframe's local BA runs, by default ([`MappingSchedule::Lagged`]).
-pub const DEFAULT_MAPPING_LAG: usize = 8;
+/// The lag of [`MappingSchedule::Lagged`] that ran fastest on two cores among those measured
+/// (docs/CONCURRENCY.md). Not the default: with it a stereo run of the fault suite placed frames
+/// 4.7 m off after two white frames, which lock-step does not.
+pub const FAST_MAPPING_LAG: usize = 8;
 
 /// When a keyframe's local mapping and loop closing run, relative to tracking.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -86,9 +88,10 @@ pub enum MappingSchedule {
     Free,
 }
 
+/// Lock-step, `Lagged(0)`.
 impl Default for MappingSchedule {
     fn default() -> Self {
-        Self::Lagged(DEFAULT_MAPPING_LAG)
+        Self::Lagged(0)
     }
 }
 
@@ -146,8 +149,7 @@ pub struct SystemConfig {
     pub profiler: Option<Arc<Profiler>>,
 }
 
-/// Stereo, CPU extraction, ORB-SLAM2's tracking and local mapping thresholds, mapping lagged by
-/// [`DEFAULT_MAPPING_LAG`] frames (deterministic), every
+/// Stereo, CPU extraction, ORB-SLAM2's tracking and local mapping thresholds in lock-step, every
 /// frame as fast as possible; loop correction with confirmation and the global BA once a
 /// vocabulary is set (none is); no map to start from, no stop flag, no profiler.
 impl Default for SystemConfig {
