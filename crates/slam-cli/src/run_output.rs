@@ -297,8 +297,9 @@ pub(crate) fn table(report: &RunReport, evaluation: Option<&Evaluation>, mode: M
         median(&t.track_ms),
         median(&t.mapping_ms)
     );
-    // With a mapping thread: how much of tracking went into waiting for the map.
-    if !report.background.is_empty() {
+    // With the free mapping thread (which reports every keyframe in the background): how much of
+    // tracking went into waiting for the map.
+    if !report.background.is_empty() && report.frames.iter().all(|f| f.keyframes.is_empty()) {
         out += &format!(
             "       tracking waited {:.2} ms a frame for the map (mean; {:.1} % of tracking)\n",
             mean(&t.map_wait_ms),
