@@ -168,14 +168,12 @@ pub struct LocalMapper {
     queue: Option<Arc<AtomicUsize>>,
     /// Points created in the last keyframes, still on probation.
     recent: VecDeque<MapPointId>,
-    /// The keyframe being begun is mapped in a hurry ([`LocalMapper::begin`]).
-    hurry: bool,
 }
 
 impl LocalMapper {
     /// A mapper for `camera`.
     pub fn new(camera: MapperCamera, config: MappingConfig) -> Self {
-        Self { camera, config, aborts: Vec::new(), queue: None, recent: VecDeque::new(), hurry: false }
+        Self { camera, config, aborts: Vec::new(), queue: None, recent: VecDeque::new() }
     }
 
     /// The same mapper, its local BAs cut short at the next iteration (keeping the last accepted
@@ -195,9 +193,10 @@ impl LocalMapper {
         self
     }
 
-    /// Whether keyframes wait behind the one being mapped, or it is to be mapped in a hurry.
-    fn behind(&self) -> bool {
-        self.hurry || self.queue.as_ref().is_some_and(|w| w.load(Ordering::SeqCst) > 0)
+    /// Whether the keyframe being mapped is to be mapped in a hurry: asked for (`hurry`), or
+    /// keyframes wait behind it.
+    fn behind(&self, hurry: bool) -> bool {
+        hurry || self.queue.as_ref().is_some_and(|w| w.load(Ordering::SeqCst) > 0)
     }
 
     /// Processes a new keyframe; the map must already hold it with its tracked observations and
@@ -208,7 +207,7 @@ impl LocalMapper {
         if map.keyframe(keyframe).is_none() {
             return report;
         }
-        self.prepare(map, keyframe, &mut report);
+        self.prepare(map, keyframe, &mut report, false);
         if report.hurried {
             report.total_ms = start.elapsed().as_secs_f64() * 1e3;
             return report;
@@ -246,9 +245,7 @@ impl LocalMapper {
         if m.keyframe(keyframe).is_none() {
             return in_flight;
         }
-        self.hurry = hurry;
-        self.prepare(&mut m, keyframe, &mut in_flight.report);
-        self.hurry = false;
+        self.prepare(&mut m, keyframe, &mut in_flight.report, hurry);
         in_flight.rest = !in_flight.report.hurried;
         if in_flight.rest && self.config.local_ba && m.keyframes_in_map_of(keyframe) > 2 {
             in_flight.ba =
@@ -285,9 +282,15 @@ impl LocalMapper {
     }
 
     /// The map edits before local BA: connections, point culling, new points, fusion — the last
-    /// left out, and `report.hurried` set, while keyframes wait behind this one (checked before
-    /// fusion and again after it, as ORB-SLAM2 does).
-    fn prepare(&mut self, edit: &mut impl MapEdit, keyframe: KeyFrameId, report: &mut MappingReport) {
+    /// left out, and `report.hurried` set, with `hurry` or while keyframes wait behind this one
+    /// (checked before fusion and again after it, as ORB-SLAM2 does).
+    fn prepare(
+        &mut self,
+        edit: &mut impl MapEdit,
+        keyframe: KeyFrameId,
+        report: &mut MappingReport,
+        hurry: bool,
+    ) {
         let map = edit.map();
         let _ = map.update_connections(keyframe);
         report.culled_points = self.cull_points(map, keyframe);
@@ -310,7 +313,7 @@ impl LocalMapper {
         } else {
             self.create_points(edit, keyframe, &neighbours, &mut grids)
         };
-        if self.behind() {
+        if self.behind(hurry) {
             report.hurried = true;
             return;
         }
@@ -324,7 +327,7 @@ impl LocalMapper {
             let _ = map.update_descriptor(p);
         }
         // ORB-SLAM2 looks at its queue again before the local BA.
-        report.hurried = self.behind();
+        report.hurried = self.behind(hurry);
     }
 
     /// The neighbours to search: the best covisible keyframes, or the latest ones of the same map
