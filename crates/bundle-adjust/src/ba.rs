@@ -183,8 +183,9 @@ impl Problem {
         self.chi2(camera, bf, i) <= threshold(&self.observations[i].measurement)
     }
 
-    /// The robust cost of the active observations, Σ ρ(information · |r|²).
-    pub(crate) fn cost(&self, camera: &Pinhole, bf: f64, robust: bool) -> f64 {
+    /// The cost of the active observations, Σ ρ(information · |r|²): ρ is Huber's with
+    /// `robust`, else the identity (plain least squares).
+    pub fn cost(&self, camera: &Pinhole, bf: f64, robust: bool) -> f64 {
         (0..self.observations.len())
             .filter(|&i| self.active[i])
             .map(|i| huber(self.chi2(camera, bf, i), threshold(&self.observations[i].measurement), robust).0)

@@ -95,10 +95,13 @@ impl GlobalBa {
                 }
                 let stop = || flag.load(Ordering::Relaxed);
                 // One thread, as ORB-SLAM2's: it runs beside tracking and local mapping.
-                let summary = solve_until(&mut problem, &camera, bf, iterations, true, 1, &stop);
+                // Reported as the plain reprojection cost, whatever cost the solve lowers.
+                let before = problem.cost(&camera, bf, false);
+                solve_until(&mut problem, &camera, bf, iterations, true, 1, &stop);
+                let after = problem.cost(&camera, bf, false);
                 window.poses = problem.poses;
                 window.positions = problem.points;
-                (window, (summary.initial_cost, summary.final_cost), start.elapsed().as_secs_f64() * 1e3)
+                (window, (before, after), start.elapsed().as_secs_f64() * 1e3)
             })
             .ok()?;
         Some(Self { loop_keyframe, stop, handle })
