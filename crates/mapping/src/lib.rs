@@ -147,11 +147,6 @@ pub struct MappingInFlight {
 }
 
 impl MappingInFlight {
-    /// The keyframe being mapped.
-    pub fn keyframe(&self) -> KeyFrameId {
-        self.keyframe
-    }
-
     /// Whether its local BA is done (then [`LocalMapper::complete`] does not wait for it).
     pub fn is_finished(&self) -> bool {
         self.ba.as_ref().is_none_or(LocalBa::is_finished)
